@@ -1,0 +1,1 @@
+"""Fault detection and isolation monitor for the UAV formation."""

@@ -1,0 +1,15 @@
+# All indices of one monitor for one control step, published as one message so that
+# sharing is atomic.
+
+std_msgs/Header header
+
+# UAV whose monitor computed the indices (1-based).
+uint8 owner_id
+
+# Topology epoch the indices were computed on (increments on every reconfiguration).
+uint32 epoch
+
+# Index method: "paper" (the paper's index) or "residual".
+string method
+
+FdiIndex[] indices

@@ -1,0 +1,1 @@
+"""Command-line tools, recording and analysis for the UAV formation."""

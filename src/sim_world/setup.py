@@ -1,0 +1,22 @@
+from setuptools import find_packages, setup
+
+package_name = "sim_world"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="Formation maintainers",
+    maintainer_email="formation@example.org",
+    description="Lockstep simulator of the UAV formation and fault injection.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [],
+    },
+)

@@ -1,0 +1,1 @@
+"""Lockstep simulator of the UAV formation and fault injection."""

@@ -1,0 +1,1 @@
+"""UAV agent: vehicle dynamics, formation control and its ROS node."""
