@@ -16,6 +16,7 @@
   <exec_depend>uav_agent</exec_depend>
   <exec_depend>fdi_monitor</exec_depend>
   <exec_depend>sim_world</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

@@ -14,7 +14,6 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>formation_msgs</exec_depend>
   <exec_depend>uav_agent</exec_depend>
-  <exec_depend>fdi_monitor</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

@@ -1,0 +1,170 @@
+"""``scripts/formation``: the project's one command-line entry.
+
+Subcommands: ``sim`` (the whole system in one process), ``calibrate``
+(threshold table from failure-free flights), ``gains`` (Sec. 4 check on every
+reachable topology), ``plot`` (the paper's figures from a run folder).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Optional, Sequence
+
+from formation_tools.scenario import ScenarioError
+
+
+def _scenario_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", nargs="?", default="paper",
+                   help="scenario name in scenarios/ or a path to a YAML file (default: paper)")
+
+
+def _flight_args(p: argparse.ArgumentParser) -> None:
+    _scenario_arg(p)
+    p.add_argument("--no-fdi", action="store_true", help="fly without failure detection (Fig. 6, 7, 11)")
+    p.add_argument("--method", choices=("residual", "paper"), help="FDI index method (default: the scenario's)")
+    p.add_argument("--fail", action="append", metavar="UAV@TIME[:KIND]",
+                   help="replace the scenario's failures (repeatable), e.g. --fail 3@62.5:stop; --fail none for none")
+    p.add_argument("--duration", type=float, metavar="S", help="flight duration [s] (default: the scenario's)")
+    p.add_argument("--seed", type=int, metavar="N", help="noise seed (default: the scenario's)")
+    p.add_argument("--noise", type=float, metavar="SIGMA_M",
+                   help="standard deviation of the noise on every observed position [m] (default: the scenario's)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="run folder (default: runs/<timestamp>-<scenario>-<mode>)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+
+def _load_flight(args: argparse.Namespace):
+    from formation_tools import scenario as S
+
+    sc = S.load(args.scenario)
+    failures = None
+    if args.fail:
+        if args.fail == ["none"]:
+            failures = []
+        else:
+            if "none" in args.fail:
+                raise ScenarioError("--fail none cannot be combined with other --fail values")
+            failures = [S.parse_fail_option(f, sc.ids) for f in args.fail]
+    return sc.with_overrides(fdi=False if args.no_fdi else None, failures=failures, duration_s=args.duration,
+                             seed=args.seed, noise_sigma_m=args.noise, method=args.method)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from formation_tools import batch, results
+
+    sc = _load_flight(args)
+    run_dir = args.out or results.default_run_dir(sc.name, "batch")
+    print(f"sim: {sc.name}, {len(sc.ids)} UAVs, {sc.duration_s:g} s at {1 / sc.dt_s:g} Hz, "
+          f"FDI {'on (' + sc.fdi.method + ')' if sc.fdi.enabled else 'off'}", file=sys.stderr)
+    record = batch.run(sc, progress=batch.print_progress)
+    summary = results.write_run(run_dir, record)
+    if args.out is None:
+        results.link_latest(run_dir)
+    if not args.no_figures:
+        from formation_tools import figures
+
+        figures.write_figures(run_dir)
+    print(results.human_summary(summary, run_dir))
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    import yaml
+
+    from formation_tools import calibrate, scenario as S
+
+    sc = S.load(args.scenario, require_thresholds=False)
+    out = args.out or (sc.thresholds_path if sc.thresholds_path else Path(f"{sc.name}.thresholds.yaml"))
+    table = calibrate.calibrate(sc, progress=lambda msg: print(msg, file=sys.stderr), command=f"scripts/formation calibrate {args.scenario}")
+    text = ("# Threshold table (the analogue of the paper's Table 2), written by\n"
+            f"#   scripts/formation calibrate {args.scenario}\n"
+            "# from failure-free flights of the scenario's manoeuvres on every graph the detector can lead to.\n"
+            + yaml.safe_dump(table, sort_keys=False, default_flow_style=None, width=120))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(f"calibrate: wrote {out}")
+    print(f"{'UAV':>4}  {'residual straight/turn-max [m]':>31}  {'paper straight/turn-max [m]':>28}  Table 2 (paper model)")
+    for u in sc.ids:
+        cells = []
+        for method in ("residual", "paper"):
+            row = table[method]["scheduled"][u]
+            turn = max([p[1] for p in row["turn"]] or [row["straight_m"]])
+            cells.append(f"{row['straight_m']:.3g} / {turn:.3g}")
+        t2 = table["paper"]["paper"][u]
+        print(f"{u:>4}  {cells[0]:>31}  {cells[1]:>28}  T_min 0, T_max {t2['t_max']:.4g} over {t2['variable']}")
+    return 0
+
+
+def cmd_gains(args: argparse.Namespace) -> int:
+    from fdi_monitor.reconnect import reachable_topologies
+    from formation_tools import scenario as S
+    from uav_agent.graph import stability
+
+    sc = S.load(args.scenario, require_thresholds=False)
+    g = sc.gains
+    print(f"gains alpha={g.alpha:g} beta={g.beta:g} gamma={g.gamma:g}; detection range {sc.fdi.detect_range_m:g} m")
+    print(f"{'isolated':>10}  {'margin 1/s':>10}  {'spanning':>8}  {'stable':>6}  graph (i<-receive-from)")
+    bad = 0
+    for seq, rows in reachable_topologies(sc.receive_from, sc.slot_positions(), sc.fdi.detect_range_m, depth=2):
+        rep = stability(rows, sorted(rows), g.alpha, g.beta, g.gamma)
+        bad += not rep.stable
+        graph = " ".join(f"{i}<-{','.join(map(str, v)) or '-'}" for i, v in sorted(rows.items()))
+        print(f"{','.join(map(str, seq)) or 'none':>10}  {rep.margin:10.4f}  {'yes' if rep.spanning_tree else 'NO':>8}  "
+              f"{'yes' if rep.stable else 'NO':>6}  {graph}")
+    print("all stable" if not bad else f"{bad} UNSTABLE topolog{'y' if bad == 1 else 'ies'}: change the gains")
+    return 1 if bad else 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from formation_tools import figures
+
+    run = args.run
+    if not (run / "summary.json").is_file():
+        raise ScenarioError(f"{run}: not a run folder (no summary.json); give a folder written by sim or fly")
+    if args.compare:
+        out = args.out or run / "figures" / "compare.png"
+        print(figures.compare(run, args.compare, out))
+        return 0
+    for p in figures.write_figures(run, args.out):
+        print(p)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="scripts/formation",
+                                     description="Decentralised UAV formation flight with failure detection (ROS 2).")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = sub.add_parser("sim", help="fly a scenario in one process (the reference run)")
+    _flight_args(p)
+    p.set_defaults(func=cmd_sim)
+    p = sub.add_parser("calibrate", help="write the scenario's threshold table from failure-free flights")
+    _scenario_arg(p)
+    p.add_argument("--out", type=Path, metavar="FILE", help="default: the scenario's fdi.thresholds_file")
+    p.set_defaults(func=cmd_calibrate)
+    p = sub.add_parser("gains", help="check the gains on every topology single and double failures lead to")
+    _scenario_arg(p)
+    p.set_defaults(func=cmd_gains)
+    p = sub.add_parser("plot", help="the paper's figures from a run folder")
+    p.add_argument("run", type=Path, metavar="RUN_DIR")
+    p.add_argument("--out", type=Path, help="output folder (or file with --compare)")
+    p.add_argument("--compare", type=Path, metavar="OTHER_RUN_DIR", help="trajectories of two runs side by side")
+    p.set_defaults(func=cmd_plot)
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

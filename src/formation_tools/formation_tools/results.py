@@ -1,0 +1,169 @@
+"""A run folder: ``summary.json``, ``states.csv``, ``fdi.csv`` (and ``figures/``, from :mod:`figures`).
+
+The same schema for every mode (``batch`` from ``sim``; ``lockstep`` and
+``realtime`` from ``fly``), so runs compare column by column.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import json
+import math
+import os
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from fdi_monitor.indices import index_sets
+from formation_tools.batch import RunRecord
+from uav_agent.consensus import tracking_error
+
+STATES_COLUMNS = ("t", "uav", "x", "y", "psi", "v", "omega", "v_c", "omega_c")
+FDI_COLUMNS = ("t", "owner", "members", "epoch", "value_m", "normalised_m", "threshold_m", "over", "seconds_over_s")
+
+
+def default_run_dir(scenario_name: str, mode: str, root: Path = Path("runs")) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    path = root / f"{stamp}-{scenario_name}-{mode}"
+    n = 1
+    while path.exists():
+        n += 1
+        path = root / f"{stamp}-{scenario_name}-{mode}-{n}"
+    return path
+
+
+def link_latest(run_dir: Path) -> None:
+    """Point ``<parent>/latest`` at ``run_dir`` (a relative symlink)."""
+    latest = run_dir.parent / "latest"
+    try:
+        if latest.is_symlink() or latest.exists():
+            latest.unlink()
+        latest.symlink_to(run_dir.name)
+    except OSError:
+        pass
+
+
+def formation_errors(record: RunRecord) -> np.ndarray:
+    """``|e_i|`` (Eq. 18) of every UAV at every step, NaN for a UAV once it has failed (K, n)."""
+    sc = record.scenario
+    ref = sc.reference()
+    onset = {f.uav: f.time_s for f in sc.failures}
+    out = np.full((len(record.times), len(sc.ids)), np.nan)
+    for k, t in enumerate(record.times):
+        sample = ref.sample(float(t))
+        for r, u in enumerate(sc.ids):
+            if u in onset and t >= onset[u]:
+                continue
+            out[k, r] = float(np.linalg.norm(tracking_error(u, record.states[k, r], sample, sc.vehicle.d_m)[0]))
+    return out
+
+
+def _neighbours_json(rows: dict[int, list[int]]) -> dict[str, list[int]]:
+    return {str(u): list(v) for u, v in sorted(rows.items())}
+
+
+def summarise(record: RunRecord) -> dict:
+    """``summary.json``'s content."""
+    sc = record.scenario
+    failures = sorted(sc.failures, key=lambda f: (f.time_s, f.uav))
+    onset = {f.uav: f.time_s for f in failures}
+    detections, false_alarms = [], []
+    for iso in record.isolations:
+        if iso.failed in onset and onset[iso.failed] <= iso.time_s:
+            detections.append({"uav": iso.failed, "time_s": _r(iso.time_s), "delay_s": _r(iso.time_s - onset[iso.failed]),
+                               "by": list(iso.reporters)})
+        else:
+            false_alarms.append({"uav": iso.failed, "time_s": _r(iso.time_s)})
+    detected = {d["uav"] for d in detections}
+    end = float(record.times[-1]) if len(record.times) else 0.0
+    missed = [f.uav for f in failures if f.time_s <= end and f.uav not in detected]
+    errs = formation_errors(record)
+    valid = errs[~np.isnan(errs)]
+    last = errs[-1][~np.isnan(errs[-1])] if len(errs) else np.array([])
+
+    return {
+        "scenario": sc.name,
+        "mode": record.mode,
+        "fdi": sc.fdi.enabled,
+        "method": sc.fdi.method,
+        "threshold_model": sc.fdi.thresholds.model,
+        "duration_s": _r(end),
+        "dt_s": sc.dt_s,
+        "noise_sigma_m": sc.noise_sigma_m,
+        "seed": sc.seed,
+        "failures": [{"uav": f.uav, "time_s": f.time_s, "kind": f.kind} for f in failures],
+        "detections": detections,
+        "false_alarms": false_alarms,
+        "missed": missed,
+        "index_sets": [{"time_s": _r(tc.time_s), "sets": {str(u): list(m) for u, m in index_sets(tc.receive_from).items()}}
+                       for tc in record.topology],
+        "topology": [{"time_s": _r(tc.time_s), "neighbors": _neighbours_json(tc.receive_from),
+                      "stable": tc.report.stable, "margin": _r(tc.report.margin),
+                      "spanning_tree": tc.report.spanning_tree} for tc in record.topology],
+        "formation_error_m": {"rms": _r(float(np.sqrt(np.mean(valid ** 2)))) if valid.size else None,
+                              "max": _r(float(valid.max())) if valid.size else None,
+                              "final": _r(float(last.max())) if last.size else None},
+        "wall_time_s": _r(record.wall_time_s),
+        "real_time_factor": _r(end / record.wall_time_s) if record.wall_time_s > 0 else None,
+        "notes": list(record.notes),
+    }
+
+
+def _r(x: Optional[float], nd: int = 6) -> Optional[float]:
+    if x is None or not math.isfinite(x):
+        return x
+    return round(float(x), nd)
+
+
+def write_run(run_dir: Path, record: RunRecord) -> dict:
+    """Write ``summary.json``, ``states.csv`` and ``fdi.csv``; returns the summary."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    sc = record.scenario
+    with open(run_dir / "states.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(STATES_COLUMNS)
+        for k, t in enumerate(record.times):
+            for r, u in enumerate(sc.ids):
+                s, c = record.states[k, r], record.commands[k, r]
+                w.writerow([repr(float(t)), u, *(repr(float(x)) for x in s), *(repr(float(x)) for x in c)])
+    with open(run_dir / "fdi.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(FDI_COLUMNS)
+        for t, epoch, e in record.fdi:
+            w.writerow([repr(float(t)), e.owner, " ".join(str(m) for m in e.members), epoch, repr(e.value_m),
+                        repr(e.normalised_m), repr(e.threshold_m), int(e.over), repr(e.seconds_over_s)])
+    summary = summarise(record)
+    tmp = run_dir / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    os.replace(tmp, run_dir / "summary.json")
+    return summary
+
+
+def human_summary(summary: dict, run_dir: Optional[Path] = None) -> str:
+    """The few lines a person reads at the end of a run."""
+    fdi = f"FDI on, {summary['method']} method" if summary["fdi"] else "FDI off"
+    head = f"{summary['scenario']} ({summary['mode']}, {fdi}): {summary['duration_s']:.0f} s simulated"
+    if summary.get("real_time_factor"):
+        head += f" in {summary['wall_time_s']:.1f} s (x{summary['real_time_factor']:.0f} real time)"
+    fails = [f"UAV {f['uav']} at {f['time_s']:g} s ({f['kind']})" for f in summary["failures"]]
+    dets = [f"UAV {d['uav']} at {d['time_s']:.2f} s (+{d['delay_s']:.2f} s)" for d in summary["detections"]]
+    alarms = [f"UAV {a['uav']} at {a['time_s']:.2f} s" for a in summary["false_alarms"]]
+    missed = [f"UAV {m}" for m in summary["missed"]]
+    lines = [head,
+             f"failures:     {', '.join(fails) or 'none'}",
+             f"isolated:     {', '.join(dets) or 'none'}",
+             f"false alarms: {', '.join(alarms) or 'none'};  missed: {', '.join(missed) or 'none'}"]
+    fe = summary["formation_error_m"]
+    if fe["rms"] is not None:
+        lines.append(f"formation error |e_i| of the UAVs still healthy: rms {fe['rms']:.3f} m, "
+                     f"max {fe['max']:.2f} m, final {fe['final']:.3g} m")
+    last = summary["topology"][-1]
+    graph = " ".join(f"{k}<-{','.join(map(str, v)) or '-'}" for k, v in last["neighbors"].items())
+    lines.append(f"final graph:  {graph}  ({'stable' if last['stable'] else 'UNSTABLE'}, "
+                 f"margin {last['margin']:.3f} 1/s)")
+    lines.extend(f"note: {n}" for n in summary.get("notes", []))
+    if run_dir is not None:
+        lines.append(f"run folder:   {run_dir}")
+    return "\n".join(lines)
