@@ -25,6 +25,8 @@ def _flight_args(p: argparse.ArgumentParser) -> None:
     _scenario_arg(p)
     p.add_argument("--no-fdi", action="store_true", help="fly without failure detection (Fig. 6, 7, 11)")
     p.add_argument("--method", choices=("residual", "paper"), help="FDI index method (default: the scenario's)")
+    p.add_argument("--threshold-model", choices=("scheduled", "paper"),
+                   help="thresholds: scheduled (calibrated) or paper (Eq. 28/29, T_min = 0) (default: the scenario's)")
     p.add_argument("--fail", action="append", metavar="UAV@TIME[:KIND]",
                    help="replace the scenario's failures (repeatable), e.g. --fail 3@62.5:stop; --fail none for none")
     p.add_argument("--duration", type=float, metavar="S", help="flight duration [s] (default: the scenario's)")
@@ -48,7 +50,8 @@ def _load_flight(args: argparse.Namespace):
                 raise ScenarioError("--fail none cannot be combined with other --fail values")
             failures = [S.parse_fail_option(f, sc.ids) for f in args.fail]
     return sc.with_overrides(fdi=False if args.no_fdi else None, failures=failures, duration_s=args.duration,
-                             seed=args.seed, noise_sigma_m=args.noise, method=args.method)
+                             seed=args.seed, noise_sigma_m=args.noise, method=args.method,
+                             threshold_model=args.threshold_model)
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -132,6 +135,31 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from formation_tools import evaluate, scenario as S
+
+    sc = S.load(args.scenario)
+    times = args.times or [30.0, 50.0, 52.0, 54.0, 56.0, 58.0, 85.0, 111.0, 114.0, 117.0, 140.0, 171.0, 175.0]
+    rows = {}
+    for config in args.configs:
+        method, _, model = config.partition("/")
+        for noise in args.noise:
+            name = f"{method} index, {model} thresholds, noise {noise:g} m"
+            print(f"evaluate: {name}: {len(times) * len(sc.ids)} single failures + 1 failure-free flight...",
+                  file=sys.stderr)
+            cfg = sc.with_overrides(method=method, threshold_model=model, noise_sigma_m=noise)
+            cases = evaluate.grid(cfg, times, workers=args.workers)
+            rows[name] = cases
+            for c in cases:
+                o = c.outcome(sc.fdi.buffer_s)
+                if o != "correct":
+                    print(f"  {name}: UAV {c.uav} at {c.time_s:g} s -> {o} {list(c.isolated)}", file=sys.stderr)
+    print(f"Single failures (kind stop) of every UAV at t = {', '.join(f'{t:g}' for t in times)} s; "
+          f"correct = that UAV alone isolated within [{sc.fdi.buffer_s:g}, {sc.fdi.buffer_s + evaluate.SLACK_S:g}] s.\n")
+    print(evaluate.table(rows, sc.fdi.buffer_s))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="scripts/formation",
                                      description="Decentralised UAV formation flight with failure detection (ROS 2).")
@@ -146,6 +174,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("gains", help="check the gains on every topology single and double failures lead to")
     _scenario_arg(p)
     p.set_defaults(func=cmd_gains)
+    p = sub.add_parser("evaluate", help="the detector over a grid of single failures, as a Markdown table")
+    _scenario_arg(p)
+    p.add_argument("--configs", nargs="+", metavar="METHOD/THRESHOLDS",
+                   default=["residual/scheduled", "paper/scheduled", "paper/paper"],
+                   choices=("residual/scheduled", "residual/paper", "paper/scheduled", "paper/paper"),
+                   help="index method / threshold model pairs (default: all but residual/paper)")
+    p.add_argument("--noise", nargs="+", type=float, default=[0.0, 0.1], metavar="SIGMA_M")
+    p.add_argument("--times", nargs="+", type=float, metavar="S", help="failure times [s]")
+    p.add_argument("--workers", type=int, default=2, help="parallel flights (default 2)")
+    p.set_defaults(func=cmd_evaluate)
     p = sub.add_parser("plot", help="the paper's figures from a run folder")
     p.add_argument("run", type=Path, metavar="RUN_DIR")
     p.add_argument("--out", type=Path, help="output folder (or file with --compare)")

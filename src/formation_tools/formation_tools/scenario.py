@@ -112,16 +112,22 @@ class Scenario:
 
     def with_overrides(self, *, fdi: Optional[bool] = None, failures: Optional[Sequence[Failure]] = None,
                        duration_s: Optional[float] = None, seed: Optional[int] = None,
-                       noise_sigma_m: Optional[float] = None, method: Optional[str] = None) -> "Scenario":
+                       noise_sigma_m: Optional[float] = None, method: Optional[str] = None,
+                       threshold_model: Optional[str] = None) -> "Scenario":
         """The scenario with command-line overrides, validated again."""
         sc = self
         if fdi is not None:
             sc = replace(sc, fdi=replace(sc.fdi, enabled=fdi))
-        if method is not None:
-            if method not in METHODS:
+        if method is not None or threshold_model is not None:
+            if method is not None and method not in METHODS:
                 raise ScenarioError(f"--method {method!r}: allowed {list(METHODS)}")
-            sc = replace(sc, fdi=replace(sc.fdi, method=method,
-                                         thresholds=_load_table(sc, method) if sc.thresholds_path else sc.fdi.thresholds))
+            if threshold_model is not None and threshold_model not in MODELS:
+                raise ScenarioError(f"--threshold-model {threshold_model!r}: allowed {list(MODELS)}")
+            fdi = replace(sc.fdi, method=method or sc.fdi.method,
+                          thresholds=replace(sc.fdi.thresholds, model=threshold_model or sc.fdi.thresholds.model))
+            sc = replace(sc, fdi=fdi)
+            if sc.thresholds_path:
+                sc = replace(sc, fdi=replace(fdi, thresholds=_load_table(sc, fdi.method)))
         if failures is not None:
             sc = replace(sc, failures=tuple(failures))
         if duration_s is not None:

@@ -1,0 +1,84 @@
+"""The detector over a grid of single failures: ``scripts/formation evaluate``.
+
+Every (UAV, failure time) pair of the grid is flown in-process with only that
+failure; a case is *correct* when that UAV, and no other, is isolated with a
+delay within ``[buffer_s, buffer_s + 2]``.  A failure-free flight of the whole
+scenario counts the false alarms.  This is how the README's method table is
+made and what the grid tests assert.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+from formation_tools import batch
+from formation_tools.scenario import Scenario
+from sim_world.dynamics import Failure
+
+SLACK_S = 2.0     #: allowed delay past buffer_s
+TAIL_S = 12.0     #: seconds flown after buffer_s + SLACK_S, to catch a late wrong isolation
+
+
+@dataclass(frozen=True)
+class Case:
+    uav: Optional[int]   #: None: the failure-free flight
+    time_s: float
+    isolated: tuple[tuple[int, float], ...]  #: (uav, time_s) of every isolation
+
+    @property
+    def delay_s(self) -> Optional[float]:
+        """Isolation delay of the failed UAV, None when it was not isolated."""
+        return next((t - self.time_s for u, t in self.isolated if u == self.uav), None)
+
+    def outcome(self, buffer_s: float) -> str:
+        if self.uav is None:
+            return "correct" if not self.isolated else "false alarm"
+        right = [] if self.delay_s is None else [self.delay_s]
+        wrong = [u for u, _ in self.isolated if u != self.uav]
+        if wrong:
+            return "wrong UAV"
+        if not right:
+            return "missed"
+        return "correct" if buffer_s - 1e-9 <= right[0] <= buffer_s + SLACK_S + 1e-9 else "late"
+
+
+def _fly(args: tuple[Scenario, Optional[int], float]) -> Case:
+    sc, uav, t = args
+    if uav is None:
+        rec = batch.run(sc.with_overrides(failures=[]))
+        return Case(None, 0.0, tuple((i.failed, i.time_s) for i in rec.isolations))
+    dur = min(sc.duration_s, t + sc.fdi.buffer_s + SLACK_S + TAIL_S)
+    rec = batch.run(sc.with_overrides(failures=[Failure(uav, t, "stop")], duration_s=max(dur, t)))
+    return Case(uav, t, tuple((i.failed, i.time_s) for i in rec.isolations))
+
+
+def grid(sc: Scenario, times: Sequence[float], uavs: Optional[Sequence[int]] = None, workers: int = 2,
+         failure_free: bool = True) -> list[Case]:
+    """Fly every single failure of ``uavs`` x ``times`` (and the failure-free flight)."""
+    jobs: list[tuple[Scenario, Optional[int], float]] = [(sc, u, float(t)) for t in times for u in (uavs or sc.ids)]
+    if failure_free:
+        jobs.append((sc, None, 0.0))
+    if workers <= 1:
+        return [_fly(j) for j in jobs]
+    with multiprocessing.get_context("fork").Pool(workers) as pool:
+        return pool.map(_fly, jobs, chunksize=1)
+
+
+def table(rows: dict[str, list[Case]], buffer_s: float) -> str:
+    """A Markdown table: one row per configuration."""
+    out = ["| configuration | single failures | correct | late | wrong UAV | missed | mean delay [s] | max delay [s] "
+           "| false alarms (failure-free) |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for name, cases in rows.items():
+        singles = [c for c in cases if c.uav is not None]
+        free = [c for c in cases if c.uav is None]
+        counts = {k: sum(c.outcome(buffer_s) == k for c in singles) for k in ("correct", "late", "wrong UAV", "missed")}
+        delays = [c.delay_s for c in singles if c.delay_s is not None]
+        alarms = sum(len(c.isolated) for c in free)
+        mean = f"{sum(delays) / len(delays):.2f}" if delays else "-"
+        mx = f"{max(delays):.2f}" if delays else "-"
+        out.append(f"| {name} | {len(singles)} | {counts['correct']} | {counts['late']} | {counts['wrong UAV']} "
+                   f"| {counts['missed']} | {mean} | {mx} | {alarms if free else '-'} |")
+    return "\n".join(out)

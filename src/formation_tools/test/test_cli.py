@@ -1,0 +1,59 @@
+"""The commands of scripts/formation, in-process (their output is what a user sees)."""
+
+import json
+import re
+
+import pytest
+import yaml
+
+from formation_tools import cli, scenario as S
+
+pytestmark = pytest.mark.slow
+
+
+def test_sim_writes_the_run_folder_with_summary_tables_and_figures(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["sim", "--fail", "2@30", "--duration", "60", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("scenario", "mode", "fdi", "duration_s", "dt_s", "failures", "detections", "false_alarms", "missed",
+                "index_sets", "topology", "formation_error_m", "wall_time_s", "real_time_factor"):
+        assert key in s
+    assert s["mode"] == "batch" and s["failures"] == [{"uav": 2, "time_s": 30.0, "kind": "stop"}]
+    assert [d["uav"] for d in s["detections"]] == [2]
+    header = (out / "states.csv").read_text().splitlines()[0]
+    assert header == "t,uav,x,y,psi,v,omega,v_c,omega_c"
+    assert len((out / "states.csv").read_text().splitlines()) == 1 + 6 * (1200 + 1)
+    assert (out / "fdi.csv").read_text().startswith("t,owner,members,")
+    for fig in ("trajectories", "distances", "headings", "detection", "indices"):
+        assert (out / "figures" / f"{fig}.png").stat().st_size > 10_000
+    text = capsys.readouterr().out
+    assert "isolated:     UAV 2 at" in text and "false alarms: none" in text
+
+
+def test_fail_none_flies_without_failures(tmp_path, capsys):
+    assert cli.main(["sim", "--fail", "none", "--duration", "20", "--no-figures", "--out", str(tmp_path / "r")]) == 0
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["failures"] == [] and s["detections"] == [] and s["false_alarms"] == []
+
+
+def test_a_bad_command_line_names_the_value_and_exits_2(capsys):
+    assert cli.main(["sim", "--fail", "9@10"]) == 2
+    err = capsys.readouterr().err
+    assert "9" in err and "UAV ids" in err
+
+
+def test_gains_checks_every_reachable_topology(capsys):
+    assert cli.main(["gains"]) == 0
+    out = capsys.readouterr().out
+    rows = [ln for ln in out.splitlines() if re.match(r"^\s+(none|[\d,]+)\s+-?\d+\.\d+\s", ln)]
+    assert "all stable" in out and len(rows) == 1 + 6 + 6 * 5  # initial, single and double isolations
+
+
+def test_gains_exits_non_zero_on_unstable_gains(tmp_path, capsys):
+    raw = yaml.safe_load(S.resolve("paper").read_text())
+    raw["graph"]["receive_from"] = {i: [i % 6 + 1] for i in range(1, 7)}  # a directed cycle
+    raw["gains"] = {"alpha": 0.01, "beta": 1.0, "gamma": 0.01}
+    f = tmp_path / "cycle.yaml"
+    f.write_text(yaml.safe_dump(raw))
+    assert cli.main(["gains", str(f)]) == 1
+    assert "UNSTABLE" in capsys.readouterr().out

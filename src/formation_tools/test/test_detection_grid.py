@@ -1,0 +1,19 @@
+"""Any single UAV failing at any time, in a turn included, is isolated correctly (the default method)."""
+
+import pytest
+
+from formation_tools import evaluate, scenario as S
+
+pytestmark = pytest.mark.slow
+# Straight flight, the start, middle and end of a turn and the settling after it, for every UAV.
+TIMES = [20.0, 50.0, 52.0, 55.0, 57.5, 61.0, 111.0, 116.0, 173.0]
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.1])
+def test_every_single_failure_on_the_grid_is_isolated_in_time_and_nothing_else(noise):
+    sc = S.load("paper").with_overrides(noise_sigma_m=noise)
+    cases = evaluate.grid(sc, TIMES, workers=2)
+    bad = [(c.uav, c.time_s, c.outcome(sc.fdi.buffer_s), c.isolated) for c in cases
+           if c.outcome(sc.fdi.buffer_s) != "correct"]
+    assert bad == []
+    assert sum(c.uav is not None for c in cases) == len(TIMES) * 6
