@@ -94,6 +94,7 @@ class MonitorCore:
         self.gains = gains
         self.twins = twins or TwinPool(reference, gains, vehicle, dt_s, substeps)
         self.twin: Optional[FormationTwin] = None
+        self._restart_twin = False
         self.slots0 = {u: reference.slots0[k] for k, u in enumerate(reference.ids)}
         self.epoch = 0
         self.isolated: list[int] = []
@@ -159,8 +160,12 @@ class MonitorCore:
         """One control period: decide from last period's shared entries, then compute this period's."""
         isolation = self.decide(now_s, shared, states)
         if self.config.method == "residual":
-            if isolation is not None or self.twin is None:
+            # The agents adopt a new graph one step after the decision (docs/design.md, information
+            # timing), so the prediction restarts on it one step later too, from that step's odometry.
+            if self.twin is None or self._restart_twin:
                 self.twin = self.twins.get(now_s, states, self.rows)
+                self._restart_twin = False
             else:
                 self.twin.advance_to(now_s)
+            self._restart_twin = isolation is not None
         return MonitorStep(entries=self.entries(now_s, states), epoch=self.epoch, isolation=isolation)

@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+FLOOR = 1e-3  #: values below this are drawn at it on the log axes [m]
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
 
@@ -138,12 +139,12 @@ def indices(fig, run: Run) -> None:
     axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
     for ax, u in zip(axes, run.ids):
         for (owner, members), (t, v, thr) in _key_series(run, u):
-            ax.plot(t, v, lw=0.9, label=f"index {{{members.replace(' ', ',')}}}")
-            ax.plot(t, thr, lw=0.9, ls="--", color="gray", label="threshold")
+            ax.semilogy(t, np.maximum(v, FLOOR), lw=0.9, label=f"index {{{members.replace(' ', ',')}}}")
+            ax.semilogy(t, np.maximum(thr, FLOOR), lw=0.9, ls="--", color="gray", label="threshold")
         _mark_events(ax, run)
         ax.set_title(f"UAV {u}", fontsize=8)
         ax.set_ylabel("[m]", fontsize=8)
-        ax.set_yscale("symlog", linthresh=0.1)
+        ax.set_ylim(bottom=FLOOR)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=7)
         handles, labels = ax.get_legend_handles_labels()
@@ -153,7 +154,8 @@ def indices(fig, run: Run) -> None:
         ax.set_visible(False)
     for ax in axes[-cols:]:
         ax.set_xlabel("time [s]")
-    fig.suptitle(f"Index and threshold per UAV (Eq. 27), {run.label}\n(red dashed failure, black dotted isolation)",
+    fig.suptitle(f"Index and threshold per UAV (Eq. 27), {run.label}\n"
+                 f"(red dashed failure, black dotted isolation; values under {FLOOR:g} m drawn at {FLOOR:g} m)",
                  fontsize=9)
 
 
