@@ -17,9 +17,11 @@ from typing import Optional
 import numpy as np
 
 from fdi_monitor.indices import index_sets
+from fdi_monitor.thresholds import wrap_angle
 from formation_tools.batch import RunRecord
 from uav_agent.consensus import tracking_error
 
+#: ``psi`` is wrapped to [-pi, pi) [rad]; ``v_c, omega_c`` are the command the agent sent at ``t``
 STATES_COLUMNS = ("t", "uav", "x", "y", "psi", "v", "omega", "v_c", "omega_c")
 FDI_COLUMNS = ("t", "owner", "members", "epoch", "value_m", "normalised_m", "threshold_m", "over", "seconds_over_s")
 
@@ -126,7 +128,8 @@ def write_run(run_dir: Path, record: RunRecord) -> dict:
         w.writerow(STATES_COLUMNS)
         for k, t in enumerate(record.times):
             for r, u in enumerate(sc.ids):
-                s, c = record.states[k, r], record.commands[k, r]
+                s, c = record.states[k, r].copy(), record.commands[k, r]
+                s[2] = wrap_angle(float(s[2]))  # psi in [-pi, pi), as an Odometry quaternion gives it
                 w.writerow([repr(float(t)), u, *(repr(float(x)) for x in s), *(repr(float(x)) for x in c)])
     with open(run_dir / "fdi.csv", "w", newline="") as fh:
         w = csv.writer(fh)
