@@ -17,6 +17,8 @@ setup(
     description="Fault detection and isolation monitor for the UAV formation.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "fdi_monitor = fdi_monitor.node:main",
+        ],
     },
 )

@@ -19,6 +19,7 @@ setup(
     entry_points={
         "console_scripts": [
             "probe_node = formation_tools.probe_node:main",
+            "bag_recorder = formation_tools.bag:record_main",
         ],
     },
 )

@@ -17,6 +17,8 @@ setup(
     description="Lockstep simulator of the UAV formation and fault injection.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "sim_world = sim_world.node:main",
+        ],
     },
 )

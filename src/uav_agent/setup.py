@@ -17,6 +17,8 @@ setup(
     description="UAV agent: vehicle dynamics, formation control and its ROS node.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "uav_agent = uav_agent.node:main",
+        ],
     },
 )
