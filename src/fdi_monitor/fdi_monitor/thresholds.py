@@ -19,9 +19,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Mapping, Optional
+from pathlib import Path
+from typing import Mapping, Optional, Sequence
 
 import numpy as np
+import yaml
+
+from uav_agent.validate import ConfigError, fail, mapping, number
 
 MODELS = ("paper", "scheduled")
 VARIABLES = ("heading", "speed")
@@ -87,3 +91,47 @@ class ThresholdTable:
 def wrap_angle(a: float) -> float:
     """Angle in [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def load_table(path: Path, method: str, model: str, ids: Sequence[int], settle_s: float,
+               scenario: object = "SCENARIO") -> ThresholdTable:
+    """The ``method`` / ``model`` part of a thresholds file written by ``scripts/formation calibrate``."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"fdi.thresholds_file: {path} does not exist; write it with "
+                          f"`scripts/formation calibrate {scenario} --out {path}`")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+    key = path.name
+    top = mapping(raw, key, ("scenario", "generated_by", "floor_m", "margin", "settle_s", "paper", "residual"),
+                  (method,))
+    part = mapping(top[method], f"{key}.{method}", MODELS, MODELS)
+    table = part[model]
+    if not isinstance(table, Mapping) or set(table) != set(ids):
+        raise fail(f"{key}.{method}.{model}", sorted(table) if isinstance(table, Mapping) else table,
+                   f"one entry for each UAV {list(ids)}")
+    paper, sched = {}, {}
+    nonneg = dict(check=lambda x: x >= 0, allowed="a threshold >= 0 [m]")
+    for uid, row in table.items():
+        rk = f"{key}.{method}.{model}.{uid}"
+        if model == "paper":
+            d = mapping(row, rk, ("variable", "t_min", "t_max", "x_min", "x_max"),
+                        ("variable", "t_min", "t_max", "x_min", "x_max"))
+            if d["variable"] not in VARIABLES:
+                raise fail(f"{rk}.variable", d["variable"], f"one of {list(VARIABLES)}")
+            paper[uid] = PaperThreshold(variable=d["variable"], t_min=number(d, "t_min", rk, **nonneg),
+                                        t_max=number(d, "t_max", rk, **nonneg), x_min=number(d, "x_min", rk),
+                                        x_max=number(d, "x_max", rk))
+        else:
+            d = mapping(row, rk, ("straight_m", "turn"), ("straight_m", "turn"))
+            pts = d["turn"]
+            ok = isinstance(pts, list) and all(
+                isinstance(p, list) and len(p) == 2 and all(isinstance(x, (int, float)) and x >= 0 for x in p)
+                for p in pts)
+            if not ok or [p[0] for p in pts] != sorted(p[0] for p in pts):
+                raise fail(f"{rk}.turn", pts, "a list of [tau_s, threshold_m] pairs, tau increasing, all >= 0")
+            sched[uid] = ScheduledThreshold(straight_m=number(d, "straight_m", rk, **nonneg),
+                                            turn=tuple((float(a), float(b)) for a, b in pts))
+    return ThresholdTable(model=model, settle_s=settle_s, paper=paper, scheduled=sched)

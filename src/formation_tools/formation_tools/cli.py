@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
-from formation_tools.scenario import ScenarioError
+from uav_agent.validate import ConfigError as ScenarioError
 
 
 def _scenario_arg(p: argparse.ArgumentParser) -> None:

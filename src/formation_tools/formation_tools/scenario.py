@@ -12,25 +12,26 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping, Optional, Sequence
+from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 import yaml
 
 from fdi_monitor.indices import METHODS
 from fdi_monitor.monitor import FdiConfig
-from fdi_monitor.thresholds import MODELS, VARIABLES, PaperThreshold, ScheduledThreshold, ThresholdTable
+from fdi_monitor.thresholds import MODELS, VARIABLES, ThresholdTable, load_table
 from sim_world.dynamics import FAILURE_KINDS, Failure, initial_states
 from uav_agent.consensus import Gains
 from uav_agent.graph import GraphError, has_spanning_tree, validate_receive_from
 from uav_agent.linearisation import VehicleParams
+from uav_agent.validate import ConfigError, fail, mapping, number, uav_id
 from uav_agent.reference import FormationReference, Turn
 
 DEFAULT_SCENARIO = "paper"
 
 
-class ScenarioError(ValueError):
-    """A scenario or threshold file that cannot be flown; the message names the key and the value."""
+#: A scenario or threshold file that cannot be flown; the message names the key and the value.
+ScenarioError = ConfigError
 
 
 def scenarios_dir() -> Path:
@@ -140,48 +141,13 @@ class Scenario:
         return sc
 
 
-# -- validation helpers -------------------------------------------------------------------------
-def _fail(key: str, value: Any, allowed: str) -> ScenarioError:
-    return ScenarioError(f"{key}: got {value!r}; allowed: {allowed}")
-
-
-def _mapping(d: Any, key: str, allowed_keys: Sequence[str], required: Sequence[str] = ()) -> dict:
-    if not isinstance(d, Mapping):
-        raise _fail(key, d, "a mapping")
-    for k in d:
-        if k not in allowed_keys:
-            raise ScenarioError(f"{key}.{k}: unknown key; allowed keys: {sorted(allowed_keys)}")
-    for k in required:
-        if k not in d:
-            raise ScenarioError(f"{key}.{k}: missing; this key is required")
-    return dict(d)
-
-
-def _number(d: Mapping, k: str, key: str, default: Any = None, check: Callable[[float], bool] = lambda x: True,
-            allowed: str = "a finite number") -> float:
-    v = d.get(k, default)
-    if v is None:
-        raise ScenarioError(f"{key}.{k}: missing; expected {allowed}")
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not check(v):
-        raise _fail(f"{key}.{k}", v, allowed)
-    return float(v)
-
-
-def _uav_id(v: Any, key: str, ids: Optional[Sequence[int]] = None) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255:
-        raise _fail(key, v, "an integer UAV id from 1 to 255")
-    if ids is not None and v not in ids:
-        raise _fail(key, v, f"one of the scenario's UAV ids {list(ids)}")
-    return v
-
-
 def parse_failure(item: Any, key: str, ids: Sequence[int]) -> Failure:
-    d = _mapping(item, key, ("uav", "time_s", "kind"), ("uav", "time_s"))
+    d = mapping(item, key, ("uav", "time_s", "kind"), ("uav", "time_s"))
     kind = d.get("kind", "stop")
     if kind not in FAILURE_KINDS:
-        raise _fail(f"{key}.kind", kind, f"one of {list(FAILURE_KINDS)}")
-    return Failure(uav=_uav_id(d["uav"], f"{key}.uav", ids),
-                   time_s=_number(d, "time_s", key, check=lambda x: x >= 0, allowed="a time >= 0 [s]"), kind=kind)
+        raise fail(f"{key}.kind", kind, f"one of {list(FAILURE_KINDS)}")
+    return Failure(uav=uav_id(d["uav"], f"{key}.uav", ids),
+                   time_s=number(d, "time_s", key, check=lambda x: x >= 0, allowed="a time >= 0 [s]"), kind=kind)
 
 
 def parse_fail_option(text: str, ids: Sequence[int]) -> Failure:
@@ -212,133 +178,133 @@ TOP_KEYS = ("name", "description", "uavs", "graph", "gains", "vehicle", "timing"
 
 def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool = True) -> Scenario:
     """Validate a scenario already parsed from YAML."""
-    top = _mapping(raw, "scenario", TOP_KEYS, ("uavs", "graph"))
+    top = mapping(raw, "scenario", TOP_KEYS, ("uavs", "graph"))
     name = str(top.get("name", path.stem if path else "scenario"))
 
     uavs = top["uavs"]
     if not isinstance(uavs, list) or len(uavs) < 2:
-        raise _fail("uavs", uavs, "a list of at least two {id, slot: [x, y]} entries")
+        raise fail("uavs", uavs, "a list of at least two {id, slot: [x, y]} entries")
     ids, slots = [], {}
     for k, item in enumerate(uavs):
-        d = _mapping(item, f"uavs[{k}]", ("id", "slot"), ("id", "slot"))
-        uid = _uav_id(d["id"], f"uavs[{k}].id")
+        d = mapping(item, f"uavs[{k}]", ("id", "slot"), ("id", "slot"))
+        uid = uav_id(d["id"], f"uavs[{k}].id")
         if uid in slots:
-            raise _fail(f"uavs[{k}].id", uid, "ids that are unique")
+            raise fail(f"uavs[{k}].id", uid, "ids that are unique")
         slot = d["slot"]
         if (not isinstance(slot, list) or len(slot) != 2
                 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in slot)):
-            raise _fail(f"uavs[{k}].slot", slot, "[x, y] in metres, two finite numbers")
+            raise fail(f"uavs[{k}].slot", slot, "[x, y] in metres, two finite numbers")
         ids.append(uid)
         slots[uid] = (float(slot[0]), float(slot[1]))
     ids_t = tuple(sorted(ids))
 
-    graph = _mapping(top["graph"], "graph", ("receive_from",), ("receive_from",))
+    graph = mapping(top["graph"], "graph", ("receive_from",), ("receive_from",))
     rf_raw = graph["receive_from"]
     if not isinstance(rf_raw, Mapping):
-        raise _fail("graph.receive_from", rf_raw, "a mapping UAV id -> list of UAV ids it receives from")
+        raise fail("graph.receive_from", rf_raw, "a mapping UAV id -> list of UAV ids it receives from")
     rf: dict[int, tuple[int, ...]] = {}
     for i, nbrs in rf_raw.items():
-        ii = _uav_id(i, f"graph.receive_from key {i!r}", ids_t)
+        ii = uav_id(i, f"graph.receive_from key {i!r}", ids_t)
         if not isinstance(nbrs, list):
-            raise _fail(f"graph.receive_from.{i}", nbrs, "a list of UAV ids")
-        rf[ii] = tuple(_uav_id(j, f"graph.receive_from.{i}", ids_t) for j in nbrs)
+            raise fail(f"graph.receive_from.{i}", nbrs, "a list of UAV ids")
+        rf[ii] = tuple(uav_id(j, f"graph.receive_from.{i}", ids_t) for j in nbrs)
     if set(rf) != set(ids_t):
-        raise _fail("graph.receive_from", sorted(rf), f"one entry for each UAV {list(ids_t)}; missing {sorted(set(ids_t) - set(rf))}")
+        raise fail("graph.receive_from", sorted(rf), f"one entry for each UAV {list(ids_t)}; missing {sorted(set(ids_t) - set(rf))}")
     try:
         validate_receive_from(rf, ids_t)
     except GraphError as exc:
         raise ScenarioError(f"graph.receive_from: {exc}") from None
     if not has_spanning_tree(rf, ids_t):
-        raise _fail("graph.receive_from", {k: list(v) for k, v in rf.items()},
+        raise fail("graph.receive_from", {k: list(v) for k, v in rf.items()},
                     "a graph with a directed spanning tree (some UAV's information must reach all)")
 
-    g = _mapping(top.get("gains", {}), "gains", ("alpha", "beta", "gamma"))
+    g = mapping(top.get("gains", {}), "gains", ("alpha", "beta", "gamma"))
     pos = dict(check=lambda x: x > 0, allowed="a finite number > 0")
-    gains = Gains(alpha=_number(g, "alpha", "gains", 2.0, **pos), beta=_number(g, "beta", "gains", 1.0, **pos),
-                  gamma=_number(g, "gamma", "gains", 1.0, **pos))
+    gains = Gains(alpha=number(g, "alpha", "gains", 2.0, **pos), beta=number(g, "beta", "gains", 1.0, **pos),
+                  gamma=number(g, "gamma", "gains", 1.0, **pos))
 
-    v = _mapping(top.get("vehicle", {}), "vehicle", ("alpha_v_s", "alpha_w_s", "d_m", "v_c_max_m_s", "omega_c_max_rad_s"))
-    vehicle = VehicleParams(alpha_v_s=_number(v, "alpha_v_s", "vehicle", 0.5, **pos),
-                            alpha_w_s=_number(v, "alpha_w_s", "vehicle", 0.5, **pos),
-                            d_m=_number(v, "d_m", "vehicle", 0.5, **pos),
-                            v_c_max_m_s=_number(v, "v_c_max_m_s", "vehicle", 5.0, **pos),
-                            omega_c_max_rad_s=_number(v, "omega_c_max_rad_s", "vehicle", 1.0, **pos))
+    v = mapping(top.get("vehicle", {}), "vehicle", ("alpha_v_s", "alpha_w_s", "d_m", "v_c_max_m_s", "omega_c_max_rad_s"))
+    vehicle = VehicleParams(alpha_v_s=number(v, "alpha_v_s", "vehicle", 0.5, **pos),
+                            alpha_w_s=number(v, "alpha_w_s", "vehicle", 0.5, **pos),
+                            d_m=number(v, "d_m", "vehicle", 0.5, **pos),
+                            v_c_max_m_s=number(v, "v_c_max_m_s", "vehicle", 5.0, **pos),
+                            omega_c_max_rad_s=number(v, "omega_c_max_rad_s", "vehicle", 1.0, **pos))
 
-    tm = _mapping(top.get("timing", {}), "timing", ("control_period_s", "physics_substeps"))
-    dt = _number(tm, "control_period_s", "timing", 0.05, check=lambda x: 0.001 <= x <= 1.0,
+    tm = mapping(top.get("timing", {}), "timing", ("control_period_s", "physics_substeps"))
+    dt = number(tm, "control_period_s", "timing", 0.05, check=lambda x: 0.001 <= x <= 1.0,
                  allowed="a period from 0.001 to 1.0 s")
     sub = tm.get("physics_substeps", 4)
     if isinstance(sub, bool) or not isinstance(sub, int) or not 1 <= sub <= 100:
-        raise _fail("timing.physics_substeps", sub, "an integer from 1 to 100")
+        raise fail("timing.physics_substeps", sub, "an integer from 1 to 100")
 
-    fm = _mapping(top.get("formation", {}), "formation", ("speed_m_s", "centre0", "turns"))
-    speed = _number(fm, "speed_m_s", "formation", 2.0, check=lambda x: x >= 0, allowed="a speed >= 0 [m/s]")
+    fm = mapping(top.get("formation", {}), "formation", ("speed_m_s", "centre0", "turns"))
+    speed = number(fm, "speed_m_s", "formation", 2.0, check=lambda x: x >= 0, allowed="a speed >= 0 [m/s]")
     centre0 = fm.get("centre0", [0.0, 0.0])
     if not isinstance(centre0, list) or len(centre0) != 2 or not all(isinstance(c, (int, float)) for c in centre0):
-        raise _fail("formation.centre0", centre0, "[x, y] in metres")
+        raise fail("formation.centre0", centre0, "[x, y] in metres")
     turns = []
     for k, item in enumerate(fm.get("turns", []) or []):
         key = f"formation.turns[{k}]"
-        d = _mapping(item, key, ("start_s", "angle_deg", "rate_deg_s"), ("start_s", "angle_deg", "rate_deg_s"))
-        turns.append(Turn(start_s=_number(d, "start_s", key, check=lambda x: x >= 0, allowed="a time >= 0 [s]"),
-                          angle_rad=math.radians(_number(d, "angle_deg", key, check=lambda x: x != 0,
+        d = mapping(item, key, ("start_s", "angle_deg", "rate_deg_s"), ("start_s", "angle_deg", "rate_deg_s"))
+        turns.append(Turn(start_s=number(d, "start_s", key, check=lambda x: x >= 0, allowed="a time >= 0 [s]"),
+                          angle_rad=math.radians(number(d, "angle_deg", key, check=lambda x: x != 0,
                                                          allowed="a non-zero angle [deg], positive = clockwise")),
-                          rate_rad_s=math.radians(_number(d, "rate_deg_s", key, **pos))))
+                          rate_rad_s=math.radians(number(d, "rate_deg_s", key, **pos))))
     try:
         FormationReference(slots, turns, speed, centre0)
     except ValueError as exc:
         raise ScenarioError(f"formation.turns: {exc}") from None
 
-    ini = _mapping(top.get("initial", {}), "initial", ("heading_deg", "speed_m_s"))
-    heading = math.radians(_number(ini, "heading_deg", "initial", 90.0))
-    ini_speed = _number(ini, "speed_m_s", "initial", speed, check=lambda x: abs(x) <= vehicle.v_c_max_m_s,
+    ini = mapping(top.get("initial", {}), "initial", ("heading_deg", "speed_m_s"))
+    heading = math.radians(number(ini, "heading_deg", "initial", 90.0))
+    ini_speed = number(ini, "speed_m_s", "initial", speed, check=lambda x: abs(x) <= vehicle.v_c_max_m_s,
                         allowed=f"a speed within the command limit +-{vehicle.v_c_max_m_s} m/s")
 
     fl = top.get("failures", []) or []
     if not isinstance(fl, list):
-        raise _fail("failures", fl, "a list of {uav, time_s, kind}")
+        raise fail("failures", fl, "a list of {uav, time_s, kind}")
     failures = tuple(parse_failure(item, f"failures[{k}]", ids_t) for k, item in enumerate(fl))
 
-    nz = _mapping(top.get("noise", {}), "noise", ("position_sigma_m", "seed"))
-    sigma = _number(nz, "position_sigma_m", "noise", 0.0, check=lambda x: 0 <= x <= 10,
+    nz = mapping(top.get("noise", {}), "noise", ("position_sigma_m", "seed"))
+    sigma = number(nz, "position_sigma_m", "noise", 0.0, check=lambda x: 0 <= x <= 10,
                     allowed="a standard deviation from 0 to 10 m")
     seed = nz.get("seed", 1)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise _fail("noise.seed", seed, "an integer >= 0")
+        raise fail("noise.seed", seed, "an integer >= 0")
 
-    duration = _number(top, "duration_s", "scenario", 220.0, check=lambda x: 0 < x <= 36000,
+    duration = number(top, "duration_s", "scenario", 220.0, check=lambda x: 0 < x <= 36000,
                        allowed="a duration from 0 to 36000 s")
 
-    fd = _mapping(top.get("fdi", {}), "fdi", ("enabled", "method", "buffer_s", "detect_range_m", "threshold_model",
+    fd = mapping(top.get("fdi", {}), "fdi", ("enabled", "method", "buffer_s", "detect_range_m", "threshold_model",
                                                "settle_s", "thresholds_file", "paper_variable"))
     enabled = fd.get("enabled", True)
     if not isinstance(enabled, bool):
-        raise _fail("fdi.enabled", enabled, "true or false")
+        raise fail("fdi.enabled", enabled, "true or false")
     method = fd.get("method", "residual")
     if method not in METHODS:
-        raise _fail("fdi.method", method, f"one of {list(METHODS)}")
+        raise fail("fdi.method", method, f"one of {list(METHODS)}")
     model = fd.get("threshold_model", "scheduled")
     if model not in MODELS:
-        raise _fail("fdi.threshold_model", model, f"one of {list(MODELS)}")
+        raise fail("fdi.threshold_model", model, f"one of {list(MODELS)}")
     paper_var: dict[int, str] = {}
     for i, var in (fd.get("paper_variable", {}) or {}).items():
         if var not in VARIABLES:
-            raise _fail(f"fdi.paper_variable.{i}", var, f"one of {list(VARIABLES)}")
-        paper_var[_uav_id(i, f"fdi.paper_variable key {i!r}", ids_t)] = var
+            raise fail(f"fdi.paper_variable.{i}", var, f"one of {list(VARIABLES)}")
+        paper_var[uav_id(i, f"fdi.paper_variable key {i!r}", ids_t)] = var
     thr_file = fd.get("thresholds_file")
     thr_path = None
     if thr_file is not None:
         if not isinstance(thr_file, str):
-            raise _fail("fdi.thresholds_file", thr_file, "a file name, relative to the scenario's folder")
+            raise fail("fdi.thresholds_file", thr_file, "a file name, relative to the scenario's folder")
         thr_path = (path.parent if path else Path.cwd()) / thr_file
     sc = Scenario(
         name=name, path=path, ids=ids_t, slots=slots, receive_from=rf, gains=gains, vehicle=vehicle, dt_s=dt,
         substeps=sub, speed_m_s=speed, centre0=(float(centre0[0]), float(centre0[1])), turns=tuple(turns),
         initial_heading_rad=heading, initial_speed_m_s=ini_speed, failures=failures,
         fdi=FdiConfig(enabled=enabled, method=method,
-                      buffer_s=_number(fd, "buffer_s", "fdi", 5.0, **pos),
-                      detect_range_m=_number(fd, "detect_range_m", "fdi", 20.0, **pos),
-                      thresholds=ThresholdTable(model=model, settle_s=_number(fd, "settle_s", "fdi", 10.0,
+                      buffer_s=number(fd, "buffer_s", "fdi", 5.0, **pos),
+                      detect_range_m=number(fd, "detect_range_m", "fdi", 20.0, **pos),
+                      thresholds=ThresholdTable(model=model, settle_s=number(fd, "settle_s", "fdi", 10.0,
                                                                               check=lambda x: x >= 0,
                                                                               allowed="a time >= 0 [s]"))),
         noise_sigma_m=sigma, seed=seed, duration_s=duration, thresholds_path=thr_path, paper_variables=paper_var)
@@ -363,46 +329,7 @@ def _check_run(sc: Scenario) -> None:
         raise ScenarioError("duration_s / control_period_s: more than 1e7 steps")
 
 
-# -- threshold tables ---------------------------------------------------------------------------
 def _load_table(sc: Scenario, method: str) -> ThresholdTable:
-    """The ``method`` part of the scenario's thresholds file, for its threshold model."""
-    path = sc.thresholds_path
-    assert path is not None
-    if not path.is_file():
-        raise ScenarioError(f"fdi.thresholds_file: {path} does not exist; write it with "
-                            f"`scripts/formation calibrate {sc.path or sc.name} --out {path}`")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: not valid YAML: {exc}") from None
-    key = f"{path.name}"
-    top = _mapping(raw, key, ("scenario", "generated_by", "floor_m", "margin", "settle_s", "paper", "residual"), (method,))
-    part = _mapping(top[method], f"{key}.{method}", MODELS, MODELS)
-    model = sc.fdi.thresholds.model
-    table = part[model]
-    if not isinstance(table, Mapping) or set(table) != set(sc.ids):
-        raise _fail(f"{key}.{method}.{model}", sorted(table) if isinstance(table, Mapping) else table,
-                    f"one entry for each UAV {list(sc.ids)}")
-    paper, sched = {}, {}
-    nonneg = dict(check=lambda x: x >= 0, allowed="a threshold >= 0 [m]")
-    for uid, row in table.items():
-        rk = f"{key}.{method}.{model}.{uid}"
-        if model == "paper":
-            d = _mapping(row, rk, ("variable", "t_min", "t_max", "x_min", "x_max"),
-                         ("variable", "t_min", "t_max", "x_min", "x_max"))
-            if d["variable"] not in VARIABLES:
-                raise _fail(f"{rk}.variable", d["variable"], f"one of {list(VARIABLES)}")
-            paper[uid] = PaperThreshold(variable=d["variable"], t_min=_number(d, "t_min", rk, **nonneg),
-                                        t_max=_number(d, "t_max", rk, **nonneg), x_min=_number(d, "x_min", rk),
-                                        x_max=_number(d, "x_max", rk))
-        else:
-            d = _mapping(row, rk, ("straight_m", "turn"), ("straight_m", "turn"))
-            pts = d["turn"]
-            ok = isinstance(pts, list) and all(
-                isinstance(p, list) and len(p) == 2 and all(isinstance(x, (int, float)) and x >= 0 for x in p)
-                for p in pts)
-            if not ok or [p[0] for p in pts] != sorted(p[0] for p in pts):
-                raise _fail(f"{rk}.turn", pts, "a list of [tau_s, threshold_m] pairs, tau increasing, all >= 0")
-            sched[uid] = ScheduledThreshold(straight_m=_number(d, "straight_m", rk, **nonneg),
-                                            turn=tuple((float(a), float(b)) for a, b in pts))
-    return ThresholdTable(model=model, settle_s=sc.fdi.thresholds.settle_s, paper=paper, scheduled=sched)
+    assert sc.thresholds_path is not None
+    return load_table(sc.thresholds_path, method, sc.fdi.thresholds.model, sc.ids, sc.fdi.thresholds.settle_s,
+                      sc.path or sc.name)
