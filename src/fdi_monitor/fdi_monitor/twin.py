@@ -16,7 +16,8 @@ from typing import Mapping
 
 import numpy as np
 
-from sim_world.dynamics import World, step_index, step_time
+from sim_world.dynamics import World
+from uav_agent.reference import step_index, step_time
 from uav_agent.consensus import Gains, formation_commands
 from uav_agent.graph import ReceiveFrom, laplacian
 from uav_agent.linearisation import VehicleParams, output_point

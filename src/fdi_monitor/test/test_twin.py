@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from fdi_monitor.twin import FormationTwin, TwinPool
-from sim_world.dynamics import Failure, World, initial_states, step_time
+from sim_world.dynamics import Failure, World, initial_states
+from uav_agent.reference import step_time
 from uav_agent.consensus import AgentCore, Gains
 from uav_agent.linearisation import VehicleParams, output_point
 from uav_agent.reference import FormationReference, Turn

@@ -30,7 +30,8 @@ from fdi_monitor.indices import IndexEntry
 from fdi_monitor.monitor import Isolation, MonitorCore
 from fdi_monitor.twin import TwinPool
 from formation_tools.scenario import Scenario
-from sim_world.dynamics import World, observe, step_time
+from sim_world.dynamics import World, observe
+from uav_agent.reference import step_time
 from uav_agent.consensus import AgentCore
 from uav_agent.graph import StabilityReport, copy_receive_from, stability
 

@@ -73,6 +73,41 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fly(args: argparse.Namespace) -> int:
+    import time
+
+    from formation_tools import fly, flight_record, results
+
+    sc = _load_flight(args)
+    mode = "realtime" if args.realtime else "lockstep"
+    run_dir = args.out or results.default_run_dir(sc.name, mode)
+    flight, wall = fly.fly(sc, mode, run_dir)
+    bag_dir = run_dir / "bag"
+    if not (bag_dir / "metadata.yaml").is_file():
+        print(f"error: no bag was written to {bag_dir}; see {run_dir / 'logs' / 'bag_recorder.log'}", file=sys.stderr)
+        return 1
+    t0 = time.monotonic()
+    try:
+        record = flight_record.from_bag(bag_dir, sc, mode, wall_time_s=wall)
+    except ValueError as exc:
+        print(f"error: {exc}; see the node logs in {run_dir / 'logs'}", file=sys.stderr)
+        return 1
+    summary = results.write_run(run_dir, record)
+    if args.out is None:
+        results.link_latest(run_dir)
+    if not args.no_figures:
+        from formation_tools import figures
+
+        figures.write_figures(run_dir)
+    print(results.human_summary(summary, run_dir))
+    print(f"bag:          {bag_dir} (results computed from it in {time.monotonic() - t0:.1f} s)")
+    if flight.died:
+        print(f"error: node(s) died during the flight: "
+              f"{', '.join(f'{n} (exit {c})' for n, c in flight.died.items())}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     import yaml
 
@@ -167,6 +202,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sim", help="fly a scenario in one process (the reference run)")
     _flight_args(p)
     p.set_defaults(func=cmd_sim)
+    p = sub.add_parser("fly", help="fly a scenario as the distributed ROS 2 system (one process per node)")
+    _flight_args(p)
+    p.add_argument("--realtime", action="store_true",
+                   help="wall-clock timing (default: lockstep, deterministic and as fast as the machine allows)")
+    p.set_defaults(func=cmd_fly)
     p = sub.add_parser("calibrate", help="write the scenario's threshold table from failure-free flights")
     _scenario_arg(p)
     p.add_argument("--out", type=Path, metavar="FILE", help="default: the scenario's fdi.thresholds_file")

@@ -159,7 +159,7 @@ def human_summary(summary: dict, run_dir: Optional[Path] = None) -> str:
              f"isolated:     {', '.join(dets) or 'none'}",
              f"false alarms: {', '.join(alarms) or 'none'};  missed: {', '.join(missed) or 'none'}"]
     fe = summary["formation_error_m"]
-    if fe["rms"] is not None:
+    if fe["rms"] is not None and fe["final"] is not None:
         lines.append(f"formation error |e_i| of the UAVs still healthy: rms {fe['rms']:.3f} m, "
                      f"max {fe['max']:.2f} m, final {fe['final']:.3g} m")
     last = summary["topology"][-1]

@@ -25,21 +25,6 @@ from uav_agent.linearisation import VehicleParams, saturate
 FAILURE_KINDS = ("stop", "freeze")
 
 
-def step_time(k: int, dt_s: float) -> float:
-    """Sim time of control step ``k`` [s], rounded to the nanosecond.
-
-    Every participant (the in-process simulation, the twins, the nodes reading
-    ``/clock`` in nanoseconds) uses this one value for step ``k``, so events at
-    a boundary (a turn starting at exactly 50 s) fall on the same step everywhere.
-    """
-    return round(k * dt_s, 9)
-
-
-def step_index(t_s: float, dt_s: float) -> int:
-    """The control step whose time is ``t_s``."""
-    return int(round(t_s / dt_s))
-
-
 @dataclass(frozen=True)
 class Failure:
     """UAV ``uav`` fails with ``kind`` at ``time_s`` (sim time)."""

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from sim_world.dynamics import Failure, World, derivative, initial_states, observe, rk4_step, step_time
+from sim_world.dynamics import Failure, World, derivative, initial_states, observe, rk4_step
+from uav_agent.reference import step_time
 from uav_agent.linearisation import VehicleParams, output_point
 
 pytestmark = pytest.mark.unit

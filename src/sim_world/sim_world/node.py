@@ -1,0 +1,261 @@
+"""``sim_world``: integrates the vehicles, injects failures and keeps the clock (one node).
+
+Publishes ``/clock``, every UAV's ``/uavN/odom`` (``nav_msgs/Odometry``, world
+frame, REP 103; position noise added here, seeded) and ``/uavN/ground_truth``
+(the same without noise, for scoring; only when there is noise), ground-truth ``formation_msgs/FaultEvent``s
+on ``/sim/fault_events``; subscribes to ``/uavN/cmd_vel``; serves
+``/sim/inject_failure`` (``formation_msgs/srv/InjectFailure``).  The physics is
+:class:`sim_world.dynamics.World`, what the in-process simulation steps.
+
+Lockstep (default): step ``k`` publishes the odometry of ``t_k``, then waits
+until every live agent has sent its command of step ``k`` and every live monitor
+has published its indices of step ``k``, then integrates to ``t_k+1``.  A participant that
+does not answer within ``lockstep_timeout_s`` (wall clock) is declared lost on
+``/lockstep/dead`` and no longer waited for; a lost agent's UAV is held at zero
+command from then on, as for a total breakdown.  Real time: a wall-clock timer
+steps the world with the latest commands.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Optional
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from formation_msgs.msg import FaultEvent, FdiIndexArray, LockstepAck
+from formation_msgs.srv import InjectFailure
+from sim_world.dynamics import FAILURE_KINDS, Failure, World, observe
+from uav_agent.reference import step_index, step_time
+from uav_agent.ros_common import (FormationNode, CLOCK, DIAGNOSTICS, FAULT_EVENTS, INJECT_FAILURE, LOCKSTEP_DEAD,
+                                  LOCKSTEP_READY, BadMessage, Health, ParameterError, agent_name, cmd_topic,
+                                  command_of, declare, declare_formation, fdi_index_topic, fill_odometry, ground_truth_topic,
+                                  make_executor, monitor_name, odom_topic, parse_id_list, qos, run_node, set_stamp, stamp_s)
+
+
+def parse_failures(text: str, ids) -> list[Failure]:
+    """``'1@85:stop 5@135'`` -> failures; raises ParameterError naming the entry."""
+    out = []
+    for part in text.split():
+        head, _, kind = part.partition(":")
+        uav_s, _, time_s = head.partition("@")
+        try:
+            f = Failure(int(uav_s), float(time_s), kind or "stop")
+        except ValueError:
+            raise ParameterError(f"parameter 'failures': bad entry {part!r}; allowed: UAV@TIME[:KIND], "
+                                 f"kinds {list(FAILURE_KINDS)}") from None
+        if f.uav not in ids:
+            raise ParameterError(f"parameter 'failures': UAV {f.uav} in {part!r}; allowed: one of {list(ids)}")
+        out.append(f)
+    return out
+
+
+class SimNode(FormationNode):
+    def __init__(self) -> None:
+        super().__init__("sim_world")
+        self.p = declare_formation(self)
+        ids = self.p.ids
+        init = declare(self, "initial_states", Parameter.Type.DOUBLE_ARRAY,
+                       "initial (x, y, psi, v, omega) of each UAV in uav_ids order [m, m, rad, m/s, rad/s]")
+        if len(init) != 5 * len(ids):
+            raise ParameterError(f"parameter 'initial_states': got {len(init)} numbers; allowed: 5 per UAV = "
+                                 f"{5 * len(ids)}")
+        failures = parse_failures(declare(self, "failures", "", "scheduled failures, 'UAV@TIME[:KIND]' "
+                                          "separated by spaces, e.g. '1@85:stop 5@135:stop'"), ids)
+        self.sigma = declare(self, "noise.position_sigma_m", 0.0, "noise on every broadcast position [m]",
+                             lo=0.0, hi=10.0)
+        seed = declare(self, "noise.seed", 1, "noise seed", lo=0, hi=2**31 - 1)
+        self.duration = declare(self, "duration_s", 220.0, "flight duration [s]", lo=0.001, hi=36000.0)
+        self.agents = parse_id_list(declare(self, "agents", ",".join(map(str, ids)),
+                                            "UAVs whose agent takes part (is waited for in lockstep)"), "agents", ids)
+        self.monitors = parse_id_list(declare(self, "monitors", ",".join(map(str, ids)),
+                                              "UAVs whose monitor takes part"), "monitors", ids)
+        self.start_timeout = declare(self, "start_timeout_s", 60.0,
+                                     "wall time to wait for every participant to be ready [s]", lo=0.1, hi=3600.0)
+        self.ids = ids
+        self.world = World(ids, np.array(init).reshape(len(ids), 5), self.p.vehicle, failures)
+        self.rng = np.random.default_rng(seed) if self.sigma > 0 else None
+        self.health = Health("sim_world")
+        self.wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.n_steps = int(round(self.duration / self.p.dt_s))
+        self.k = 0
+
+        self.clock_pub = self.pub(ClockMsg, CLOCK, qos("clock"))
+        self.odom_pubs = {u: self.pub(Odometry, odom_topic(u), qos("stream")) for u in ids}
+        # Without noise the odometry is the ground truth: /uavN/ground_truth only exists with noise.
+        self.truth_pubs = ({u: self.pub(Odometry, ground_truth_topic(u), qos("stream")) for u in ids}
+                           if self.sigma > 0 else {})
+        self.fault_pub = self.pub(FaultEvent, FAULT_EVENTS, qos("events"))
+        self.dead_pub = self.pub(LockstepAck, LOCKSTEP_DEAD, qos("events"))
+        self.diag_pub = self.pub(DiagnosticArray, DIAGNOSTICS, 10)
+        for u in ids:
+            self.sub(TwistStamped, cmd_topic(u), lambda m, u=u: self.on_cmd(u, m), qos("stream"))
+        for u in self.monitors:  # a monitor's answer to step k is its index array of step k
+            self.sub(FdiIndexArray, fdi_index_topic(u), lambda m, u=u: self.on_index(u, m),
+                                     qos("stream"))
+        self.sub(LockstepAck, LOCKSTEP_READY, self.on_ready, qos("events"))
+        self.create_service(InjectFailure, INJECT_FAILURE, self.on_inject)
+        self.cmd: dict[tuple[int, int], np.ndarray] = {}
+        self.latest_cmd = {u: np.zeros(2) for u in ids}
+        self.acks: set[tuple[str, int]] = set()
+        self.ready: set[str] = set()
+        self.lost: set[str] = set()
+        self.announced: set[int] = set()
+        self.create_timer(1.0, self.publish_health, clock=self.wall)
+
+    # -- inputs -------------------------------------------------------------------------------------
+    def on_cmd(self, uav: int, msg: TwistStamped) -> None:
+        try:
+            u = command_of(msg)
+            k = step_index(stamp_s(msg.header.stamp), self.p.dt_s)
+            if step_time(k, self.p.dt_s) != stamp_s(msg.header.stamp):
+                raise BadMessage(f"stamp {stamp_s(msg.header.stamp)} is not on the control grid")
+        except BadMessage as exc:
+            self.health.drop("cmd", f"/uav{uav}/cmd_vel: {exc}")
+            return
+        if k < self.k:
+            self.health.count("cmd_late")
+            return
+        self.cmd[(uav, k)] = u
+        self.latest_cmd[uav] = u
+
+    def on_index(self, uav: int, msg: FdiIndexArray) -> None:
+        self.acks.add((monitor_name(uav), step_index(stamp_s(msg.header.stamp), self.p.dt_s)))
+
+    def on_ready(self, msg: LockstepAck) -> None:
+        self.ready.add(msg.participant)
+
+    def on_inject(self, req, resp):
+        now = step_time(self.k, self.p.dt_s)
+        if req.uav_id not in self.ids:
+            resp.accepted, resp.message = False, f"unknown UAV {req.uav_id}; UAVs are {list(self.ids)}"
+        elif req.kind not in FAILURE_KINDS:
+            resp.accepted, resp.message = False, f"unknown kind {req.kind!r}; allowed {list(FAILURE_KINDS)}"
+        elif req.uav_id in self.world.failures:
+            resp.accepted, resp.message = False, f"UAV {req.uav_id} already fails at {self.world.failures[req.uav_id].time_s} s"
+        else:
+            t = max(float(req.time_s), now) if req.time_s > 0 else now
+            self.world.inject(Failure(int(req.uav_id), t, req.kind))
+            resp.accepted, resp.message = True, f"UAV {req.uav_id} fails ({req.kind}) at {t:.3f} s"
+            self.get_logger().info(resp.message)
+        return resp
+
+    # -- stepping -------------------------------------------------------------------------------------
+    def participants(self) -> list[str]:
+        return [agent_name(u) for u in self.agents] + [monitor_name(u) for u in self.monitors]
+
+    def publish_step(self, k: int) -> None:
+        t = step_time(k, self.p.dt_s)
+        clk = ClockMsg()
+        set_stamp(clk.clock, t)
+        self.clock_pub.publish(clk)
+        obs = observe(self.world.states, self.rng, self.sigma)
+        for r, u in enumerate(self.ids):
+            if self.truth_pubs:
+                self.truth_pubs[u].publish(fill_odometry(Odometry(), u, self.world.states[r], t))
+            self.odom_pubs[u].publish(fill_odometry(Odometry(), u, obs[r], t))
+        for f in self.world.failed_at(t):
+            if f.uav not in self.announced:
+                self.announced.add(f.uav)
+                ev = FaultEvent(uav_id=f.uav, kind=f.kind)
+                set_stamp(ev.header.stamp, t)
+                set_stamp(ev.onset, f.time_s)
+                self.fault_pub.publish(ev)
+                self.get_logger().info(f"t={t:.2f} s: UAV {f.uav} failed ({f.kind})")
+
+    def step_complete(self, k: int) -> list[str]:
+        """The participants still owing step ``k``."""
+        missing = []
+        for u in self.agents:
+            name = agent_name(u)
+            if name not in self.lost and (u, k) not in self.cmd:
+                missing.append(name)
+        for u in self.monitors:
+            name = monitor_name(u)
+            if name not in self.lost and (name, k) not in self.acks:
+                missing.append(name)
+        return missing
+
+    def declare_lost(self, name: str, k: int, why: str = "") -> None:
+        self.lost.add(name)
+        self.dead_pub.publish(LockstepAck(participant=name, step=k))
+        t = step_time(k, self.p.dt_s)
+        why = why or f"did not answer step {k} within {self.p.timeout_s:g} s"
+        self.get_logger().error(f"t={t:.2f} s: {name} {why}; no longer waiting for it")
+        for u in self.agents:
+            if name == agent_name(u) and u not in self.world.failures:
+                self.world.inject(Failure(u, t, "stop"))  # no commands any more: held at zero
+                self.get_logger().error(f"UAV {u} receives no commands: held at zero command from {t:.2f} s")
+
+    def integrate(self, k: int, commands: np.ndarray) -> None:
+        self.world.step(step_time(k, self.p.dt_s), commands, self.p.dt_s, self.p.substeps)
+        for key in [key for key in self.cmd if key[1] <= k]:
+            del self.cmd[key]
+        self.acks = {a for a in self.acks if a[1] > k}
+
+    def spin_until(self, executor, done, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            if time.monotonic() > deadline:
+                return False
+            executor.spin_once(timeout_sec=0.002)
+        return True
+
+    def run(self) -> None:
+        executor = make_executor()
+        executor.add_node(self)
+        want = self.participants()
+        ok = self.spin_until(executor, lambda: all(n in self.ready for n in want), self.start_timeout)
+        if not ok:
+            for name in want:
+                if name not in self.ready:
+                    self.declare_lost(name, 0, f"was not ready within {self.start_timeout:g} s")
+        self.get_logger().info(f"all {len(want) - len(self.lost)} participants ready; flying "
+                               f"{self.duration:g} s in {self.p.mode} mode")
+        if self.p.mode == "lockstep":
+            self.run_lockstep(executor)
+        else:
+            self.run_realtime(executor)
+        self.get_logger().info(f"flight done: {self.n_steps} steps, t = {step_time(self.n_steps, self.p.dt_s):g} s")
+
+    def run_lockstep(self, executor) -> None:
+        for k in range(self.n_steps + 1):
+            self.k = k
+            self.publish_step(k)
+            if not self.spin_until(executor, lambda: not self.step_complete(k), self.p.timeout_s):
+                for name in self.step_complete(k):
+                    self.declare_lost(name, k)
+            if k == self.n_steps:
+                break
+            cmds = np.array([self.cmd.get((u, k), np.zeros(2)) for u in self.ids])
+            self.integrate(k, cmds)
+
+    def run_realtime(self, executor) -> None:
+        t0 = time.monotonic()
+        for k in range(self.n_steps + 1):
+            self.k = k
+            self.publish_step(k)
+            if k == self.n_steps:
+                break
+            self.spin_until(executor, lambda: False, max(0.0, t0 + (k + 1) * self.p.dt_s - time.monotonic()))
+            self.integrate(k, np.array([self.latest_cmd[u] for u in self.ids]))
+
+    def publish_health(self) -> None:
+        self.health.values.update(step=str(self.k), lost=",".join(sorted(self.lost)),
+                                  failed=",".join(map(str, sorted(self.world.failures))))
+        self.diag_pub.publish(self.health.to_msg(self.get_clock().now().to_msg()))
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    return run_node(SimNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
