@@ -103,7 +103,8 @@ class SimNode(FormationNode):
         self.sub(LockstepAck, LOCKSTEP_READY, self.on_ready, qos("events"))
         self.create_service(InjectFailure, INJECT_FAILURE, self.on_inject)
         self.cmd: dict[tuple[int, int], np.ndarray] = {}
-        self.latest_cmd = {u: np.zeros(2) for u in ids}
+        # Real time, before an agent's first command: each autopilot holds its speed and turn rate.
+        self.latest_cmd = {u: self.world.states[r, 3:5].copy() for r, u in enumerate(ids)}
         self.acks: set[tuple[str, int]] = set()
         self.ready: set[str] = set()
         self.lost: set[str] = set()

@@ -1,0 +1,170 @@
+"""The distributed system as real processes (the launch_testing pattern, written with pytest).
+
+Each test starts ``scripts/formation fly`` (the launcher, which starts sim_world, six uav_agent and
+six fdi_monitor processes and the bag recorder) on this session's ROS domain, talks to the running
+system over DDS where the test needs it (service calls, failure reports, killing a node), then
+checks the exit code, the node logs and the run folder the launcher computed from its bag.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formation_tools import batch, results, scenario as S
+from formation_tools.processes import RosProcess
+from ros_process import TestNode
+
+pytestmark = [pytest.mark.system, pytest.mark.slow]
+EQ26 = {"1": [1, 2, 3], "2": [1, 2, 4], "3": [1, 3, 6], "4": [2, 4, 5], "5": [4, 5, 6], "6": [3, 5, 6]}
+EQ30 = {"2": [2, 3, 4], "3": [2, 3, 6], "4": [2, 4, 5], "5": [4, 5, 6], "6": [3, 5, 6]}
+EQ31 = {"2": [2, 3, 4], "3": [2, 3, 6], "4": [2, 4], "6": [3, 6]}
+
+
+def start_fly(tmp_path: Path, *args: str) -> tuple[RosProcess, Path]:
+    out = tmp_path / "run"
+    proc = RosProcess([sys.executable, "-m", "formation_tools.cli", "fly", *args, "--no-figures", "--out", str(out)],
+                      tmp_path / "fly.log").start()
+    return proc, out
+
+
+def node_logs_are_clean(run_dir: Path) -> None:
+    logs = sorted((run_dir / "logs").glob("*.log"))
+    assert len(logs) == 14  # sim_world, 6 agents, 6 monitors, the recorder
+    for log in logs:
+        text = log.read_text(errors="replace")
+        assert "Traceback" not in text, f"{log.name}:\n{text[-2000:]}"
+
+
+def read_states(path: Path) -> dict[str, np.ndarray]:
+    rows = list(csv.DictReader(open(path)))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+@pytest.mark.parametrize("fdi", [True, False], ids=["with-detection", "without-detection"])
+def test_the_paper_scenario_in_lockstep_reproduces_the_in_process_run(tmp_path, fdi):
+    args = [] if fdi else ["--no-fdi"]
+    fly, run_dir = start_fly(tmp_path, *args)
+    code = fly.wait(timeout_s=600)
+    assert code == 0, fly.log_tail(40)
+    node_logs_are_clean(run_dir)
+
+    sc = S.load("paper").with_overrides(fdi=fdi)
+    ref_dir = tmp_path / "batch"
+    expected = results.write_run(ref_dir, batch.run(sc))
+    got = json.loads((run_dir / "summary.json").read_text())
+    assert got["mode"] == "lockstep"
+    for key in ("failures", "detections", "false_alarms", "missed", "index_sets"):
+        assert got[key] == expected[key], key
+    assert [t["neighbors"] for t in got["topology"]] == [t["neighbors"] for t in expected["topology"]]
+    if fdi:
+        assert [e["sets"] for e in got["index_sets"]] == [EQ26, EQ30, EQ31]
+        assert [d["uav"] for d in got["detections"]] == [1, 5]
+    else:
+        assert got["detections"] == [] and got["formation_error_m"]["final"] > 10.0
+
+    a, b = read_states(run_dir / "states.csv"), read_states(ref_dir / "states.csv")
+    assert len(a["t"]) == len(b["t"]) == 6 * (4400 + 1)
+    for col in ("t", "uav", "x", "y", "v", "omega", "v_c", "omega_c"):
+        assert np.max(np.abs(a[col] - b[col])) <= 1e-6, col
+    dpsi = (a["psi"] - b["psi"] + np.pi) % (2 * np.pi) - np.pi
+    assert np.max(np.abs(dpsi)) <= 1e-6
+    # the bag holds every topic the system uses, with the QoS offered
+    meta = (run_dir / "bag" / "metadata.yaml").read_text()
+    for topic in ("/uav1/odom", "/uav6/cmd_vel", "/uav3/fdi/index", "/uav2/adjacency", "/clock"):
+        assert f"name: {topic}\n" in meta
+    assert "storage_identifier: mcap" in meta and "version: 9" in meta
+
+
+def test_a_real_time_flight_keeps_the_formation(tmp_path):
+    # Real time on these 2 cores: commands use odometry up to a few control periods old. The bound,
+    # 1 m, is 7 % of the closest spacing (14 m); and a real-time flight must not trip the detector.
+    fly, run_dir = start_fly(tmp_path, "--realtime", "--fail", "none", "--duration", "20")
+    assert fly.wait(timeout_s=180) == 0, fly.log_tail(40)
+    node_logs_are_clean(run_dir)
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["mode"] == "realtime"
+    assert s["duration_s"] >= 19.0
+    assert s["formation_error_m"]["max"] < 1.0
+    assert s["false_alarms"] == [] and s["detections"] == []
+    assert 0.3 < s["real_time_factor"] < 2.0
+
+
+def wait_for_sim_time(node: TestNode, t_s: float, timeout_s: float, processes) -> None:
+    from rosgraph_msgs.msg import Clock
+
+    from uav_agent.ros_common import CLOCK, qos, stamp_s
+
+    seen = [0.0]
+    sub = node.node.create_subscription(Clock, CLOCK, lambda m: seen.__setitem__(0, stamp_s(m.clock)), qos("clock"))
+    try:
+        node.spin_until(lambda: seen[0] >= t_s, timeout_s, f"sim time {t_s} s", processes)
+    finally:
+        node.node.destroy_subscription(sub)
+
+
+def test_inject_failure_on_a_running_system_is_isolated(tmp_path, ros_node):
+    from formation_msgs.msg import FailureReport
+    from formation_msgs.srv import InjectFailure
+
+    from uav_agent.ros_common import INJECT_FAILURE, failure_topic, qos
+
+    fly, run_dir = start_fly(tmp_path, "--fail", "none", "--duration", "30")
+    reports = []
+    for u in range(1, 7):
+        ros_node.node.create_subscription(FailureReport, failure_topic(u), reports.append, qos("events"))
+    wait_for_sim_time(ros_node, 8.0, 120, [fly])
+    client = ros_node.node.create_client(InjectFailure, INJECT_FAILURE)
+    ros_node.spin_until(client.service_is_ready, 20, "the inject_failure service", [fly])
+
+    def call(**kw):
+        fut = client.call_async(InjectFailure.Request(**kw))
+        ros_node.spin_until(fut.done, 20, "an inject_failure response", [fly])
+        return fut.result()
+
+    bad = call(uav_id=9, kind="stop", time_s=0.0)
+    assert not bad.accepted and "unknown UAV 9" in bad.message
+    ok = call(uav_id=4, kind="stop", time_s=0.0)
+    assert ok.accepted, ok.message
+    ros_node.spin_until(lambda: any(r.failed_id == 4 for r in reports), 120, "a FailureReport of UAV 4", [fly])
+    assert fly.wait(timeout_s=180) == 0, fly.log_tail(40)
+    node_logs_are_clean(run_dir)
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert [f["uav"] for f in s["failures"]] == [4]
+    assert [d["uav"] for d in s["detections"]] == [4] and s["false_alarms"] == []
+    assert 5.0 <= s["detections"][0]["delay_s"] <= 7.0
+    assert {r.failed_id for r in reports} == {4}
+    assert {r.epoch for r in reports} == {1}
+
+
+def test_a_killed_agent_is_reported_and_isolated_and_the_others_re_form(tmp_path, ros_node):
+    fly, run_dir = start_fly(tmp_path, "--fail", "none", "--duration", "45")
+    wait_for_sim_time(ros_node, 8.0, 120, [fly])
+    victim = subprocess.run(["pgrep", "-f", f"uav_agent --ros-args --params-file {run_dir}/params.yaml -r __ns:=/uav3"],
+                            capture_output=True, text=True).stdout.split()
+    assert len(victim) == 1, victim
+    os.kill(int(victim[0]), signal.SIGKILL)
+    killed_at = time.monotonic()
+    code = fly.wait(timeout_s=300)
+    log = fly.log_text()
+    assert code != 0, "the launcher must report a node that died"
+    assert "uav3/uav_agent died" in log
+    assert time.monotonic() - killed_at < 240  # the run did not hang
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert [(f["uav"], f["kind"]) for f in s["failures"]] == [(3, "stop")]  # held at zero command
+    assert [d["uav"] for d in s["detections"]] == [3] and s["false_alarms"] == []
+    assert 5.0 <= s["detections"][0]["delay_s"] <= 7.0
+    assert s["formation_error_m"]["final"] < 0.1
+    assert any("uav3/uav_agent lost" in n for n in s["notes"])
+    for log_file in (run_dir / "logs").glob("*.log"):
+        if log_file.name != "uav3_uav_agent.log":
+            assert "Traceback" not in log_file.read_text(errors="replace"), log_file.name
