@@ -50,6 +50,7 @@ def read_states(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
+@pytest.mark.timeout(900)
 @pytest.mark.parametrize("fdi", [True, False], ids=["with-detection", "without-detection"])
 def test_the_paper_scenario_in_lockstep_reproduces_the_in_process_run(tmp_path, fdi):
     args = [] if fdi else ["--no-fdi"]

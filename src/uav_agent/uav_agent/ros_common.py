@@ -352,6 +352,7 @@ def make_executor():
 
 def run_node(make_node, args=None) -> int:
     """The house-style ``main``: init, build, spin, shut down; a bad parameter exits 2 with its message."""
+    import signal
     import sys
 
     import rclpy
@@ -369,6 +370,7 @@ def run_node(make_node, args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not break the clean shutdown
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -1,0 +1,93 @@
+"""Each node on its own, started with a ROS parameter file: parameters, latched topics, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import yaml
+
+from formation_tools import fly, scenario as S
+from formation_tools.processes import find_executable
+
+pytestmark = pytest.mark.system
+
+
+@pytest.fixture
+def params_file(tmp_path):
+    sc = S.load("paper")
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.dump(fly.parameters(sc, "lockstep", sc.thresholds_path), Dumper=fly._NoAliases))
+    return path
+
+
+def node_argv(pkg: str, params, ns: str | None = None, *extra: str) -> list:
+    argv = [find_executable(pkg, pkg), "--ros-args", "--params-file", str(params)]
+    if ns:
+        argv += ["-r", f"__ns:={ns}"]
+    return argv + list(extra)
+
+
+def test_a_monitor_started_alone_latches_its_adjacency(ros_process, ros_node, params_file):
+    from formation_msgs.msg import Adjacency
+
+    from uav_agent.ros_common import adjacency_topic, qos
+
+    proc = ros_process(node_argv("fdi_monitor", params_file, "/uav2"))
+    got = []
+    ros_node.node.create_subscription(Adjacency, adjacency_topic(2), got.append, qos("latched"))
+    ros_node.spin_until(lambda: bool(got), 30, "the latched /uav2/adjacency", [proc])
+    msg = got[0]
+    assert (msg.uav_id, list(msg.receive_from), msg.epoch, list(msg.failed_ids)) == (2, [1, 4], 0, [])
+    assert msg.stable and math.isclose(msg.stability_margin, -1.0) and msg.spanning_tree
+    assert proc.stop() == 0
+    assert "Traceback" not in proc.log_text()
+
+
+def test_an_agent_drops_and_counts_malformed_odometry_and_keeps_running(ros_process, ros_node, params_file):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nav_msgs.msg import Odometry
+
+    from uav_agent.ros_common import DIAGNOSTICS, fill_odometry, odom_topic, qos
+
+    proc = ros_process(node_argv("uav_agent", params_file, "/uav1"))
+    pub = ros_node.node.create_publisher(Odometry, odom_topic(1), qos("stream"))
+    ros_node.spin_until(lambda: pub.get_subscription_count() > 0, 30, "the agent subscribing /uav1/odom", [proc])
+    bad = [fill_odometry(Odometry(), 1, [math.nan, 0.0, 0.0, 2.0, 0.0], 0.0),    # NaN
+           fill_odometry(Odometry(), 2, [0.0, 0.0, 0.0, 2.0, 0.0], 0.0),         # another UAV's frame id
+           fill_odometry(Odometry(), 1, [0.0, 0.0, 0.0, 2.0, 0.0], 0.0123)]      # stamp off the control grid
+    for m in bad:
+        pub.publish(m)
+    status = {}
+
+    def on_diag(arr):
+        for st in arr.status:
+            if st.name == "uav1/uav_agent":
+                status.update({kv.key: kv.value for kv in st.values})
+
+    ros_node.node.create_subscription(DiagnosticArray, DIAGNOSTICS, on_diag, 10)
+    ros_node.spin_until(lambda: status.get("dropped_odom") == "3", 30, "3 dropped odometry messages on /diagnostics",
+                        [proc])
+    assert proc.running
+    assert proc.stop() == 0
+    assert "Traceback" not in proc.log_text()
+
+
+@pytest.mark.parametrize("override, words", [
+    (["-p", "uav_id:=0"], ["uav_id", "0"]),
+    (["-p", "gains.beta:=-1.0"], ["gains.beta"]),
+    (["-p", "uav_id:=9"], ["uav_id", "9", "uav_ids"]),
+])
+def test_a_bad_parameter_stops_the_node_with_a_message_naming_it(ros_process, params_file, override, words):
+    proc = ros_process(node_argv("uav_agent", params_file, "/uav1", *override))
+    code = proc.wait(timeout_s=30)
+    text = proc.log_text()
+    assert code == 2 and "Traceback" not in text
+    for w in words:
+        assert w in text
+
+
+def test_a_missing_parameter_is_named(ros_process, tmp_path):
+    proc = ros_process([find_executable("sim_world", "sim_world"), "--ros-args", "-p", "uav_ids:=[1,2]"])
+    assert proc.wait(timeout_s=30) == 2
+    assert "parameter 'slots_m' is required" in proc.log_text()
