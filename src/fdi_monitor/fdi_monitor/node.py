@@ -29,11 +29,11 @@ from fdi_monitor.indices import METHODS, IndexEntry
 from fdi_monitor.monitor import FdiConfig, Isolation, MonitorCore
 from fdi_monitor.thresholds import MODELS, load_table
 from formation_msgs.msg import Adjacency, FailureReport, FdiIndex, FdiIndexArray, LockstepAck
-from uav_agent.reference import step_index, step_time
-from uav_agent.ros_common import (FormationNode, DIAGNOSTICS, LOCKSTEP_DEAD, LOCKSTEP_READY, BadMessage, Health,
+from uav_agent.reference import step_time
+from uav_agent.ros_common import (FormationNode, grid_step, DIAGNOSTICS, LOCKSTEP_DEAD, LOCKSTEP_READY, BadMessage, Health,
                                   ParameterError, adjacency_topic, declare, declare_formation, failure_topic,
                                   fdi_index_topic, monitor_name, odom_topic, odometry_state, parse_graph, qos, make_executor,
-                                  run_node, set_stamp, stamp_s)
+                                  run_node, set_stamp)
 from uav_agent.validate import ConfigError
 
 
@@ -129,10 +129,7 @@ class MonitorNode(FormationNode):
     def on_odom(self, uav: int, msg: Odometry) -> None:
         try:
             state = odometry_state(msg, uav)
-            t = stamp_s(msg.header.stamp)
-            k = step_index(t, self.p.dt_s)
-            if step_time(k, self.p.dt_s) != t:
-                raise BadMessage(f"stamp {t} is not on the control grid")
+            k = grid_step(msg.header.stamp, self.p.dt_s)
         except BadMessage as exc:
             self.health.drop("odom", f"/uav{uav}/odom: {exc}")
             return
@@ -149,7 +146,7 @@ class MonitorNode(FormationNode):
             if msg.owner_id != owner:
                 raise BadMessage(f"owner_id {msg.owner_id} on /uav{owner}/fdi/index")
             entries = entries_of(msg)
-            k = step_index(stamp_s(msg.header.stamp), self.p.dt_s)
+            k = grid_step(msg.header.stamp, self.p.dt_s)
         except BadMessage as exc:
             self.health.drop("fdi_index", str(exc))
             return

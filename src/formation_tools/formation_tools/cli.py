@@ -8,7 +8,6 @@ reachable topology), ``plot`` (the paper's figures from a run folder).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Optional, Sequence
@@ -61,7 +60,14 @@ def cmd_sim(args: argparse.Namespace) -> int:
     run_dir = args.out or results.default_run_dir(sc.name, "batch")
     print(f"sim: {sc.name}, {len(sc.ids)} UAVs, {sc.duration_s:g} s at {1 / sc.dt_s:g} Hz, "
           f"FDI {'on (' + sc.fdi.method + ')' if sc.fdi.enabled else 'off'}", file=sys.stderr)
-    record = batch.run(sc, progress=batch.print_progress)
+    _finish_run(run_dir, batch.run(sc, progress=batch.print_progress), args)
+    return 0
+
+
+def _finish_run(run_dir: Path, record, args: argparse.Namespace) -> dict:
+    """Write the run folder (and runs/latest, and the figures) and print the summary."""
+    from formation_tools import results
+
     summary = results.write_run(run_dir, record)
     if args.out is None:
         results.link_latest(run_dir)
@@ -70,7 +76,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
         figures.write_figures(run_dir)
     print(results.human_summary(summary, run_dir))
-    return 0
+    return summary
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
@@ -92,14 +98,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"error: {exc}; see the node logs in {run_dir / 'logs'}", file=sys.stderr)
         return 1
-    summary = results.write_run(run_dir, record)
-    if args.out is None:
-        results.link_latest(run_dir)
-    if not args.no_figures:
-        from formation_tools import figures
-
-        figures.write_figures(run_dir)
-    print(results.human_summary(summary, run_dir))
+    _finish_run(run_dir, record, args)
     print(f"bag:          {bag_dir} (results computed from it in {time.monotonic() - t0:.1f} s)")
     if flight.died:
         print(f"error: node(s) died during the flight: "
@@ -195,6 +194,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bag(args: argparse.Namespace) -> int:
+    from formation_tools import bag
+
+    if args.bag_command == "info":
+        if not (args.bag / "metadata.yaml").is_file():
+            raise ScenarioError(f"{args.bag}: not a rosbag2 bag (no metadata.yaml)")
+        print(bag.format_info(bag.info(args.bag)))
+        return 0
+    return bag.record_main(args.rest)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="scripts/formation",
                                      description="Decentralised UAV formation flight with failure detection (ROS 2).")
@@ -224,6 +234,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--times", nargs="+", type=float, metavar="S", help="failure times [s]")
     p.add_argument("--workers", type=int, default=2, help="parallel flights (default 2)")
     p.set_defaults(func=cmd_evaluate)
+    p = sub.add_parser("bag", help="rosbag2 bags: info BAG | record TOPICS... [-a] -o DIR")
+    bsub = p.add_subparsers(dest="bag_command", required=True, metavar="BAG_COMMAND")
+    b = bsub.add_parser("info", help="what ros2 bag info shows")
+    b.add_argument("bag", type=Path)
+    b = bsub.add_parser("record", help="record topics to a rosbag2 MCAP bag (what fly uses)", add_help=False)
+    b.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=cmd_bag)
     p = sub.add_parser("plot", help="the paper's figures from a run folder")
     p.add_argument("run", type=Path, metavar="RUN_DIR")
     p.add_argument("--out", type=Path, help="output folder (or file with --compare)")

@@ -22,7 +22,6 @@ import time
 from typing import Optional
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
@@ -33,11 +32,11 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from formation_msgs.msg import FaultEvent, FdiIndexArray, LockstepAck
 from formation_msgs.srv import InjectFailure
 from sim_world.dynamics import FAILURE_KINDS, Failure, World, observe
-from uav_agent.reference import step_index, step_time
-from uav_agent.ros_common import (FormationNode, CLOCK, DIAGNOSTICS, FAULT_EVENTS, INJECT_FAILURE, LOCKSTEP_DEAD,
+from uav_agent.reference import step_time
+from uav_agent.ros_common import (FormationNode, grid_step, CLOCK, DIAGNOSTICS, FAULT_EVENTS, INJECT_FAILURE, LOCKSTEP_DEAD,
                                   LOCKSTEP_READY, BadMessage, Health, ParameterError, agent_name, cmd_topic,
                                   command_of, declare, declare_formation, fdi_index_topic, fill_odometry, ground_truth_topic,
-                                  make_executor, monitor_name, odom_topic, parse_id_list, qos, run_node, set_stamp, stamp_s)
+                                  make_executor, monitor_name, odom_topic, parse_id_list, qos, run_node, set_stamp)
 
 
 def parse_failures(text: str, ids) -> list[Failure]:
@@ -115,9 +114,7 @@ class SimNode(FormationNode):
     def on_cmd(self, uav: int, msg: TwistStamped) -> None:
         try:
             u = command_of(msg)
-            k = step_index(stamp_s(msg.header.stamp), self.p.dt_s)
-            if step_time(k, self.p.dt_s) != stamp_s(msg.header.stamp):
-                raise BadMessage(f"stamp {stamp_s(msg.header.stamp)} is not on the control grid")
+            k = grid_step(msg.header.stamp, self.p.dt_s)
         except BadMessage as exc:
             self.health.drop("cmd", f"/uav{uav}/cmd_vel: {exc}")
             return
@@ -128,7 +125,10 @@ class SimNode(FormationNode):
         self.latest_cmd[uav] = u
 
     def on_index(self, uav: int, msg: FdiIndexArray) -> None:
-        self.acks.add((monitor_name(uav), step_index(stamp_s(msg.header.stamp), self.p.dt_s)))
+        try:
+            self.acks.add((monitor_name(uav), grid_step(msg.header.stamp, self.p.dt_s)))
+        except BadMessage as exc:
+            self.health.drop("fdi_index", str(exc))
 
     def on_ready(self, msg: LockstepAck) -> None:
         self.ready.add(msg.participant)

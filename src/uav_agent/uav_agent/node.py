@@ -29,11 +29,11 @@ from rclpy.parameter import Parameter
 
 from formation_msgs.msg import Adjacency, FdiIndexArray, LockstepAck
 from uav_agent.consensus import AgentCore
-from uav_agent.reference import step_index, step_time
-from uav_agent.ros_common import (FormationNode, DIAGNOSTICS, LOCKSTEP_DEAD, LOCKSTEP_READY, BadMessage, Health, ParameterError,
+from uav_agent.reference import step_time
+from uav_agent.ros_common import (FormationNode, grid_step, DIAGNOSTICS, LOCKSTEP_DEAD, LOCKSTEP_READY, BadMessage, Health, ParameterError,
                                   adjacency_topic, agent_name, cmd_topic, declare, declare_formation,
                                   fdi_index_topic, monitor_name, odom_topic, odometry_state, parse_id_list, qos, make_executor,
-                                  run_node, set_stamp, stamp_s)
+                                  run_node, set_stamp)
 
 
 class AgentNode(FormationNode):
@@ -86,9 +86,7 @@ class AgentNode(FormationNode):
     def on_odom(self, uav: int, msg: Odometry) -> None:
         try:
             state = odometry_state(msg, uav)
-            k = step_index(stamp_s(msg.header.stamp), self.p.dt_s)
-            if step_time(k, self.p.dt_s) != stamp_s(msg.header.stamp):
-                raise BadMessage(f"stamp {stamp_s(msg.header.stamp)} is not on the control grid")
+            k = grid_step(msg.header.stamp, self.p.dt_s)
         except BadMessage as exc:
             self.health.drop("odom", f"/uav{uav}/odom: {exc}")
             return
@@ -117,7 +115,12 @@ class AgentNode(FormationNode):
         if msg.owner_id != self.uav:
             self.health.drop("fdi_index", f"index array of monitor {msg.owner_id} on this UAV's topic")
             return
-        self.monitor_epoch[step_index(stamp_s(msg.header.stamp), self.p.dt_s)] = int(msg.epoch)
+        try:
+            k = grid_step(msg.header.stamp, self.p.dt_s)
+        except BadMessage as exc:
+            self.health.drop("fdi_index", str(exc))
+            return
+        self.monitor_epoch[k] = int(msg.epoch)
         self.try_steps()
 
     def on_dead(self, msg: LockstepAck) -> None:

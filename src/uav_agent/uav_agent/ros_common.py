@@ -110,6 +110,17 @@ def set_stamp(stamp: Any, t_s: float) -> Any:
     return stamp
 
 
+def grid_step(stamp: Any, dt_s: float) -> int:
+    """The control step of a message stamp; raises :class:`BadMessage` for a stamp off the grid."""
+    from uav_agent.reference import step_index, step_time
+
+    t = stamp_s(stamp)
+    k = step_index(t, dt_s)
+    if step_time(k, dt_s) != t:
+        raise BadMessage(f"stamp {t} is not on the control grid of {dt_s} s")
+    return k
+
+
 # -- odometry <-> state --------------------------------------------------------------------------
 class BadMessage(ValueError):
     """A message that must be dropped and counted: NaN, wrong id or frame, stale stamp."""
