@@ -202,6 +202,15 @@ def cmd_bag(args: argparse.Namespace) -> int:
             raise ScenarioError(f"{args.bag}: not a rosbag2 bag (no metadata.yaml)")
         print(bag.format_info(bag.info(args.bag)))
         return 0
+    if args.bag_command == "play":
+        from formation_tools.play import play
+
+        if not (args.bag / "metadata.yaml").is_file():
+            raise ScenarioError(f"{args.bag}: not a rosbag2 bag (no metadata.yaml)")
+        if args.rate <= 0:
+            raise ScenarioError(f"--rate: got {args.rate}; allowed: a number > 0")
+        return play(args.bag, rate=args.rate, topics=args.topics, start_offset_s=args.start_offset, loop=args.loop,
+                    clock=args.clock, delay_s=args.delay)
     return bag.record_main(args.rest)
 
 
@@ -234,10 +243,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--times", nargs="+", type=float, metavar="S", help="failure times [s]")
     p.add_argument("--workers", type=int, default=2, help="parallel flights (default 2)")
     p.set_defaults(func=cmd_evaluate)
-    p = sub.add_parser("bag", help="rosbag2 bags: info BAG | record TOPICS... [-a] -o DIR")
+    p = sub.add_parser("bag", help="rosbag2 bags: info BAG | play BAG | record TOPICS... [-a] -o DIR")
     bsub = p.add_subparsers(dest="bag_command", required=True, metavar="BAG_COMMAND")
     b = bsub.add_parser("info", help="what ros2 bag info shows")
     b.add_argument("bag", type=Path)
+    b = bsub.add_parser("play", help="republish a bag with the recorded timing and QoS")
+    b.add_argument("bag", type=Path)
+    b.add_argument("--rate", type=float, default=1.0, help="playback rate (default 1)")
+    b.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
+    b.add_argument("--start-offset", type=float, default=0.0, metavar="S", help="skip the first S seconds")
+    b.add_argument("--loop", action="store_true", help="play again and again")
+    b.add_argument("--clock", action="store_true", help="publish /clock from the bag's time")
+    b.add_argument("--delay", type=float, default=0.0, metavar="S", help="sleep S seconds before playing")
     b = bsub.add_parser("record", help="record topics to a rosbag2 MCAP bag (what fly uses)", add_help=False)
     b.add_argument("rest", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_bag)
