@@ -68,3 +68,26 @@ def test_bag_play_delivers_every_message_in_the_recorded_order(flight_bag, ros_n
     assert player.wait(timeout_s=30) == 0
     for t in topics:
         assert got[t] == expected[t], t
+
+
+def test_redetect_reproduces_the_flights_detections_and_tunes_with_other_thresholds(flight_bag, tmp_path):
+    import json
+
+    import yaml
+
+    from formation_tools.redetect import redetect
+
+    run_dir = flight_bag.parent
+    flown = json.loads((run_dir / "summary.json").read_text())["detections"]
+    assert [d["uav"] for d in flown] == [2]
+    again = redetect(run_dir, None, tmp_path / "same")
+    assert [(d["uav"], d["time_s"], d["by"]) for d in again["detections"]] == \
+        [(d["uav"], d["time_s"], d["by"]) for d in flown]
+    # a table whose residual thresholds are out of reach: the same flight, nothing isolated
+    table = yaml.safe_load((run_dir / "thresholds.yaml").read_text())
+    for row in table["residual"]["scheduled"].values():
+        row["straight_m"] = 1000.0
+        row["turn"] = [[t, 1000.0] for t, _ in row["turn"]]
+    loose = tmp_path / "loose.yaml"
+    loose.write_text(yaml.safe_dump(table))
+    assert redetect(run_dir, loose, tmp_path / "loose")["detections"] == []

@@ -214,6 +214,30 @@ def cmd_bag(args: argparse.Namespace) -> int:
     return bag.record_main(args.rest)
 
 
+def cmd_redetect(args: argparse.Namespace) -> int:
+    import json
+
+    from formation_tools.redetect import redetect
+
+    run = args.run if (args.run / "params.yaml").is_file() else args.run.parent
+    if not (run / "params.yaml").is_file() or not (run / "bag" / "metadata.yaml").is_file():
+        raise ScenarioError(f"{args.run}: give a run folder written by fly (with params.yaml and bag/) or its bag")
+    out = args.out or run / "redetect"
+    result = redetect(run, args.thresholds, out)
+    print(f"redetect: {result['steps']} steps replayed through the fdi_monitor nodes "
+          f"in {result['wall_time_s']:.1f} s (thresholds: {result['thresholds']})")
+    for d in result["detections"] or [{"uav": None}]:
+        print("  isolated: " + (f"UAV {d['uav']} at {d['time_s']:.2f} s (indices of {d['by']})"
+                                if d["uav"] is not None else "none"))
+    summary = run / "summary.json"
+    if summary.is_file():
+        flown = [(d["uav"], round(d["time_s"], 6)) for d in json.loads(summary.read_text())["detections"]]
+        again = [(d["uav"], round(d["time_s"], 6)) for d in result["detections"]]
+        print(f"  as flown:  {flown or 'none'} -> {'same' if flown == again else 'DIFFERENT'}")
+    print(f"  written:   {out / 'redetect.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="scripts/formation",
                                      description="Decentralised UAV formation flight with failure detection (ROS 2).")
@@ -258,6 +282,11 @@ def build_parser() -> argparse.ArgumentParser:
     b = bsub.add_parser("record", help="record topics to a rosbag2 MCAP bag (what fly uses)", add_help=False)
     b.add_argument("rest", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_bag)
+    p = sub.add_parser("redetect", help="re-run the real fdi_monitor nodes on a recorded flight")
+    p.add_argument("run", type=Path, metavar="RUN_DIR_OR_BAG")
+    p.add_argument("--thresholds", type=Path, metavar="FILE", help="another threshold table (default: as flown)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="default: RUN_DIR/redetect")
+    p.set_defaults(func=cmd_redetect)
     p = sub.add_parser("plot", help="the paper's figures from a run folder")
     p.add_argument("run", type=Path, metavar="RUN_DIR")
     p.add_argument("--out", type=Path, help="output folder (or file with --compare)")
