@@ -44,6 +44,7 @@ def test_an_independent_mcap_reader_sees_what_bag_info_reports(flight_bag):
         assert reported[topic]["count"] == n, topic
         assert reported[topic]["type"] == types[topic], topic
     assert counts["/uav1/odom"] == 8 * 20 + 1 and counts["/clock"] == 8 * 20 + 1
+    assert counts["/formation/markers"] == 8 * 5 + 1  # the live picture at 5 Hz of sim time
 
 
 def test_bag_play_delivers_every_message_in_the_recorded_order(flight_bag, ros_node, ros_process):

@@ -13,6 +13,8 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>formation_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>uav_agent</exec_depend>
   <exec_depend>fdi_monitor</exec_depend>
   <exec_depend>sim_world</exec_depend>

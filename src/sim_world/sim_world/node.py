@@ -3,7 +3,7 @@
 Publishes ``/clock``, every UAV's ``/uavN/odom`` (``nav_msgs/Odometry``, world
 frame, REP 103; position noise added here, seeded) and ``/uavN/ground_truth``
 (the same without noise, for scoring; only when there is noise), ground-truth ``formation_msgs/FaultEvent``s
-on ``/sim/fault_events``; subscribes to ``/uavN/cmd_vel``; serves
+on ``/sim/fault_events`` and the live picture ``/formation/markers`` (:mod:`sim_world.markers`); subscribes to ``/uavN/cmd_vel``; serves
 ``/sim/inject_failure`` (``formation_msgs/srv/InjectFailure``).  The physics is
 :class:`sim_world.dynamics.World`, what the in-process simulation steps.
 
@@ -28,13 +28,15 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
+from visualization_msgs.msg import MarkerArray
 
-from formation_msgs.msg import FaultEvent, FdiIndexArray, LockstepAck
+from formation_msgs.msg import Adjacency, FaultEvent, FdiIndexArray, LockstepAck
 from formation_msgs.srv import InjectFailure
 from sim_world.dynamics import FAILURE_KINDS, Failure, World, observe
+from sim_world.markers import marker_array
 from uav_agent.reference import step_time
-from uav_agent.ros_common import (FormationNode, grid_step, CLOCK, DIAGNOSTICS, FAULT_EVENTS, INJECT_FAILURE, LOCKSTEP_DEAD,
-                                  LOCKSTEP_READY, BadMessage, Health, ParameterError, agent_name, cmd_topic,
+from uav_agent.ros_common import (FormationNode, grid_step, CLOCK, DIAGNOSTICS, FAULT_EVENTS, INJECT_FAILURE, LOCKSTEP_DEAD, MARKERS,
+                                  LOCKSTEP_READY, BadMessage, Health, ParameterError, adjacency_topic, agent_name, cmd_topic,
                                   command_of, declare, declare_formation, fdi_index_topic, fill_odometry, ground_truth_topic,
                                   make_executor, monitor_name, odom_topic, parse_id_list, qos, run_node, set_stamp)
 
@@ -94,6 +96,16 @@ class SimNode(FormationNode):
         self.fault_pub = self.pub(FaultEvent, FAULT_EVENTS, qos("events"))
         self.dead_pub = self.pub(LockstepAck, LOCKSTEP_DEAD, qos("events"))
         self.diag_pub = self.pub(DiagnosticArray, DIAGNOSTICS, 10)
+        self.marker_pub = self.pub(MarkerArray, MARKERS, 10)
+        self.markers_every = max(1, int(round(declare(self, "markers_period_s", 0.2,
+                                                      "sim-time period of /formation/markers [s]", lo=0.0, hi=3600.0)
+                                              / self.p.dt_s)))
+        # what the picture shows of the graph: every monitor's latched adjacency
+        self.initial_rows: dict[int, list[int]] = {}
+        self.rows: dict[int, tuple[int, list[int]]] = {}
+        self.isolated: set[int] = set()
+        for u in ids:
+            self.sub(Adjacency, adjacency_topic(u), self.on_adjacency, qos("latched"))
         for u in ids:
             self.sub(TwistStamped, cmd_topic(u), lambda m, u=u: self.on_cmd(u, m), qos("stream"))
         for u in self.monitors:  # a monitor's answer to step k is its index array of step k
@@ -133,6 +145,23 @@ class SimNode(FormationNode):
     def on_ready(self, msg: LockstepAck) -> None:
         self.ready.add(msg.participant)
 
+    def on_adjacency(self, msg: Adjacency) -> None:
+        row = [int(j) for j in msg.receive_from]
+        if msg.epoch == 0:
+            self.initial_rows.setdefault(int(msg.uav_id), row)
+        if int(msg.uav_id) not in self.rows or self.rows[int(msg.uav_id)][0] <= msg.epoch:
+            self.rows[int(msg.uav_id)] = (int(msg.epoch), row)
+        self.isolated.update(int(f) for f in msg.failed_ids)
+
+    def publish_markers(self, t: float) -> None:
+        ref = self.p.reference.sample(t)
+        current = {u: row for u, (_e, row) in self.rows.items() if u not in self.isolated}
+        stamp = self.get_clock().now().to_msg()
+        set_stamp(stamp, t)
+        pts = self.world.states[:, :2]
+        self.marker_pub.publish(marker_array(stamp, self.ids, pts, ref.centre + ref.slots, self.initial_rows,
+                                             current, {f.uav for f in self.world.failed_at(t)}, self.isolated))
+
     def on_inject(self, req, resp):
         now = step_time(self.k, self.p.dt_s)
         if req.uav_id not in self.ids:
@@ -170,6 +199,8 @@ class SimNode(FormationNode):
                 set_stamp(ev.onset, f.time_s)
                 self.fault_pub.publish(ev)
                 self.get_logger().info(f"t={t:.2f} s: UAV {f.uav} failed ({f.kind})")
+        if k % self.markers_every == 0:
+            self.publish_markers(t)
 
     def step_complete(self, k: int) -> list[str]:
         """The participants still owing step ``k``."""
