@@ -92,3 +92,19 @@ def test_redetect_reproduces_the_flights_detections_and_tunes_with_other_thresho
     loose = tmp_path / "loose.yaml"
     loose.write_text(yaml.safe_dump(table))
     assert redetect(run_dir, loose, tmp_path / "loose")["detections"] == []
+
+
+def test_plot_of_a_bag_rebuilds_the_run_folder_and_draws_it(flight_bag):
+    import json
+
+    from formation_tools import cli
+
+    assert cli.main(["plot", str(flight_bag)]) == 0
+    again = flight_bag.parent / "from_bag"
+    flown = json.loads((flight_bag.parent / "summary.json").read_text())
+    rebuilt = json.loads((again / "summary.json").read_text())
+    for key in ("failures", "detections", "index_sets", "topology"):
+        assert rebuilt[key] == flown[key], key
+    assert (again / "states.csv").read_text() == (flight_bag.parent / "states.csv").read_text()
+    for fig in ("trajectories", "distances", "headings", "detection", "indices"):
+        assert (again / "figures" / f"{fig}.png").stat().st_size > 10_000

@@ -158,8 +158,11 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from formation_tools import figures
 
     run = args.run
+    if (run / "metadata.yaml").is_file():  # a bag: the run folder's tables again, from the bag
+        run = _run_from_bag(run, args.out)
+        args.out = None
     if not (run / "summary.json").is_file():
-        raise ScenarioError(f"{run}: not a run folder (no summary.json); give a folder written by sim or fly")
+        raise ScenarioError(f"{run}: not a run folder (no summary.json) nor a bag (no metadata.yaml)")
     if args.compare:
         out = args.out or run / "figures" / "compare.png"
         print(figures.compare(run, args.compare, out))
@@ -167,6 +170,28 @@ def cmd_plot(args: argparse.Namespace) -> int:
     for p in figures.write_figures(run, args.out):
         print(p)
     return 0
+
+
+def _run_from_bag(bag_dir: Path, out: Optional[Path]) -> Path:
+    """summary.json, states.csv and fdi.csv of a bag recorded by fly, next to it (or in ``out``)."""
+    import yaml
+
+    from formation_tools import flight_record, results, scenario as S
+
+    run = bag_dir.parent
+    if not (run / "scenario.yaml").is_file() or not (run / "params.yaml").is_file():
+        raise ScenarioError(f"{bag_dir}: plotting a bag needs the scenario.yaml and params.yaml that fly writes "
+                            f"beside it in {run}")
+    params = yaml.safe_load((run / "params.yaml").read_text())
+    sim = params["/sim_world"]["ros__parameters"]
+    mon = next(v["ros__parameters"] for k, v in params.items() if k.endswith("/fdi_monitor"))
+    sc = S.load(str(run / "scenario.yaml"), require_thresholds=False)
+    sc = sc.with_overrides(fdi=mon["fdi"]["enabled"], noise_sigma_m=sim["noise"]["position_sigma_m"],
+                           duration_s=sim["duration_s"], failures=[])
+    out = out or (run if not (run / "summary.json").is_file() else run / "from_bag")
+    results.write_run(out, flight_record.from_bag(bag_dir, sc, sim["mode"]))
+    print(f"plot: run folder rebuilt from {bag_dir} in {out}", file=sys.stderr)
+    return out
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -287,8 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--thresholds", type=Path, metavar="FILE", help="another threshold table (default: as flown)")
     p.add_argument("--out", type=Path, metavar="DIR", help="default: RUN_DIR/redetect")
     p.set_defaults(func=cmd_redetect)
-    p = sub.add_parser("plot", help="the paper's figures from a run folder")
-    p.add_argument("run", type=Path, metavar="RUN_DIR")
+    p = sub.add_parser("plot", help="the paper's figures from a run folder or a bag recorded by fly")
+    p.add_argument("run", type=Path, metavar="RUN_DIR_OR_BAG")
     p.add_argument("--out", type=Path, help="output folder (or file with --compare)")
     p.add_argument("--compare", type=Path, metavar="OTHER_RUN_DIR", help="trajectories of two runs side by side")
     p.set_defaults(func=cmd_plot)
