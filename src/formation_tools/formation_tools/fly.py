@@ -53,6 +53,7 @@ def parameters(sc: Scenario, mode: str, thresholds_file: Path) -> dict:
         "failures": " ".join(f"{f.uav}@{f.time_s!r}:{f.kind}" for f in sc.failures),
         "noise": {"position_sigma_m": float(sc.noise_sigma_m), "seed": int(sc.seed)},
         "duration_s": float(sc.duration_s),
+        "wait_for_recorder": True,  # /clock and /formation/markers are volatile: the bag must have them all
     }}}
     for u in sc.ids:
         out[f"/uav{u}/uav_agent"] = {"ros__parameters": {

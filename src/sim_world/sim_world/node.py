@@ -78,6 +78,8 @@ class SimNode(FormationNode):
                                             "UAVs whose agent takes part (is waited for in lockstep)"), "agents", ids)
         self.monitors = parse_id_list(declare(self, "monitors", ",".join(map(str, ids)),
                                               "UAVs whose monitor takes part"), "monitors", ids)
+        self.wait_for_recorder = declare(self, "wait_for_recorder", False,
+                                         "wait, before the first step, until a recorder subscribes to every topic")
         self.start_timeout = declare(self, "start_timeout_s", 60.0,
                                      "wall time to wait for every participant to be ready [s]", lo=0.1, hi=3600.0)
         self.ids = ids
@@ -249,6 +251,9 @@ class SimNode(FormationNode):
             for name in want:
                 if name not in self.ready:
                     self.declare_lost(name, 0, f"was not ready within {self.start_timeout:g} s")
+        if self.wait_for_recorder and not self.spin_until(
+                executor, lambda: self.marker_pub.get_subscription_count() > 0, self.start_timeout):
+            self.get_logger().error("no recorder subscribed to /formation/markers; flying anyway")
         self.get_logger().info(f"all {len(want) - len(self.lost)} participants ready; flying "
                                f"{self.duration:g} s in {self.p.mode} mode")
         if self.p.mode == "lockstep":
