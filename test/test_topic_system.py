@@ -1,0 +1,143 @@
+"""System tests of formation_tools.topic (ros2 topic list / echo / hz without ros2cli).
+
+probe_node runs as a real process publishing formation_msgs/Adjacency on /probe/adjacency;
+the FdiIndexArray test publishes from the pytest process and echoes in a subprocess.
+"""
+
+import sys
+import time
+
+import pytest
+import yaml
+
+from formation_msgs.msg import FdiIndex, FdiIndexArray
+from formation_tools import topic
+from ros_process import find_executable
+
+pytestmark = pytest.mark.system
+
+TOPIC = "/probe/adjacency"
+
+
+@pytest.fixture
+def probe(ros_node, ros_process):
+    proc = ros_process([find_executable("formation_tools", "probe_node"),
+                        "--ros-args", "-p", "uav_id:=3"])
+    ros_node.wait_for_publisher(TOPIC, timeout_s=20.0, processes=[proc])
+    return proc
+
+
+def _first_block(out: str) -> dict:
+    assert "---" in out, out
+    return yaml.safe_load(out.split("\n---", 1)[0])
+
+
+def test_echo_once_prints_yaml_block_of_adjacency(probe, capsys):
+    rc = topic.echo(TOPIC, once=True, timeout_s=20)
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert out.endswith("---\n"), out
+    assert out.count("---") == 1, out
+    d = _first_block(out)
+    assert list(d) == ["header", "uav_id", "receive_from", "epoch", "failed_ids", "stable",
+                       "stability_margin", "spanning_tree"]
+    assert d["uav_id"] == 3
+    assert isinstance(d["header"]["stamp"]["sec"], int) and d["header"]["stamp"]["sec"] > 0
+    assert isinstance(d["header"]["stamp"]["nanosec"], int)
+    assert d["header"]["frame_id"] == ""
+    assert d["receive_from"] == [] and d["failed_ids"] == []
+    assert d["epoch"] == 0
+    assert d["stable"] is True and d["spanning_tree"] is True
+    assert isinstance(d["stability_margin"], float) and d["stability_margin"] == -1.0
+    # ros2 echo layout: nested mappings indented by two spaces, no flow style for mappings.
+    assert "header:\n  stamp:\n    sec: " in out
+    assert "uav_id: 3\n" in out
+
+
+def test_echo_count_field_and_csv(probe, capsys):
+    assert topic.echo(TOPIC, field="uav_id", count=2, timeout_s=20) == 0
+    out = capsys.readouterr().out
+    assert out == "3\n---\n3\n---\n", out
+
+    assert topic.echo(TOPIC, field="header.stamp", once=True, timeout_s=20) == 0
+    stamp = _first_block(capsys.readouterr().out)
+    assert set(stamp) == {"sec", "nanosec"}
+
+    assert topic.echo(TOPIC, csv=True, once=True, timeout_s=20) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 1, lines
+    # header.stamp.sec, nanosec, frame_id, uav_id, receive_from, epoch, failed_ids, stable,
+    # stability_margin, spanning_tree (empty sequences are empty columns, as ros2 --csv).
+    values = lines[0].split(",")
+    assert len(values) == 10, values
+    assert values[2:] == ["", "3", "", "0", "", "True", "-1.0", "True"], values
+
+
+def test_echo_fdi_index_array_in_subprocess(ros_node, ros_process):
+    pub = ros_node.node.create_publisher(FdiIndexArray, "/t/fdi", 10)
+    msg = FdiIndexArray(owner_id=4, epoch=7, method="residual", indices=[
+        FdiIndex(owner_id=4, member_ids=[1, 2], value_m=1.5, normalised_m=0.75,
+                 threshold_m=0.5, over_threshold=True, seconds_over_s=2.25),
+        FdiIndex(owner_id=4, member_ids=[2, 3, 5], value_m=0.25, normalised_m=0.125,
+                 threshold_m=0.5, over_threshold=False, seconds_over_s=0.0),
+    ])
+    ros_node.node.create_timer(0.1, lambda: pub.publish(msg))
+    proc = ros_process([sys.executable, "-c",
+                        "from formation_tools.topic import echo; "
+                        "raise SystemExit(echo('/t/fdi', once=True, timeout_s=20))"],
+                       log_name="echo_fdi")
+    ros_node.spin_until(lambda: not proc.running, 25.0, "the echo subprocess to exit")
+    rc = proc.wait(timeout_s=5.0)
+    log = proc.log_text()
+    assert rc == 0, log
+    assert "Traceback" not in log, log
+    d = _first_block(log)
+    assert d["owner_id"] == 4 and d["epoch"] == 7 and d["method"] == "residual"
+    assert isinstance(d["indices"], list) and len(d["indices"]) == 2
+    first, second = d["indices"]
+    assert first["member_ids"] == [1, 2] and second["member_ids"] == [2, 3, 5]
+    assert first["value_m"] == 1.5 and second["value_m"] == 0.25
+    assert isinstance(first["value_m"], float) and isinstance(second["seconds_over_s"], float)
+    assert first["over_threshold"] is True and second["over_threshold"] is False
+    assert first["threshold_m"] == 0.5 and second["normalised_m"] == 0.125
+    assert set(first["header"]) == {"stamp", "frame_id"}
+
+
+def test_echo_times_out_without_publisher(capsys):
+    t0 = time.monotonic()
+    rc = topic.echo("/nobody/publishes/this", once=True, timeout_s=2.0)
+    elapsed = time.monotonic() - t0
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert elapsed < 6.0, elapsed
+    assert "topic /nobody/publishes/this: no publisher within 2 s" in err, err
+
+
+def test_list_topics_with_types(probe, capsys):
+    assert topic.list_topics(True, wait_s=2.0) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "/probe/adjacency [formation_msgs/msg/Adjacency]" in lines, lines
+    assert lines == sorted(lines)
+
+    assert topic.list_topics(False, wait_s=2.0) == 0
+    assert "/probe/adjacency" in capsys.readouterr().out.splitlines()
+
+
+def test_hz_reports_probe_rate(probe, capsys):
+    assert topic.hz(TOPIC, duration_s=4.0, timeout_s=10.0) == 0
+    out = capsys.readouterr().out
+    rates = [float(line.split(":")[1]) for line in out.splitlines()
+             if line.startswith("average rate:")]
+    assert rates, out
+    assert 7.0 < rates[-1] < 13.0, out
+    assert "\tmin: " in out and " std dev: " in out and " window: " in out
+
+
+@pytest.mark.unit
+def test_message_to_dict_and_flatten_pure():
+    msg = FdiIndexArray(method="it's", indices=[FdiIndex(member_ids=[9])])
+    d = topic.message_to_dict(msg)
+    assert d["indices"][0]["member_ids"] == [9]
+    assert isinstance(d["indices"][0]["member_ids"], list)
+    assert topic.flatten({"a": {"b": 1, "c": []}, "d": [2, 3]}) == [1, "", 2, 3]
+    assert yaml.safe_load(topic.format_message(msg))["method"] == "it's"
