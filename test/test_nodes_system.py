@@ -91,3 +91,26 @@ def test_a_missing_parameter_is_named(ros_process, tmp_path):
     proc = ros_process([find_executable("sim_world", "sim_world"), "--ros-args", "-p", "uav_ids:=[1,2]"])
     assert proc.wait(timeout_s=30) == 2
     assert "parameter 'slots_m' is required" in proc.log_text()
+
+
+def test_topic_echo_of_odometry_parses_back_to_its_fields(ros_process, ros_node):
+    import sys
+
+    import yaml
+    from nav_msgs.msg import Odometry
+
+    from uav_agent.ros_common import fill_odometry, odom_topic, qos
+
+    pub = ros_node.node.create_publisher(Odometry, odom_topic(1), qos("stream"))
+    echo = ros_process([sys.executable, "-m", "formation_tools.cli", "topic", "echo", "/uav1/odom", "--once",
+                        "--timeout", "30"])
+    ros_node.spin_until(lambda: pub.get_subscription_count() > 0, 30, "the echo subscribing", [echo])
+    pub.publish(fill_odometry(Odometry(), 1, [1.5, -2.0, math.pi / 2, 2.0, 0.1], 12.35))
+    assert echo.wait(timeout_s=30) == 0
+    doc = yaml.safe_load(echo.log_text().split("---")[0])
+    assert doc["header"]["frame_id"] == "world" and doc["child_frame_id"] == "uav1/base_link"
+    assert doc["header"]["stamp"] == {"sec": 12, "nanosec": 350000000}
+    assert doc["pose"]["pose"]["position"] == {"x": 1.5, "y": -2.0, "z": 0.0}
+    assert doc["pose"]["pose"]["orientation"]["z"] == pytest.approx(math.sin(math.pi / 4))
+    assert doc["twist"]["twist"]["linear"]["x"] == 2.0 and doc["twist"]["twist"]["angular"]["z"] == 0.1
+    assert len(doc["pose"]["covariance"]) == 36

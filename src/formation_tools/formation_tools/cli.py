@@ -219,6 +219,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_topic(args: argparse.Namespace) -> int:
+    from formation_tools import topic
+
+    if args.topic_command == "list":
+        return topic.list_topics(args.show_types)
+    if args.topic_command == "echo":
+        return topic.echo(args.topic, once=args.once, field=args.field, csv=args.csv, timeout_s=args.timeout,
+                          reliability=args.qos_reliability, durability=args.qos_durability)
+    return topic.hz(args.topic, window=args.window, timeout_s=args.timeout)
+
+
 def cmd_bag(args: argparse.Namespace) -> int:
     from formation_tools import bag
 
@@ -292,6 +303,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--times", nargs="+", type=float, metavar="S", help="failure times [s]")
     p.add_argument("--workers", type=int, default=2, help="parallel flights (default 2)")
     p.set_defaults(func=cmd_evaluate)
+    p = sub.add_parser("topic", help="topics of the running system: list [-t] | echo TOPIC | hz TOPIC")
+    tsub = p.add_subparsers(dest="topic_command", required=True, metavar="TOPIC_COMMAND")
+    t = tsub.add_parser("list", help="what ros2 topic list shows")
+    t.add_argument("-t", "--show-types", action="store_true", help="with each topic's type")
+    t = tsub.add_parser("echo", help="what ros2 topic echo prints (YAML per message, --- between)")
+    t.add_argument("topic")
+    t.add_argument("--once", action="store_true", help="exit after the first message")
+    t.add_argument("--field", metavar="A.B", help="print only this field")
+    t.add_argument("--csv", action="store_true", help="one line of flattened values per message")
+    t.add_argument("--timeout", type=float, metavar="S", help="give up after S seconds without a message (exit 1)")
+    t.add_argument("--qos-reliability", choices=("reliable", "best_effort"))
+    t.add_argument("--qos-durability", choices=("volatile", "transient_local"))
+    t = tsub.add_parser("hz", help="what ros2 topic hz prints")
+    t.add_argument("topic")
+    t.add_argument("--window", type=int, default=100, help="messages averaged over (default 100)")
+    t.add_argument("--timeout", type=float, metavar="S", help="give up after S seconds without a publisher")
+    p.set_defaults(func=cmd_topic)
     p = sub.add_parser("bag", help="rosbag2 bags: info BAG | play BAG | record TOPICS... [-a] -o DIR")
     bsub = p.add_subparsers(dest="bag_command", required=True, metavar="BAG_COMMAND")
     b = bsub.add_parser("info", help="what ros2 bag info shows")
