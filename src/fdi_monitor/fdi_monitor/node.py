@@ -18,7 +18,6 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
@@ -32,7 +31,7 @@ from formation_msgs.msg import Adjacency, FailureReport, FdiIndex, FdiIndexArray
 from uav_agent.reference import step_time
 from uav_agent.ros_common import (FormationNode, grid_step, DIAGNOSTICS, LOCKSTEP_DEAD, LOCKSTEP_READY, BadMessage, Health,
                                   ParameterError, adjacency_topic, declare, declare_formation, failure_topic,
-                                  fdi_index_topic, monitor_name, odom_topic, odometry_state, parse_graph, qos, make_executor,
+                                  fdi_index_topic, monitor_name, odom_topic, odometry_state, parse_graph, qos,
                                   run_node, set_stamp)
 from uav_agent.validate import ConfigError
 
@@ -247,9 +246,6 @@ class MonitorNode(FormationNode):
         self.health.values.update(step=str(self.k), epoch=str(self.core.epoch),
                                   isolated=",".join(map(str, self.core.isolated)))
         self.diag_pub.publish(self.health.to_msg(self.get_clock().now().to_msg()))
-
-    def run(self) -> None:
-        rclpy.spin(self, executor=make_executor())
 
 
 def main(args: Optional[list[str]] = None) -> int:

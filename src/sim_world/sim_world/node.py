@@ -260,6 +260,7 @@ class SimNode(FormationNode):
             self.run_lockstep(executor)
         else:
             self.run_realtime(executor)
+        self.flush(timeout_s=5.0)  # a recorder that fell behind takes the last steps before we exit
         self.get_logger().info(f"flight done: {self.n_steps} steps, t = {step_time(self.n_steps, self.p.dt_s):g} s")
 
     def run_lockstep(self, executor) -> None:

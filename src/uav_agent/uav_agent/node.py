@@ -20,7 +20,6 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
@@ -32,7 +31,7 @@ from uav_agent.consensus import AgentCore
 from uav_agent.reference import step_time
 from uav_agent.ros_common import (FormationNode, grid_step, DIAGNOSTICS, LOCKSTEP_DEAD, LOCKSTEP_READY, BadMessage, Health, ParameterError,
                                   adjacency_topic, agent_name, cmd_topic, declare, declare_formation,
-                                  fdi_index_topic, monitor_name, odom_topic, odometry_state, parse_id_list, qos, make_executor,
+                                  fdi_index_topic, monitor_name, odom_topic, odometry_state, parse_id_list, qos,
                                   run_node, set_stamp)
 
 
@@ -191,9 +190,6 @@ class AgentNode(FormationNode):
     def publish_health(self) -> None:
         self.health.values.update(step=str(self.k), epoch=str(self.core.epoch))
         self.diag_pub.publish(self.health.to_msg(self.get_clock().now().to_msg()))
-
-    def run(self) -> None:
-        rclpy.spin(self, executor=make_executor())
 
 
 def main(args: Optional[list[str]] = None) -> int:

@@ -383,6 +383,8 @@ def run_node(make_node, args=None) -> int:
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not break the clean shutdown
         if node is not None:
+            if hasattr(node, "flush"):
+                node.flush()
             node.destroy_node()
         rclpy.try_shutdown()
 
@@ -407,6 +409,23 @@ def _node_base():
             return self.create_subscription(msg_type, topic, callback, qos_profile,
                                             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
                                             **kw)
+
+        def flush(self, timeout_s: float = 2.0) -> None:
+            """Wait until every reader acknowledged this node's reliable samples (a recorder that fell
+            behind loses what it had not taken when the writer goes away)."""
+            from rclpy.duration import Duration
+
+            for pub in list(self.publishers):
+                try:
+                    pub.wait_for_all_acked(Duration(seconds=timeout_s))
+                except Exception:  # a context already shut down: nothing left to deliver
+                    return
+
+        def run(self) -> None:
+            """Spin until shutdown (the simulator runs its own stepping loop instead)."""
+            import rclpy
+
+            rclpy.spin(self, executor=make_executor())
 
     return FormationNode
 
