@@ -29,9 +29,9 @@ from fdi_monitor.monitor import FdiConfig, Isolation, MonitorCore
 from fdi_monitor.thresholds import MODELS, load_table
 from formation_msgs.msg import Adjacency, FailureReport, FdiIndex, FdiIndexArray, LockstepAck
 from uav_agent.reference import step_time
-from uav_agent.ros_common import (FormationNode, grid_step, DIAGNOSTICS, LOCKSTEP_DEAD, LOCKSTEP_READY, BadMessage, Health,
+from uav_agent.ros_common import (FormationNode, OdometryInbox, grid_step, DIAGNOSTICS, LOCKSTEP_DEAD, LOCKSTEP_READY, BadMessage, Health,
                                   ParameterError, adjacency_topic, declare, declare_formation, failure_topic,
-                                  fdi_index_topic, monitor_name, odom_topic, odometry_state, parse_graph, qos,
+                                  fdi_index_topic, monitor_name, odom_topic, parse_graph, qos,
                                   run_node, set_stamp)
 from uav_agent.validate import ConfigError
 
@@ -111,8 +111,7 @@ class MonitorNode(FormationNode):
                                                     lambda m, u=u: self.on_index(u, m), qos("stream"))
                            for u in ids if u != self.uav]
         self.sub(LockstepAck, LOCKSTEP_DEAD, self.on_dead, qos("events"))
-        self.odom: dict[tuple[int, int], np.ndarray] = {}
-        self.latest: dict[int, tuple[int, np.ndarray]] = {}
+        self.inbox = OdometryInbox(self.p.dt_s, self.health)
         self.shared: dict[tuple[int, int], tuple[int, tuple[IndexEntry, ...]]] = {}
         self.latest_shared: dict[int, tuple[int, tuple[IndexEntry, ...]]] = {}
         self.lost: set[int] = set()
@@ -126,19 +125,8 @@ class MonitorNode(FormationNode):
 
     # -- inputs -----------------------------------------------------------------------------------
     def on_odom(self, uav: int, msg: Odometry) -> None:
-        try:
-            state = odometry_state(msg, uav)
-            k = grid_step(msg.header.stamp, self.p.dt_s)
-        except BadMessage as exc:
-            self.health.drop("odom", f"/uav{uav}/odom: {exc}")
-            return
-        if k < self.k:
-            self.health.count("odom_history")
-            return
-        self.odom[(uav, k)] = state
-        if uav not in self.latest or self.latest[uav][0] <= k:
-            self.latest[uav] = (k, state)
-        self.try_steps()
+        if self.inbox.add(uav, msg, self.k):
+            self.try_steps()
 
     def on_index(self, owner: int, msg: FdiIndexArray) -> None:
         try:
@@ -169,8 +157,8 @@ class MonitorNode(FormationNode):
             return
         while True:
             k = self.k
-            states = {u: self.odom.get((u, k)) for u in self.p.ids}
-            if any(s is None for s in states.values()):
+            states = self.inbox.step(self.p.ids, k)
+            if states is None:
                 return
             shared = {}
             if k > 0:
@@ -183,19 +171,18 @@ class MonitorNode(FormationNode):
                     shared[u] = got
             self.process(k, states, shared)  # its index array of step k is the simulator's answer
             self.k += 1
-            for key in [key for key in self.odom if key[1] < self.k]:
-                del self.odom[key]
+            self.inbox.prune(self.k)
             for key in [key for key in self.shared if key[1] < self.k - 1]:
                 del self.shared[key]
 
     def realtime_tick(self) -> None:
-        if len(self.latest) < len(self.p.ids):
+        if len(self.inbox.latest) < len(self.p.ids):
             self.health.count("waiting_for_odometry")
             return
-        k = min(self.latest[u][0] for u in self.p.ids)
+        k = min(self.inbox.latest[u][0] for u in self.p.ids)
         if k < self.k:
             return
-        states = {u: self.latest[u][1] for u in self.p.ids}
+        states = {u: self.inbox.latest[u][1] for u in self.p.ids}
         shared = {u: v for u, v in self.latest_shared.items() if u not in self.lost}
         self.process(k, states, shared)
         self.k = k + 1

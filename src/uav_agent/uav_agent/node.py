@@ -19,7 +19,6 @@ from __future__ import annotations
 
 from typing import Optional
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
@@ -29,9 +28,9 @@ from rclpy.parameter import Parameter
 from formation_msgs.msg import Adjacency, FdiIndexArray, LockstepAck
 from uav_agent.consensus import AgentCore
 from uav_agent.reference import step_time
-from uav_agent.ros_common import (FormationNode, grid_step, DIAGNOSTICS, LOCKSTEP_DEAD, LOCKSTEP_READY, BadMessage, Health, ParameterError,
+from uav_agent.ros_common import (FormationNode, OdometryInbox, grid_step, DIAGNOSTICS, LOCKSTEP_DEAD, LOCKSTEP_READY, BadMessage, Health, ParameterError,
                                   adjacency_topic, agent_name, cmd_topic, declare, declare_formation,
-                                  fdi_index_topic, monitor_name, odom_topic, odometry_state, parse_id_list, qos,
+                                  fdi_index_topic, monitor_name, odom_topic, parse_id_list, qos,
                                   run_node, set_stamp)
 
 
@@ -57,8 +56,7 @@ class AgentNode(FormationNode):
         self.sub(FdiIndexArray, fdi_index_topic(self.uav), self.on_monitor, qos("stream"))
         self.sub(LockstepAck, LOCKSTEP_DEAD, self.on_dead, qos("events"))
         self.odom_subs: dict[int, object] = {}
-        self.odom: dict[tuple[int, int], np.ndarray] = {}
-        self.latest: dict[int, tuple[int, np.ndarray]] = {}
+        self.inbox = OdometryInbox(self.p.dt_s, self.health)
         self.adjacency: dict[int, list[int]] = {}     # epoch -> receive-from row
         self.monitor_epoch: dict[int, int] = {}       # step -> epoch of the monitor's entries
         self.monitor_lost = False
@@ -83,19 +81,8 @@ class AgentNode(FormationNode):
         self.health.values["neighbours"] = ",".join(map(str, self.core.neighbours))
 
     def on_odom(self, uav: int, msg: Odometry) -> None:
-        try:
-            state = odometry_state(msg, uav)
-            k = grid_step(msg.header.stamp, self.p.dt_s)
-        except BadMessage as exc:
-            self.health.drop("odom", f"/uav{uav}/odom: {exc}")
-            return
-        if k < self.k:
-            self.health.count("odom_history")  # a replay of the durable history, or a late sample
-            return
-        self.odom[(uav, k)] = state
-        if uav not in self.latest or self.latest[uav][0] <= k:
-            self.latest[uav] = (k, state)
-        self.try_steps()
+        if self.inbox.add(uav, msg, self.k):
+            self.try_steps()
 
     def on_adjacency(self, msg: Adjacency) -> None:
         if msg.uav_id != self.uav:
@@ -149,23 +136,22 @@ class AgentNode(FormationNode):
                     if epoch not in self.adjacency:
                         return
                     self.adopt(epoch)
-            states = {u: self.odom.get((u, k)) for u in self.core.needed()}
-            if any(s is None for s in states.values()):
+            states = self.inbox.step(self.core.needed(), k)
+            if states is None:
                 return
             self.publish_command(step_time(k, self.p.dt_s), states)
             self.k += 1
-            for key in [key for key in self.odom if key[1] < self.k]:
-                del self.odom[key]
+            self.inbox.prune(self.k)
             self.monitor_epoch.pop(k - 1, None)
 
     def realtime_tick(self) -> None:
-        if not self.latest:
+        if not self.inbox.latest:
             return
-        states = {u: self.latest[u][1] for u in self.core.needed() if u in self.latest}
+        states = {u: self.inbox.latest[u][1] for u in self.core.needed() if u in self.inbox.latest}
         if len(states) < len(self.core.needed()):
             self.health.count("waiting_for_odometry")
             return
-        k = max(self.latest[u][0] for u in states)
+        k = max(self.inbox.latest[u][0] for u in states)
         self.publish_command(step_time(k, self.p.dt_s), states)
 
     def publish_command(self, t_s: float, states: dict) -> None:

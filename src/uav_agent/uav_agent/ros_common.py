@@ -194,6 +194,45 @@ def uav_of_frame(frame: str) -> int:
     return int(head[3:])
 
 
+class OdometryInbox:
+    """The odometry a node received: by UAV and control step (lockstep), and each UAV's latest (real time).
+
+    Malformed messages are dropped and counted on the node's :class:`Health`; samples older than
+    the step the node is at (a replay of a transient-local history) are counted and ignored.
+    """
+
+    def __init__(self, dt_s: float, health: "Health"):
+        self.dt_s, self.health = dt_s, health
+        self.by_step: dict[tuple[int, int], np.ndarray] = {}
+        self.latest: dict[int, tuple[int, np.ndarray]] = {}
+
+    def add(self, uav: int, msg: Any, next_step: int) -> bool:
+        """Keep ``msg`` of ``/uav<uav>/odom``; False when it was dropped or is older than ``next_step``."""
+        try:
+            state = odometry_state(msg, uav)
+            k = grid_step(msg.header.stamp, self.dt_s)
+        except BadMessage as exc:
+            self.health.drop("odom", f"/uav{uav}/odom: {exc}")
+            return False
+        if k < next_step:
+            self.health.count("odom_history")
+            return False
+        self.by_step[(uav, k)] = state
+        if uav not in self.latest or self.latest[uav][0] <= k:
+            self.latest[uav] = (k, state)
+        return True
+
+    def step(self, uavs: Sequence[int], k: int) -> dict[int, np.ndarray] | None:
+        """The states of ``uavs`` at step ``k``, or None while one is missing."""
+        states = {u: self.by_step.get((u, k)) for u in uavs}
+        return None if any(s is None for s in states.values()) else states
+
+    def prune(self, next_step: int) -> None:
+        """Forget the steps before ``next_step``."""
+        for key in [key for key in self.by_step if key[1] < next_step]:
+            del self.by_step[key]
+
+
 def command_of(msg: Any) -> np.ndarray:
     """``(v_c, omega_c)`` of a ``geometry_msgs/TwistStamped``; raises :class:`BadMessage` when not finite."""
     u = np.array([msg.twist.linear.x, msg.twist.angular.z], dtype=float)
