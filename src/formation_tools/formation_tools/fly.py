@@ -100,9 +100,8 @@ class Flight:
 
     def stop_all(self) -> dict[str, int]:
         codes = {}
-        for name, proc in self.processes.items():
-            if proc.running:
-                proc.popen.send_signal(2)  # SIGINT to all at once, then escalate one by one
+        for proc in self.processes.values():
+            proc.interrupt()  # SIGINT to all at once, then wait and escalate one by one
         for name, proc in self.processes.items():
             codes[name] = proc.stop(sigint_timeout_s=10.0)
         if self.recorder is not None:

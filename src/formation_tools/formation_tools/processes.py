@@ -59,6 +59,7 @@ class RosProcess:
         self.env = {**os.environ, **(env or {})}
         self.popen: subprocess.Popen | None = None
         self.returncode: int | None = None
+        self._interrupted = False
         self._log_file = None
 
     @property
@@ -120,9 +121,18 @@ class RosProcess:
         self._close_log()
         return self.returncode
 
+    def interrupt(self) -> None:
+        """Send SIGINT now without waiting (to stop many processes at once); stop() then waits for it."""
+        if self.popen is not None and self.popen.poll() is None and not self._interrupted:
+            try:
+                self.popen.send_signal(signal.SIGINT)
+                self._interrupted = True
+            except ProcessLookupError:
+                pass
+
     def stop(self, sigint_timeout_s: float = 10.0, sigterm_timeout_s: float = 5.0,
              sigkill_timeout_s: float = 5.0) -> int:
-        """Stop the process: SIGINT, then SIGTERM, then SIGKILL, each after a timeout.
+        """Stop the process: SIGINT (once), then SIGTERM, then SIGKILL, each after a timeout.
 
         Returns the exit code (negative signal number if a signal killed it, as in Popen).
         Calling it again returns the same code.
@@ -136,10 +146,11 @@ class RosProcess:
                                (signal.SIGKILL, sigkill_timeout_s)):
             if self.popen.poll() is not None:
                 break
-            try:
-                self.popen.send_signal(sig)
-            except ProcessLookupError:
-                break
+            if not (sig == signal.SIGINT and self._interrupted):  # a node takes a second Ctrl-C as "now"
+                try:
+                    self.popen.send_signal(sig)
+                except ProcessLookupError:
+                    break
             try:
                 self.popen.wait(timeout=timeout_s)
                 break
