@@ -50,16 +50,21 @@ def read_states(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
+# The whole paper flight with detection; without detection, the first 100 s (UAV 1 fails at 85 s
+# and drags its neighbours away), which is where the two differ, at less than half the cost.
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize("fdi", [True, False], ids=["with-detection", "without-detection"])
 def test_the_paper_scenario_in_lockstep_reproduces_the_in_process_run(tmp_path, fdi):
-    args = [] if fdi else ["--no-fdi"]
+    args = [] if fdi else ["--no-fdi", "--fail", "1@85:stop", "--duration", "100"]
     fly, run_dir = start_fly(tmp_path, *args)
     code = fly.wait(timeout_s=600)
     assert code == 0, fly.log_tail(40)
     node_logs_are_clean(run_dir)
 
     sc = S.load("paper").with_overrides(fdi=fdi)
+    if not fdi:
+        sc = sc.with_overrides(failures=[S.Failure(1, 85.0, "stop")], duration_s=100.0)
+    n_steps = sc.n_steps
     ref_dir = tmp_path / "batch"
     expected = results.write_run(ref_dir, batch.run(sc))
     got = json.loads((run_dir / "summary.json").read_text())
@@ -71,10 +76,10 @@ def test_the_paper_scenario_in_lockstep_reproduces_the_in_process_run(tmp_path, 
         assert [e["sets"] for e in got["index_sets"]] == [EQ26, EQ30, EQ31]
         assert [d["uav"] for d in got["detections"]] == [1, 5]
     else:
-        assert got["detections"] == [] and got["formation_error_m"]["final"] > 10.0
+        assert got["detections"] == [] and got["missed"] == [1] and got["formation_error_m"]["final"] > 5.0
 
     a, b = read_states(run_dir / "states.csv"), read_states(ref_dir / "states.csv")
-    assert len(a["t"]) == len(b["t"]) == 6 * (4400 + 1)
+    assert len(a["t"]) == len(b["t"]) == 6 * (n_steps + 1)  # the bag holds every step of every UAV
     for col in ("t", "uav", "x", "y", "v", "omega", "v_c", "omega_c"):
         assert np.max(np.abs(a[col] - b[col])) <= 1e-6, col
     dpsi = (a["psi"] - b["psi"] + np.pi) % (2 * np.pi) - np.pi

@@ -25,7 +25,7 @@ from formation_tools.scenario import Scenario
 from uav_agent.ros_common import format_graph
 
 #: wall seconds a lockstep participant may stay silent before the simulator gives up on it
-LOCKSTEP_TIMEOUT_S = 3.0
+LOCKSTEP_TIMEOUT_S = 20.0
 
 
 def parameters(sc: Scenario, mode: str, thresholds_file: Path) -> dict:

@@ -9,10 +9,13 @@ on ``/sim/fault_events`` and the live picture ``/formation/markers`` (:mod:`sim_
 
 Lockstep (default): step ``k`` publishes the odometry of ``t_k``, then waits
 until every live agent has sent its command of step ``k`` and every live monitor
-has published its indices of step ``k``, then integrates to ``t_k+1``.  A participant that
-does not answer within ``lockstep_timeout_s`` (wall clock) is declared lost on
-``/lockstep/dead`` and no longer waited for; a lost agent's UAV is held at zero
-command from then on, as for a total breakdown.  Real time: a wall-clock timer
+has published its indices of step ``k``, then integrates to ``t_k+1``.  A participant is
+declared lost on ``/lockstep/dead`` and no longer waited for when its process is gone (the
+liveliness of its stream writer lapses: DDS asserts it every
+:data:`~uav_agent.ros_common.LIVELINESS_LEASE_S` from its own thread, so a node that is busy
+but alive is never taken for dead) or, as a backstop for a live but hung process, when it
+does not answer within ``lockstep_timeout_s`` (wall clock).  A lost agent's UAV is held at
+zero command from then on, as for a total breakdown.  Real time: a wall-clock timer
 steps the world with the latest commands.
 """
 
@@ -109,10 +112,11 @@ class SimNode(FormationNode):
         for u in ids:
             self.sub(Adjacency, adjacency_topic(u), self.on_adjacency, qos("latched"))
         for u in ids:
-            self.sub(TwistStamped, cmd_topic(u), lambda m, u=u: self.on_cmd(u, m), qos("stream"))
+            self.sub(TwistStamped, cmd_topic(u), lambda m, u=u: self.on_cmd(u, m), qos("stream"),
+                     liveliness=lambda info, u=u: self.on_liveliness(agent_name(u), info))
         for u in self.monitors:  # a monitor's answer to step k is its index array of step k
-            self.sub(FdiIndexArray, fdi_index_topic(u), lambda m, u=u: self.on_index(u, m),
-                                     qos("stream"))
+            self.sub(FdiIndexArray, fdi_index_topic(u), lambda m, u=u: self.on_index(u, m), qos("stream"),
+                     liveliness=lambda info, u=u: self.on_liveliness(monitor_name(u), info))
         self.sub(LockstepAck, LOCKSTEP_READY, self.on_ready, qos("events"))
         self.create_service(InjectFailure, INJECT_FAILURE, self.on_inject)
         self.cmd: dict[tuple[int, int], np.ndarray] = {}
@@ -121,6 +125,8 @@ class SimNode(FormationNode):
         self.acks: set[tuple[str, int]] = set()
         self.ready: set[str] = set()
         self.lost: set[str] = set()
+        self.gone: set[str] = set()  # participants whose writer's liveliness lapsed
+        self.wall_total, self.slowest = 0.0, (0.0, 0)  # lockstep: wall time of the steps [s], (slowest, its k)
         self.announced: set[int] = set()
         self.create_timer(1.0, self.publish_health, clock=self.wall)
 
@@ -143,6 +149,14 @@ class SimNode(FormationNode):
             self.acks.add((monitor_name(uav), grid_step(msg.header.stamp, self.p.dt_s)))
         except BadMessage as exc:
             self.health.drop("fdi_index", str(exc))
+
+    def on_liveliness(self, name: str, info) -> None:
+        """A participant's process is gone when the last writer of its answer topic stops being
+        alive (lease lapsed: killed) or goes away (exited); it comes back if one is alive again."""
+        if info.alive_count == 0 and (info.alive_count_change < 0 or info.not_alive_count_change > 0):
+            self.gone.add(name)
+        elif info.alive_count > 0:
+            self.gone.discard(name)
 
     def on_ready(self, msg: LockstepAck) -> None:
         self.ready.add(msg.participant)
@@ -261,15 +275,40 @@ class SimNode(FormationNode):
         else:
             self.run_realtime(executor)
         self.flush(timeout_s=5.0)  # a recorder that fell behind takes the last steps before we exit
-        self.get_logger().info(f"flight done: {self.n_steps} steps, t = {step_time(self.n_steps, self.p.dt_s):g} s")
+        done = f"flight done: {self.n_steps} steps, t = {step_time(self.n_steps, self.p.dt_s):g} s"
+        if self.p.mode == "lockstep" and self.n_steps:
+            done += (f"; {1e3 * self.wall_total / (self.n_steps + 1):.1f} ms a step, the slowest "
+                     f"{1e3 * self.slowest[0]:.0f} ms at t = {step_time(self.slowest[1], self.p.dt_s):g} s")
+        self.get_logger().info(done)
+
+    def wait_for_step(self, executor, k: int) -> None:
+        """Spin until every participant not lost has answered step ``k``; declare lost those that
+        are gone, and after ``lockstep_timeout_s`` those that are still silent."""
+        start = time.monotonic()
+        deadline, warn_at = start + self.p.timeout_s, start + 1.0
+        while missing := self.step_complete(k):
+            for name in self.gone.intersection(missing):
+                self.declare_lost(name, k, f"is gone (the liveliness of its writer lapsed) at step {k}")
+            now = time.monotonic()
+            if now > warn_at:
+                warn_at = float("inf")
+                self.get_logger().warn(f"t={step_time(k, self.p.dt_s):.2f} s: step {k} still waits after 1 s "
+                                       f"for {', '.join(missing)}")
+            if now > deadline:
+                for name in self.step_complete(k):
+                    self.declare_lost(name, k)
+            executor.spin_once(timeout_sec=0.002)
 
     def run_lockstep(self, executor) -> None:
         for k in range(self.n_steps + 1):
             self.k = k
+            t0 = time.monotonic()
             self.publish_step(k)
-            if not self.spin_until(executor, lambda: not self.step_complete(k), self.p.timeout_s):
-                for name in self.step_complete(k):
-                    self.declare_lost(name, k)
+            self.wait_for_step(executor, k)
+            wall = time.monotonic() - t0
+            self.wall_total += wall
+            if wall > self.slowest[0]:
+                self.slowest = (wall, k)
             if k == self.n_steps:
                 break
             cmds = np.array([self.cmd.get((u, k), np.zeros(2)) for u in self.ids])
@@ -287,6 +326,7 @@ class SimNode(FormationNode):
 
     def publish_health(self) -> None:
         self.health.values.update(step=str(self.k), lost=",".join(sorted(self.lost)),
+                                  slowest_step_ms=f"{1e3 * self.slowest[0]:.0f}",
                                   failed=",".join(map(str, sorted(self.world.failures))))
         self.diag_pub.publish(self.health.to_msg(self.get_clock().now().to_msg()))
 

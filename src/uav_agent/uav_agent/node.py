@@ -60,7 +60,7 @@ class AgentNode(FormationNode):
         self.adjacency: dict[int, list[int]] = {}     # epoch -> receive-from row
         self.monitor_epoch: dict[int, int] = {}       # step -> epoch of the monitor's entries
         self.monitor_lost = False
-        self.k = 0
+        self.k = self.health_k = 0
         self.ready = False
         self.resubscribe()
         self.create_timer(0.1, self.check_ready, clock=self.wall)
@@ -77,7 +77,7 @@ class AgentNode(FormationNode):
                 self.destroy_subscription(self.odom_subs.pop(u))
         for u in sorted(need - set(self.odom_subs)):
             self.odom_subs[u] = self.sub(
-                Odometry, odom_topic(u), lambda msg, u=u: self.on_odom(u, msg), qos("stream"))
+                Odometry, odom_topic(u), lambda msg, u=u: self.on_odom(u, msg), qos("resubscribe"))
         self.health.values["neighbours"] = ",".join(map(str, self.core.neighbours))
 
     def on_odom(self, uav: int, msg: Odometry) -> None:
@@ -173,7 +173,24 @@ class AgentNode(FormationNode):
             self.ready_pub.publish(LockstepAck(participant=self.name_, step=0))
             self.get_logger().info(f"ready: receive from {list(self.core.neighbours)}, mode {self.p.mode}")
 
+    def waiting_for(self) -> list[str]:
+        """Lockstep: the inputs step ``k`` still lacks."""
+        k = self.k
+        out = [f"/uav{u}/odom" for u in self.core.needed() if (u, k) not in self.inbox.by_step]
+        if k > 0 and not self.monitor_lost:
+            epoch = self.monitor_epoch.get(k - 1)
+            if epoch is None:
+                out.append(f"/uav{self.uav}/fdi/index")
+            elif epoch > self.core.epoch and epoch not in self.adjacency:
+                out.append(f"/uav{self.uav}/adjacency")
+        return out
+
     def publish_health(self) -> None:
+        # A step that has not moved for a whole health period: what it waits for (the simulator's
+        # log names the participants it waits for; this names their missing inputs).
+        stalled = self.p.mode == "lockstep" and self.ready and self.k == self.health_k and self.k > 0
+        self.health.values["waiting_for"] = ",".join(self.waiting_for()) if stalled else ""
+        self.health_k = self.k
         self.health.values.update(step=str(self.k), epoch=str(self.core.epoch))
         self.diag_pub.publish(self.health.to_msg(self.get_clock().now().to_msg()))
 

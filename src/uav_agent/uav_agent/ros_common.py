@@ -67,21 +67,35 @@ def monitor_name(uav: int) -> str:
 
 
 # -- QoS --------------------------------------------------------------------------------------
+LIVELINESS_LEASE_S = 2.0  #: the stream writers' liveliness lease (asserted by DDS, not by Python)
+STREAM_DEPTH = 100  #: the stream writers' history (5 s of a 20 Hz stream)
+
+
 def qos(kind: str):
     """The QoS of each kind of topic.
 
-    - ``stream`` (odometry, commands, indices, acks): reliable, keep last 1000, transient local,
-      so a subscription made at a reconfiguration still receives the sample of the current step;
+    - ``stream`` (odometry, commands, indices): reliable, keep last :data:`STREAM_DEPTH`, transient
+      local, so a subscription made at a reconfiguration still receives the current step's sample;
+      liveliness automatic with a lease of :data:`LIVELINESS_LEASE_S`, so a reader learns within
+      that lease that a writer's process is gone (the DDS participant asserts it from its own
+      thread: a busy Python node stays alive).  The history is kept short because a new reader
+      is sent all of it at once (docs/design.md, "Streams are transient local");
+    - ``resubscribe`` (the odometry an agent subscribes to): ``stream`` with keep last 10 on the
+      reader, so a new subscription takes the current step's sample, not one Python callback per
+      sample of the writer's history;
     - ``latched`` (adjacency): reliable, transient local, keep last 1;
     - ``events`` (ready, dead, fault events, failure reports): reliable, transient local, keep last
       100, so a reader keeps the one-off messages of every publisher, not only the last;
     - ``clock``: best effort, keep last 1, as rclpy's time source subscribes.
     """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
-    if kind == "stream":
-        return QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    if kind in ("stream", "resubscribe"):
+        return QoSProfile(depth=STREAM_DEPTH if kind == "stream" else 10, history=HistoryPolicy.KEEP_LAST,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                          liveliness=LivelinessPolicy.AUTOMATIC,
+                          liveliness_lease_duration=Duration(seconds=LIVELINESS_LEASE_S))
     if kind == "latched":
         return QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -373,8 +387,9 @@ def declare_formation(node: Any) -> FormationParams:
     substeps = declare(node, "physics_substeps", 4, "RK4 substeps per control period", lo=1, hi=100)
     mode = declare(node, "mode", "lockstep", "timing: lockstep (deterministic) or realtime (wall clock)",
                    choices=("lockstep", "realtime"))
-    timeout = declare(node, "lockstep_timeout_s", 3.0,
-                      "lockstep: wall time to wait for a peer before declaring it lost [s]", lo=0.05, hi=600.0)
+    timeout = declare(node, "lockstep_timeout_s", 20.0,
+                      "lockstep: wall time to wait for a live peer's answer before declaring it lost "
+                      "(a peer whose process is gone is declared lost at once) [s]", lo=0.05, hi=600.0)
     try:
         reference = FormationReference({u: (slots[2 * k], slots[2 * k + 1]) for k, u in enumerate(ids)},
                                        [Turn(turns[k], math.radians(turns[k + 1]), math.radians(turns[k + 2]))
@@ -387,8 +402,10 @@ def declare_formation(node: Any) -> FormationParams:
 
 def make_executor():
     """The executor the nodes spin in: the single-threaded one, or rclpy's experimental events
-    executor with ``FORMATION_EXECUTOR=events`` (here it never ran the nodes' steady-clock timers:
-    the nodes stayed silent, so it is not the default)."""
+    executor with ``FORMATION_EXECUTOR=events``.  Under ``rclpy.spin`` the events executor never
+    fires steady-clock timers (it blocks with no timeout), so the nodes stay silent; with a
+    ``spin_once(timeout_sec=...)`` loop it runs, but a lockstep step was only about 10 % faster
+    (40 against 45 ms), so it is not the default."""
     import os
 
     if os.environ.get("FORMATION_EXECUTOR", "single") == "single":
@@ -444,10 +461,11 @@ def _node_base():
             return self.create_publisher(msg_type, topic, qos_profile,
                                          event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
 
-        def sub(self, msg_type, topic, callback, qos_profile, **kw):
-            return self.create_subscription(msg_type, topic, callback, qos_profile,
-                                            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
-                                            **kw)
+        def sub(self, msg_type, topic, callback, qos_profile, liveliness=None, **kw):
+            """A subscription; ``liveliness(info)`` is called on every change of its writers'
+            liveliness (``QoSLivelinessChangedInfo``), the one event handler a node may ask for."""
+            events = SubscriptionEventCallbacks(liveliness=liveliness, use_default_callbacks=False)
+            return self.create_subscription(msg_type, topic, callback, qos_profile, event_callbacks=events, **kw)
 
         def flush(self, timeout_s: float = 2.0) -> None:
             """Wait until every reader acknowledged this node's reliable samples (a recorder that fell
