@@ -293,8 +293,7 @@ class BagRecorder(Node):
             self._skip(topic, f"cannot add {msgtype} to the bag ({exc})")
             return
         rec = _Recording(topic, msgtype, connection, qos)
-        rec.subscription = self.create_subscription(
-            msg_class, topic, self._callback(rec), qos, raw=True)
+        rec.subscription = self._raw_subscription(msg_class, topic, rec, qos)
         self.recordings[topic] = rec
         self.get_logger().info(
             f"subscribed to {topic} [{msgtype}] ({qos.reliability.name.lower()}, "
@@ -322,8 +321,16 @@ class BagRecorder(Node):
             f"{qos.durability.name.lower()}; re-subscribing")
         self.destroy_subscription(rec.subscription)
         rec.qos = qos
-        rec.subscription = self.create_subscription(
-            _import_msg_class(rec.msgtype), rec.topic, self._callback(rec), qos, raw=True)
+        rec.subscription = self._raw_subscription(_import_msg_class(rec.msgtype), rec.topic, rec, qos)
+
+    def _raw_subscription(self, msg_class, topic: str, rec: "_Recording", qos):
+        """A raw subscription without rclpy's default QoS-event handlers: the recorder chooses a
+        QoS compatible with every publisher itself (:meth:`_check_qos`), and with ~40 topics the
+        handlers made up most of the wait set the executor rebuilds at every wake-up."""
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        return self.create_subscription(msg_class, topic, self._callback(rec), qos, raw=True,
+                                        event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
 
     def _skip(self, topic: str, why: str) -> None:
         self._skipped.add(topic)
