@@ -145,11 +145,12 @@ def test_inject_failure_on_a_running_system_is_isolated(tmp_path, ros_node):
     assert fly.wait(timeout_s=180) == 0, fly.log_tail(40)
     node_logs_are_clean(run_dir)
     s = json.loads((run_dir / "summary.json").read_text())
-    assert [f["uav"] for f in s["failures"]] == [4]
-    assert [d["uav"] for d in s["detections"]] == [4] and s["false_alarms"] == []
-    assert 5.0 <= s["detections"][0]["delay_s"] <= 7.0
-    assert {r.failed_id for r in reports} == {4}
-    assert {r.epoch for r in reports} == {1}
+    assert [f["uav"] for f in s["failures"]] == [4], s["failures"]
+    assert [d["uav"] for d in s["detections"]] == [4] and s["false_alarms"] == [], (s["detections"], s["false_alarms"])
+    assert 5.0 <= s["detections"][0]["delay_s"] <= 7.0, s["detections"]
+    seen = [(r.failed_id, r.epoch, list(r.reporting_ids)) for r in reports]
+    assert {r.failed_id for r in reports} == {4}, seen
+    assert {r.epoch for r in reports} == {1}, seen
 
 
 def test_a_killed_agent_is_reported_and_isolated_and_the_others_re_form(tmp_path, ros_node):

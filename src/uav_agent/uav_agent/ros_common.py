@@ -469,12 +469,19 @@ def _node_base():
 
         def flush(self, timeout_s: float = 2.0) -> None:
             """Wait until every reader acknowledged this node's reliable samples (a recorder that fell
-            behind loses what it had not taken when the writer goes away)."""
+            behind loses what it had not taken when the writer goes away), ``timeout_s`` in all: a
+            reader that never acknowledges cannot hold a shutdown past the launcher's patience."""
+            import time
+
             from rclpy.duration import Duration
 
+            deadline = time.monotonic() + timeout_s
             for pub in list(self.publishers):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return
                 try:
-                    pub.wait_for_all_acked(Duration(seconds=timeout_s))
+                    pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
                 except Exception:  # a context already shut down: nothing left to deliver
                     return
 
