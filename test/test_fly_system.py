@@ -50,12 +50,29 @@ def read_states(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
-# The whole paper flight with detection; without detection, the first 100 s (UAV 1 fails at 85 s
-# and drags its neighbours away), which is where the two differ, at less than half the cost.
+# The whole paper flight with detection; without detection, 40 s in which UAV 1 fails at 20 s and
+# drags its neighbours away (the no-FDI path of the monitors, at a fifth of the cost).
+def assert_same_as_the_in_process_run(run_dir: Path, sc: S.Scenario, ref_dir: Path) -> dict:
+    """The flight's summary and states equal those of ``sim`` on the same scenario; returns the summary."""
+    expected = results.write_run(ref_dir, batch.run(sc))
+    got = json.loads((run_dir / "summary.json").read_text())
+    assert got["mode"] == "lockstep"
+    for key in ("failures", "detections", "false_alarms", "missed", "index_sets"):
+        assert got[key] == expected[key], key
+    assert [t["neighbors"] for t in got["topology"]] == [t["neighbors"] for t in expected["topology"]]
+    a, b = read_states(run_dir / "states.csv"), read_states(ref_dir / "states.csv")
+    assert len(a["t"]) == len(b["t"]) == 6 * (sc.n_steps + 1)  # the bag holds every step of every UAV
+    for col in ("t", "uav", "x", "y", "v", "omega", "v_c", "omega_c"):
+        assert np.max(np.abs(a[col] - b[col])) <= 1e-6, col
+    dpsi = (a["psi"] - b["psi"] + np.pi) % (2 * np.pi) - np.pi
+    assert np.max(np.abs(dpsi)) <= 1e-6
+    return got
+
+
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize("fdi", [True, False], ids=["with-detection", "without-detection"])
 def test_the_paper_scenario_in_lockstep_reproduces_the_in_process_run(tmp_path, fdi):
-    args = [] if fdi else ["--no-fdi", "--fail", "1@85:stop", "--duration", "100"]
+    args = [] if fdi else ["--no-fdi", "--fail", "1@20:stop", "--duration", "40"]
     fly, run_dir = start_fly(tmp_path, *args)
     code = fly.wait(timeout_s=600)
     assert code == 0, fly.log_tail(40)
@@ -63,32 +80,41 @@ def test_the_paper_scenario_in_lockstep_reproduces_the_in_process_run(tmp_path, 
 
     sc = S.load("paper").with_overrides(fdi=fdi)
     if not fdi:
-        sc = sc.with_overrides(failures=[S.Failure(1, 85.0, "stop")], duration_s=100.0)
-    n_steps = sc.n_steps
-    ref_dir = tmp_path / "batch"
-    expected = results.write_run(ref_dir, batch.run(sc))
-    got = json.loads((run_dir / "summary.json").read_text())
-    assert got["mode"] == "lockstep"
-    for key in ("failures", "detections", "false_alarms", "missed", "index_sets"):
-        assert got[key] == expected[key], key
-    assert [t["neighbors"] for t in got["topology"]] == [t["neighbors"] for t in expected["topology"]]
+        sc = sc.with_overrides(failures=[S.Failure(1, 20.0, "stop")], duration_s=40.0)
+    got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
     if fdi:
         assert [e["sets"] for e in got["index_sets"]] == [EQ26, EQ30, EQ31]
         assert [d["uav"] for d in got["detections"]] == [1, 5]
     else:
         assert got["detections"] == [] and got["missed"] == [1] and got["formation_error_m"]["final"] > 5.0
-
-    a, b = read_states(run_dir / "states.csv"), read_states(ref_dir / "states.csv")
-    assert len(a["t"]) == len(b["t"]) == 6 * (n_steps + 1)  # the bag holds every step of every UAV
-    for col in ("t", "uav", "x", "y", "v", "omega", "v_c", "omega_c"):
-        assert np.max(np.abs(a[col] - b[col])) <= 1e-6, col
-    dpsi = (a["psi"] - b["psi"] + np.pi) % (2 * np.pi) - np.pi
-    assert np.max(np.abs(dpsi)) <= 1e-6
     # the bag holds every topic the system uses, with the QoS offered
     meta = (run_dir / "bag" / "metadata.yaml").read_text()
     for topic in ("/uav1/odom", "/uav6/cmd_vel", "/uav3/fdi/index", "/uav2/adjacency", "/clock"):
         assert f"name: {topic}\n" in meta
     assert "storage_identifier: mcap" in meta and "version: 9" in meta
+
+
+def test_a_lockstep_flight_on_a_machine_under_full_load_gives_the_same_numbers(tmp_path):
+    # Three busy loops, each in a session of its own (the kernel's autogroup scheduling shares the
+    # CPU between sessions: the flight's 14 nodes, one session, get a quarter of the 2 cores), run
+    # during the whole flight, an isolation and its re-subscriptions included: answers come late
+    # (single steps took over 1 s here), no node is dead, and lockstep must neither declare one
+    # lost nor change a number. (The 3 s stalls at a reconfiguration that once made the old 3 s
+    # timeout declare an agent dead in CI were intermittent; this test did not reproduce them.)
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True) for _ in range(3)]
+    try:
+        fly, run_dir = start_fly(tmp_path, "--fail", "1@5", "--duration", "20")
+        code = fly.wait(timeout_s=400)
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+    assert code == 0, fly.log_tail(40)
+    node_logs_are_clean(run_dir)
+    sc = S.load("paper").with_overrides(failures=[S.Failure(1, 5.0, "stop")], duration_s=20.0)
+    got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
+    assert [d["uav"] for d in got["detections"]] == [1]
+    assert not [n for n in got.get("notes", []) if "lost" in n]
 
 
 def test_a_real_time_flight_keeps_the_formation(tmp_path):
