@@ -81,9 +81,12 @@ class Flight:
     processes: dict[str, RosProcess] = field(default_factory=dict)
     recorder: Optional[RosProcess] = None
     died: dict[str, int] = field(default_factory=dict)
+    #: nodes that did not stop on SIGINT or SIGTERM after the flight and were killed: a hang in
+    #: their teardown, reported as a warning (their samples were delivered; the recorder stops last)
+    hung: dict[str, int] = field(default_factory=dict)
 
     def start(self, name: str, argv: list, log_dir: Path) -> RosProcess:
-        proc = RosProcess(argv, log_dir / f"{name.replace('/', '_')}.log").start()
+        proc = RosProcess(argv, log_dir / f"{name.replace('/', '_')}.log", stack_dump_on_kill=True).start()
         self.processes[name] = proc
         return proc
 
@@ -199,7 +202,11 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True) -> tuple[
         node.destroy_node()
         rclpy.try_shutdown()
     for name, code in codes.items():
-        if code not in (0, -2, 130) and name not in flight.died and name != "bag_recorder":
+        if code == -9 and name not in flight.died and name != "bag_recorder":
+            flight.hung[name] = code
+            say(f"fly: warning: {name} did not stop on SIGINT or SIGTERM and was killed; its Python "
+                f"stacks are at the end of {flight.processes[name].log_path}")
+        elif code not in (0, -2, 130) and name not in flight.died and name != "bag_recorder":
             flight.died[name] = code
             say(f"fly: {name} exited with code {code} at shutdown; log {flight.processes[name].log_path}")
     if codes.get("bag_recorder") not in (0, None):

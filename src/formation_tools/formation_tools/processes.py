@@ -53,7 +53,10 @@ class RosProcess:
     """
 
     def __init__(self, argv: Sequence[str | os.PathLike], log_path: Path,
-                 env: dict[str, str] | None = None) -> None:
+                 env: dict[str, str] | None = None, stack_dump_on_kill: bool = False) -> None:
+        """``stack_dump_on_kill``: the process is a formation node (``run_node``), which prints its
+        Python stacks on SIGUSR1; :meth:`stop` asks for them before a SIGKILL."""
+        self.stack_dump_on_kill = stack_dump_on_kill
         self.argv = [str(a) for a in argv]
         self.log_path = Path(log_path)
         self.env = {**os.environ, **(env or {})}
@@ -146,6 +149,8 @@ class RosProcess:
                                (signal.SIGKILL, sigkill_timeout_s)):
             if self.popen.poll() is not None:
                 break
+            if sig == signal.SIGKILL and self.stack_dump_on_kill:
+                self._dump_stacks()
             if not (sig == signal.SIGINT and self._interrupted):  # a node takes a second Ctrl-C as "now"
                 try:
                     self.popen.send_signal(sig)
@@ -159,6 +164,14 @@ class RosProcess:
         self.returncode = self.popen.wait(timeout=1.0)
         self._close_log()
         return self.returncode
+
+    def _dump_stacks(self) -> None:
+        """Ask a hung node for its Python stacks (``run_node`` registers faulthandler on SIGUSR1)."""
+        try:
+            self.popen.send_signal(signal.SIGUSR1)
+            self.popen.wait(timeout=1.0)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            pass
 
     def _close_log(self) -> None:
         if self._log_file is not None and not self._log_file.closed:

@@ -54,7 +54,7 @@ def redetect(run_dir: Path, thresholds: Optional[Path], out_dir: Path, timeout_s
     logs = out_dir / "logs"
     logs.mkdir(exist_ok=True)
     procs = [RosProcess([find_executable("fdi_monitor", "fdi_monitor"), "--ros-args", "--params-file",
-                         str(new_params), "-r", f"__ns:=/uav{u}"], logs / f"uav{u}_fdi_monitor.log").start()
+                         str(new_params), "-r", f"__ns:=/uav{u}"], logs / f"uav{u}_fdi_monitor.log", stack_dump_on_kill=True).start()
              for u in ids]
     ctx = Context()
     rclpy.init(context=ctx)

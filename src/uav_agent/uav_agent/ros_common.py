@@ -422,9 +422,14 @@ def run_node(make_node, args=None) -> int:
     import signal
     import sys
 
+    import faulthandler
+
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    # SIGUSR1 prints every thread's Python stack to the log: the launcher sends it to a node that
+    # ignored SIGINT and SIGTERM, just before SIGKILL, so a hang says where it hung.
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args)
     node = None
     try:
