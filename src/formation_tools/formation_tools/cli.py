@@ -101,7 +101,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     _finish_run(run_dir, record, args)
     print(f"bag:          {bag_dir} (results computed from it in {time.monotonic() - t0:.1f} s)")
     if flight.hung:
-        print(f"warning: node(s) hung at shutdown and were killed (the flight and its bag are complete): "
+        print(f"warning: node(s) hung at shutdown, after the flight, and were killed: "
               f"{', '.join(flight.hung)}; their logs end with their Python stacks", file=sys.stderr)
     if flight.died:
         print(f"error: node(s) died during the flight: "

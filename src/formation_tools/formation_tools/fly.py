@@ -82,7 +82,8 @@ class Flight:
     recorder: Optional[RosProcess] = None
     died: dict[str, int] = field(default_factory=dict)
     #: nodes that did not stop on SIGINT or SIGTERM after the flight and were killed: a hang in
-    #: their teardown, reported as a warning (their samples were delivered; the recorder stops last)
+    #: their teardown, reported as a warning (their flight was over; the recorder, stopped last,
+    #: keeps all they delivered)
     hung: dict[str, int] = field(default_factory=dict)
 
     def start(self, name: str, argv: list, log_dir: Path) -> RosProcess:
