@@ -44,6 +44,10 @@ from uav_agent.ros_common import (FormationNode, grid_step, CLOCK, DIAGNOSTICS, 
                                   make_executor, monitor_name, odom_topic, parse_id_list, qos, run_node, set_stamp)
 
 
+#: how long a participant's writer must stay not alive before it is declared lost [s] (wall clock)
+GONE_GRACE_S = 3.0
+
+
 def parse_failures(text: str, ids) -> list[Failure]:
     """``'1@85:stop 5@135'`` -> failures; raises ParameterError naming the entry."""
     out = []
@@ -125,7 +129,7 @@ class SimNode(FormationNode):
         self.acks: set[tuple[str, int]] = set()
         self.ready: set[str] = set()
         self.lost: set[str] = set()
-        self.gone: set[str] = set()  # participants whose writer's liveliness lapsed
+        self.gone: dict[str, float] = {}  # participants whose writer's liveliness lapsed -> since (monotonic)
         self.wall_total, self.slowest = 0.0, (0.0, 0)  # lockstep: wall time of the steps [s], (slowest, its k)
         self.announced: set[int] = set()
         self.create_timer(1.0, self.publish_health, clock=self.wall)
@@ -154,9 +158,9 @@ class SimNode(FormationNode):
         """A participant's process is gone when the last writer of its answer topic stops being
         alive (lease lapsed: killed) or goes away (exited); it comes back if one is alive again."""
         if info.alive_count == 0 and (info.alive_count_change < 0 or info.not_alive_count_change > 0):
-            self.gone.add(name)
+            self.gone.setdefault(name, time.monotonic())
         elif info.alive_count > 0:
-            self.gone.discard(name)
+            self.gone.pop(name, None)
 
     def on_ready(self, msg: LockstepAck) -> None:
         self.ready.add(msg.participant)
@@ -287,9 +291,11 @@ class SimNode(FormationNode):
         start = time.monotonic()
         deadline, warn_at = start + self.p.timeout_s, start + 1.0
         while missing := self.step_complete(k):
-            for name in self.gone.intersection(missing):
-                self.declare_lost(name, k, f"is gone (the liveliness of its writer lapsed) at step {k}")
             now = time.monotonic()
+            # a lapse that lasts GONE_GRACE_S: a starved process can miss a lease, a killed one never comes back
+            for name in [n for n in missing if n in self.gone and now - self.gone[n] > GONE_GRACE_S]:
+                self.declare_lost(name, k, f"is gone (the liveliness of its writer lapsed {now - self.gone[name]:.1f} s ago)"
+                                           f" at step {k}")
             if now > warn_at:
                 warn_at = float("inf")
                 self.get_logger().warn(f"t={step_time(k, self.p.dt_s):.2f} s: step {k} still waits after 1 s "
