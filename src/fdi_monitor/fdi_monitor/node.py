@@ -115,7 +115,7 @@ class MonitorNode(FormationNode):
         self.shared: dict[tuple[int, int], tuple[int, tuple[IndexEntry, ...]]] = {}
         self.latest_shared: dict[int, tuple[int, tuple[IndexEntry, ...]]] = {}
         self.lost: set[int] = set()
-        self.k = self.health_k = 0
+        self.k = 0
         self.ready = False
         self.publish_adjacency(0.0, None)
         self.create_timer(0.1, self.check_ready, clock=self.wall)
@@ -232,17 +232,14 @@ class MonitorNode(FormationNode):
     def waiting_for(self) -> list[str]:
         """Lockstep: the inputs step ``k`` still lacks."""
         k = self.k
-        out = [f"/uav{u}/odom" for u in self.p.ids if (u, k) not in self.inbox.by_step]
+        out = [f"/uav{u}/odom" for u in self.inbox.missing(self.p.ids, k)]
         if k > 0:
             out += [f"/uav{u}/fdi/index" for u in self.p.ids if u not in self.lost and (u, k - 1) not in self.shared]
         return out
 
     def publish_health(self) -> None:
-        # A step that has not moved for a whole health period: what it waits for (the simulator's
-        # log names the participants it waits for; this names their missing inputs).
-        stalled = self.p.mode == "lockstep" and self.ready and self.k == self.health_k and self.k > 0
-        self.health.values["waiting_for"] = ",".join(self.waiting_for()) if stalled else ""
-        self.health_k = self.k
+        if self.p.mode == "lockstep" and self.ready:  # the simulator logs whom it waits for; this, for what
+            self.health.note_progress(self.k, self.waiting_for)
         self.health.values.update(step=str(self.k), epoch=str(self.core.epoch),
                                   isolated=",".join(map(str, self.core.isolated)))
         self.diag_pub.publish(self.health.to_msg(self.get_clock().now().to_msg()))

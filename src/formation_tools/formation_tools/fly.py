@@ -84,7 +84,7 @@ class Flight:
     #: nodes that did not stop on SIGINT or SIGTERM after the flight and were killed: a hang in
     #: their teardown, reported as a warning (their flight was over; the recorder, stopped last,
     #: keeps all they delivered)
-    hung: dict[str, int] = field(default_factory=dict)
+    hung: list[str] = field(default_factory=list)
 
     def start(self, name: str, argv: list, log_dir: Path) -> RosProcess:
         proc = RosProcess(argv, log_dir / f"{name.replace('/', '_')}.log", stack_dump_on_kill=True).start()
@@ -204,7 +204,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True) -> tuple[
         rclpy.try_shutdown()
     for name, code in codes.items():
         if code == -9 and name not in flight.died and name != "bag_recorder":
-            flight.hung[name] = code
+            flight.hung.append(name)
             say(f"fly: warning: {name} did not stop on SIGINT or SIGTERM and was killed; its Python "
                 f"stacks are at the end of {flight.processes[name].log_path}")
         elif code not in (0, -2, 130) and name not in flight.died and name != "bag_recorder":

@@ -11,9 +11,9 @@ Lockstep (default): step ``k`` publishes the odometry of ``t_k``, then waits
 until every live agent has sent its command of step ``k`` and every live monitor
 has published its indices of step ``k``, then integrates to ``t_k+1``.  A participant is
 declared lost on ``/lockstep/dead`` and no longer waited for when its process is gone (the
-liveliness of its stream writer lapses: DDS asserts it every
-:data:`~uav_agent.ros_common.LIVELINESS_LEASE_S` from its own thread, so a node that is busy
-but alive is never taken for dead) or, as a backstop for a live but hung process, when it
+liveliness of its stream writer lapses, :data:`~uav_agent.ros_common.LIVELINESS_LEASE_S`, and
+stays lapsed for :data:`GONE_GRACE_S` more: DDS asserts it from its own thread, and a starved
+node that misses a lease comes back) or, as a backstop for a live but hung process, when it
 does not answer within ``lockstep_timeout_s`` (wall clock).  A lost agent's UAV is held at
 zero command from then on, as for a total breakdown.  Real time: a wall-clock timer
 steps the world with the latest commands.

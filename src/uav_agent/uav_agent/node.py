@@ -60,7 +60,7 @@ class AgentNode(FormationNode):
         self.adjacency: dict[int, list[int]] = {}     # epoch -> receive-from row
         self.monitor_epoch: dict[int, int] = {}       # step -> epoch of the monitor's entries
         self.monitor_lost = False
-        self.k = self.health_k = 0
+        self.k = 0
         self.ready = False
         self.resubscribe()
         self.create_timer(0.1, self.check_ready, clock=self.wall)
@@ -176,7 +176,7 @@ class AgentNode(FormationNode):
     def waiting_for(self) -> list[str]:
         """Lockstep: the inputs step ``k`` still lacks."""
         k = self.k
-        out = [f"/uav{u}/odom" for u in self.core.needed() if (u, k) not in self.inbox.by_step]
+        out = [f"/uav{u}/odom" for u in self.inbox.missing(self.core.needed(), k)]
         if k > 0 and not self.monitor_lost:
             epoch = self.monitor_epoch.get(k - 1)
             if epoch is None:
@@ -186,11 +186,8 @@ class AgentNode(FormationNode):
         return out
 
     def publish_health(self) -> None:
-        # A step that has not moved for a whole health period: what it waits for (the simulator's
-        # log names the participants it waits for; this names their missing inputs).
-        stalled = self.p.mode == "lockstep" and self.ready and self.k == self.health_k and self.k > 0
-        self.health.values["waiting_for"] = ",".join(self.waiting_for()) if stalled else ""
-        self.health_k = self.k
+        if self.p.mode == "lockstep" and self.ready:  # the simulator logs whom it waits for; this, for what
+            self.health.note_progress(self.k, self.waiting_for)
         self.health.values.update(step=str(self.k), epoch=str(self.core.epoch))
         self.diag_pub.publish(self.health.to_msg(self.get_clock().now().to_msg()))
 

@@ -78,7 +78,7 @@ def qos(kind: str):
       local, so a subscription made at a reconfiguration still receives the current step's sample;
       liveliness automatic with a lease of :data:`LIVELINESS_LEASE_S`, so a reader learns within
       that lease that a writer's process is gone (the DDS participant asserts it from its own
-      thread: a busy Python node stays alive).  The history is kept short because a new reader
+      thread, so a busy Python node normally stays alive).  The history is kept short because a new reader
       is sent all of it at once (docs/design.md, "Streams are transient local");
     - ``resubscribe`` (the odometry an agent subscribes to): ``stream`` with keep last 10 on the
       reader, so a new subscription takes the current step's sample, not one Python callback per
@@ -241,6 +241,10 @@ class OdometryInbox:
         states = {u: self.by_step.get((u, k)) for u in uavs}
         return None if any(s is None for s in states.values()) else states
 
+    def missing(self, uavs: Sequence[int], k: int) -> list[int]:
+        """The UAVs among ``uavs`` whose odometry of step ``k`` has not arrived."""
+        return [u for u in uavs if (u, k) not in self.by_step]
+
     def prune(self, next_step: int) -> None:
         """Forget the steps before ``next_step``."""
         for key in [key for key in self.by_step if key[1] < next_step]:
@@ -264,6 +268,13 @@ class Health:
     counters: dict[str, int] = field(default_factory=dict)
     values: dict[str, str] = field(default_factory=dict)
     last_error: str = ""
+    _last_k: int = -1  # the step at the last note_progress()
+
+    def note_progress(self, k: int, waiting_for) -> None:
+        """Lockstep, once per health period: when step ``k`` has not moved since the last call,
+        ``waiting_for()`` (the inputs it lacks) goes into the ``waiting_for`` value, else ''."""
+        self.values["waiting_for"] = ",".join(waiting_for()) if k > 0 and k == self._last_k else ""
+        self._last_k = k
 
     def count(self, key: str, n: int = 1) -> None:
         self.counters[key] = self.counters.get(key, 0) + n
