@@ -62,6 +62,8 @@ class RunRecord:
     interrupted: bool = False         #: stopped by the user (Ctrl-C)
     stop_reason: str = ""             #: why a flight that did not complete stopped
     domain_id: Optional[int] = None   #: the ROS domain a distributed flight flew on
+    shutdown: dict = field(default_factory=dict)  #: how a distributed flight's nodes stopped
+    integrity: dict = field(default_factory=dict)  #: foreign writers and dropped samples (a distributed flight)
 
 
 def make_agents(sc: Scenario) -> dict[int, AgentCore]:

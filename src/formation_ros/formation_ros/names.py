@@ -91,6 +91,25 @@ def monitor_name(uav: int) -> str:
     return f"uav{uav}/{MONITOR_NODE}"
 
 
+def stream_writer(topic: str) -> "str | None":
+    """The one node that writes ``topic`` by design, fully qualified (``/uav3/odom`` -> ``/sim_world``),
+    or None for a topic with many writers (``/diagnostics``, ``/lockstep/ready``, ...)."""
+    if topic == CLOCK:
+        return "/" + SIM_NODE
+    head, _, rel = topic.strip("/").partition("/")
+    try:
+        uav_of_namespace(head)
+    except ValueError:
+        return None
+    if rel in (ODOM, GROUND_TRUTH):
+        return "/" + SIM_NODE
+    if rel == CMD_VEL:
+        return f"/{head}/{AGENT_NODE}"
+    if rel in (ADJACENCY, FDI_INDEX, FDI_FAILURE):
+        return f"/{head}/{MONITOR_NODE}"
+    return None
+
+
 def parameter_section(node_name: str) -> str:
     """The key of a node's section in a parameter file: its fully qualified name (``/uav2/fdi_monitor``)."""
     return "/" + node_name.lstrip("/")

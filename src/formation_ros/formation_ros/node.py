@@ -13,6 +13,7 @@ import faulthandler
 import os
 import signal
 import sys
+import threading
 import time
 from typing import Callable, Optional, Sequence
 
@@ -23,18 +24,41 @@ from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from formation_core.errors import BadMessage, ParameterError
 from formation_core.health import Health
+from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
 from formation_msgs.msg import LockstepAck
 from formation_ros import conversions as cv
 from formation_ros import qos
-from formation_ros.names import DIAGNOSTICS, LOCKSTEP_READY, input_topic, odom_topic
+from formation_ros.names import DIAGNOSTICS, LOCKSTEP_READY, input_topic, odom_topic, stream_writer
 
 #: wall-clock period of the /diagnostics report [s]
 HEALTH_PERIOD_S = 1.0
 #: wall-clock period of the readiness check before the first step [s]
 READY_CHECK_S = 0.1
+#: how long a spin waits at most before it looks at the stop flag again [s]
+STOP_POLL_S = 0.1
+#: at shutdown: at most this long for readers to acknowledge the last samples [s] (they were
+#: delivered when sent; an acknowledgement waits for the writer's next heartbeat, up to ~1.5 s) ...
+FLUSH_AT_STOP_S = 0.5
+#: ... and at most this long to destroy the node and shut down (then stacks to the log, exit 1) [s]
+TEARDOWN_LIMIT_S = 1.5
+#: the first line faulthandler writes when the teardown limit fired (the launcher looks for it)
+TEARDOWN_TIMEOUT_MARK = "Timeout ("
+
+#: set by SIGINT or SIGTERM (run_node's handlers): the node stops spinning and shuts down
+_stop = threading.Event()
+
+
+class Stopped(Exception):
+    """Raised out of a node's own loop (the simulator's stepping) once a stop was asked for."""
+
+
+def stop_requested() -> bool:
+    """True once SIGINT or SIGTERM reached this process."""
+    return _stop.is_set()
 
 
 def make_executor():
@@ -69,6 +93,9 @@ class FormationNode(Node):
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_pub = self.pub(DiagnosticArray, DIAGNOSTICS, qos.STATUS)
         self._ready_timer = None
+        self._report: Optional[Callable[[], None]] = None
+        self._guarded: dict[str, str] = {}  # topic -> its designed writer
+        self._foreign_seen: set = set()
 
     def pub(self, msg_type, topic: str, qos_profile):
         return self.create_publisher(msg_type, topic, qos_profile,
@@ -76,9 +103,55 @@ class FormationNode(Node):
 
     def sub(self, msg_type, topic: str, callback, qos_profile, liveliness=None, **kw):
         """A subscription; ``liveliness(info)`` is called on every change of its writers'
-        liveliness (``QoSLivelinessChangedInfo``), the one event handler a node may ask for."""
+        liveliness (``QoSLivelinessChangedInfo``), the one event handler a node may ask for.
+
+        On a topic that has one writer by design (:func:`formation_ros.names.stream_writer`) only the
+        writer accepted first reaches ``callback`` (:class:`formation_core.provenance.WriterFilter`);
+        another writer's samples are dropped and counted (``dropped_foreign_writer``) and the
+        topic's unexpected publishers are listed in the health report (``foreign_writers``)."""
         events = SubscriptionEventCallbacks(liveliness=liveliness, use_default_callbacks=False)
-        return self.create_subscription(msg_type, topic, callback, qos_profile, event_callbacks=events, **kw)
+        resolved = self.resolve_topic_name(topic)
+        expected = stream_writer(resolved)
+        if expected is None:
+            return self.create_subscription(msg_type, topic, callback, qos_profile, event_callbacks=events, **kw)
+        writers = WriterFilter()
+        holder: list = []
+
+        def guarded(msg, info) -> None:
+            seq = info.get("publication_sequence_number")
+            verdict = writers.admit(seq, lambda: holder[0].get_publisher_count())
+            if verdict == ACCEPTED:
+                callback(msg)
+            elif verdict == FOREIGN:
+                self.health.drop("foreign_writer", f"{resolved}: sample {seq} is not from the writer accepted "
+                                                   f"first (sample {writers.last})")
+                self.check_writers()
+            else:
+                self.health.count("replayed")
+
+        sub = self.create_subscription(msg_type, topic, guarded, qos_profile, event_callbacks=events, **kw)
+        holder.append(sub)
+        self._guarded[resolved] = expected
+        return sub
+
+    def check_writers(self) -> None:
+        """List the publishers of the guarded topics that are not their designed writer (a second one
+        of the same name counts too) in the health report; a new one is logged once."""
+        found = []
+        for topic, expected in sorted(self._guarded.items()):
+            infos = self.get_publishers_info_by_topic(topic)
+            names_ = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+            foreign = [n for n in names_ if n != expected]
+            if names_.count(expected) > 1:
+                foreign.append(f"{expected} (a second one)")
+            for name in foreign:
+                if (topic, name) not in self._foreign_seen:
+                    self._foreign_seen.add((topic, name))
+                    self.get_logger().warning(f"{topic}: a second writer, {name}; only the writer accepted first "
+                                              f"is used")
+            if foreign:
+                found.append(f"{topic}<-{','.join(foreign)}")
+        self.health.values["foreign_writers"] = ";".join(found)
 
     # -- health -------------------------------------------------------------------------------
     def start_health(self, values: Callable[[], dict], waiting_for: Optional[Callable[[], Sequence]] = None,
@@ -91,9 +164,19 @@ class FormationNode(Node):
             if waiting_for is not None and step is not None and self._ready_timer is None:
                 self.health.note_progress(step(), lambda: [input_topic(kind, u) for kind, u in waiting_for()])
             self.health.values.update({k: str(v) for k, v in values().items()})
+            self.check_writers()
             self._diag_pub.publish(cv.diagnostics_msg(self.health, self.get_clock().now().to_msg()))
 
         self.create_timer(HEALTH_PERIOD_S, report, clock=self.wall)
+        self._report = report
+
+    def final_report(self) -> None:
+        """The last health report, at shutdown (the bag's last word on what this node dropped)."""
+        if self._report is not None:
+            try:
+                self._report()
+            except Exception as exc:  # never let the report stop the teardown
+                self.get_logger().error(f"last health report failed: {exc}")
 
     def drop(self, reason: str, exc: Exception, topic: str = "") -> None:
         """A malformed message: dropped and counted, never a crash."""
@@ -141,16 +224,31 @@ class FormationNode(Node):
                 return
 
     def run(self) -> None:
-        """Spin until shutdown (the simulator runs its own stepping loop instead)."""
-        rclpy.spin(self, executor=make_executor())
+        """Spin until SIGINT or SIGTERM (the simulator runs its own stepping loop instead)."""
+        executor = make_executor()
+        executor.add_node(self)
+        while not _stop.is_set():
+            executor.spin_once(timeout_sec=STOP_POLL_S)
+        executor.remove_node(self)
 
 
 def run_node(make_node: Callable[[], FormationNode], args: Optional[list[str]] = None) -> int:
-    """The house-style ``main``: init, build, spin, shut down; a bad parameter exits 2 with its message."""
+    """The house-style ``main``: init, build, spin, then flush, destroy and shut down, in that order.
+
+    rclpy's own SIGINT handler shuts the context down from the signal, under the spinning executor;
+    the node was then destroyed on a context already shut down, and now and then that hung inside
+    ``destroy_node`` (a publisher's or the node's native destruction) until the launcher killed it
+    (docs/design.md, "Shutdown").  Here SIGINT and SIGTERM only set a flag; the spin sees it within
+    :data:`STOP_POLL_S`, and the node delivers its last samples, is destroyed and then the context
+    shut down.  The whole teardown is bounded: past :data:`TEARDOWN_LIMIT_S` faulthandler writes every
+    thread's stack to the log and exits 1, so a hang says where and never outlives the flight.
+    A bad parameter exits 2 with its message."""
     # SIGUSR1 prints every thread's Python stack to the log: the launcher sends it to a node that
     # ignored SIGINT and SIGTERM, just before SIGKILL, so a hang says where it hung.
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda _signum, _frame: _stop.set())
     node = None
     try:
         node = make_node()
@@ -159,18 +257,15 @@ def run_node(make_node: Callable[[], FormationNode], args: Optional[list[str]] =
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    except RuntimeError:
-        # SIGINT shuts the context down from rclpy's signal handler while the executor may be taking
-        # a message; rclpy then raises from take_message ("Unable to convert call argument '0' to
-        # Python object", seen with Ctrl-C mid-flight). After a shutdown that is a clean stop.
-        if rclpy.ok():
-            raise
+    except (KeyboardInterrupt, ExternalShutdownException, Stopped):
         return 0
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not break the clean shutdown
+        _stop.set()  # a signal from now on changes nothing: the teardown below always runs to its end
         if node is not None:
-            node.flush()
+            node.final_report()
+            node.flush(FLUSH_AT_STOP_S)
+        faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()

@@ -138,6 +138,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         print(f"error: {exc}; see the node logs in {run_dir / 'logs'}", file=sys.stderr)
         return 1
     record.interrupted, record.domain_id = flight.interrupted, domain
+    record.shutdown = flight.shutdown_report()
     record.completed = not flight.interrupted and names.SIM_NODE not in flight.died \
         and len(record.times) == sc.n_steps + 1
     if flight.interrupted:
@@ -151,6 +152,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if flight.hung:
         print(f"warning: node(s) hung at shutdown, after the flight, and were killed: "
               f"{', '.join(flight.hung)}; their logs end with their Python stacks", file=sys.stderr)
+    if flight.forced:
+        print(f"warning: node(s) whose teardown passed its time limit after the flight: "
+              f"{', '.join(flight.forced)}; their logs end with their stacks", file=sys.stderr)
     if flight.died:
         print(f"error: node(s) died during the flight: "
               f"{', '.join(f'{n} (exit {c})' for n, c in flight.died.items())}", file=sys.stderr)

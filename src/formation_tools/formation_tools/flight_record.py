@@ -23,6 +23,7 @@ from formation_core.scenario import Scenario
 from formation_ros import conversions as cv
 from formation_ros import names
 from formation_tools.bags.read import read_messages
+from formation_tools.bags.record import FOREIGN_PREFIX
 
 
 def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -> RunRecord:
@@ -35,7 +36,12 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     by_topic.update({names.fdi_index_topic(u): ("fdi", u) for u in ids})
     by_topic.update({names.adjacency_topic(u): ("adj", u) for u in ids})
     by_topic.update({names.failure_topic(u): ("fail", u) for u in ids})
-    by_topic.update({names.FAULT_EVENTS: ("fault", 0), names.LOCKSTEP_DEAD: ("dead", 0)})
+    by_topic.update({names.FAULT_EVENTS: ("fault", 0), names.LOCKSTEP_DEAD: ("dead", 0),
+                     names.DIAGNOSTICS: ("diag", 0)})
+    streams = [t for t, (kind, _u) in by_topic.items() if names.stream_writer(t) is not None]
+    by_topic.update({FOREIGN_PREFIX + t: ("foreign", 0) for t in streams})
+    health: dict[str, dict[str, str]] = {}  # node -> its last /diagnostics values
+    foreign_samples: Counter = Counter()    # topic -> another writer's samples the recorder set apart
     truth: dict[int, dict[int, np.ndarray]] = {}
     cmds: dict[tuple[int, int], np.ndarray] = {}
     fdi = []
@@ -84,6 +90,10 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
         elif kind == "dead":
             participant, step = cv.ack_of(msg)
             notes.append(f"{participant} lost at step {step} (did not answer in time)")
+        elif kind == "diag":
+            health.update(cv.diagnostic_values(msg))
+        elif kind == "foreign":
+            foreign_samples[topic[len(FOREIGN_PREFIX):]] += 1
     notes += [f"{topic}: {n} recorded samples not taken (malformed, off the grid, or a second one of a step)"
               for topic, n in sorted(dropped.items())]
     steps = sorted(k for k, v in truth.items() if len(v) == len(ids))
@@ -113,4 +123,22 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
         topology.append(TopologyChange(n.time_s, g, rep))
     sc = replace(sc, failures=tuple(sorted(faults.values(), key=lambda f: (f.time_s, f.uav))))
     return RunRecord(scenario=sc, mode=mode, times=times, states=states, commands=commands, fdi=fdi,
-                     isolations=isolations, topology=topology, wall_time_s=wall_time_s, notes=notes)
+                     isolations=isolations, topology=topology, wall_time_s=wall_time_s, notes=notes,
+                     integrity=integrity(health, foreign_samples))
+
+
+def integrity(health: dict[str, dict[str, str]], foreign_samples: Counter) -> dict:
+    """What the nodes said of foreign writers and dropped samples in their last health reports, and
+    how many samples of another writer the recorder set apart (``/_foreign<topic>`` in the bag)."""
+    writers: dict[str, set[str]] = {}
+    dropped: dict[str, dict[str, int]] = {}
+    for node, values in sorted(health.items()):
+        for item in filter(None, values.get("foreign_writers", "").split(";")):
+            topic, _, who = item.partition("<-")
+            writers.setdefault(topic, set()).update(who.split(","))
+        counts = {k[len("dropped_"):]: int(v) for k, v in values.items() if k.startswith("dropped_") and v.isdigit()}
+        if counts:
+            dropped[node] = counts
+    return {"foreign_writers": {t: sorted(w) for t, w in sorted(writers.items())},
+            "foreign_samples_recorded": dict(sorted(foreign_samples.items())),
+            "dropped_by_nodes": dropped}

@@ -28,6 +28,7 @@ from formation_core.scenario import Scenario
 from formation_msgs.msg import FailureReport, FaultEvent, LockstepAck
 from formation_ros import conversions as cv
 from formation_ros import names, qos
+from formation_ros.node import TEARDOWN_LIMIT_S, TEARDOWN_TIMEOUT_MARK
 from formation_ros.params import parameter_file, write_parameter_file
 from formation_tools.processes import RosProcess, find_executable
 
@@ -44,10 +45,21 @@ class Flight:
     #: their teardown, reported as a warning (their flight was over; the recorder, stopped last,
     #: keeps all they delivered)
     hung: list[str] = field(default_factory=list)
+    #: nodes whose teardown passed formation_ros.node.TEARDOWN_LIMIT_S and that exited by faulthandler
+    forced: list[str] = field(default_factory=list)
     #: the user pressed Ctrl-C (SIGINT to the launcher): the nodes were stopped mid-flight
     interrupted: bool = False
     #: the last sim time the launcher saw on /clock [s]
     t_reached_s: float = 0.0
+
+    def shutdown_report(self) -> dict:
+        """How the nodes stopped: the slowest from SIGINT to exit, and those forced or killed."""
+        times = {n: p.exit_after_s for n, p in self.processes.items() if p.exit_after_s is not None}
+        slowest = max(times, key=times.get) if times else None
+        return {"nodes": len(self.processes), "slowest": slowest,
+                "slowest_s": round(times[slowest], 3) if slowest else None,
+                "over_2s": sorted(n for n, t in times.items() if t > 2.0),
+                "forced": list(self.forced), "killed": list(self.hung)}
 
     def start(self, name: str, argv: list, log_dir: Path) -> RosProcess:
         proc = RosProcess(argv, log_dir / f"{name.replace('/', '_')}.log", stack_dump_on_kill=True).start()
@@ -65,12 +77,17 @@ class Flight:
             self.died[name] = code
             report(f"fly: {name} died (exit code {code}); log {proc.log_path}")
 
-    def stop_all(self) -> dict[str, int]:
+    def stop_all(self, patience_s: float = 10.0) -> dict[str, int]:
+        """SIGINT to every node at once; watch them all exit for ``patience_s`` (noting how long each
+        took), then escalate one by one for those still running."""
         codes = {}
         for proc in self.processes.values():
-            proc.interrupt()  # SIGINT to all at once, then wait and escalate one by one
+            proc.interrupt()
+        deadline = time.monotonic() + patience_s
+        while time.monotonic() < deadline and not all(p.poll_exit() for p in self.processes.values()):
+            time.sleep(0.01)
         for name, proc in self.processes.items():
-            codes[name] = proc.stop(sigint_timeout_s=10.0)
+            codes[name] = proc.stop(sigint_timeout_s=max(0.1, deadline - time.monotonic()))
         if self.recorder is not None:
             codes["bag_recorder"] = self.recorder.stop(sigint_timeout_s=30.0)
         return codes
@@ -213,7 +230,11 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         finally:
             signal.signal(signal.SIGINT, previous)
     for name, code in codes.items():
-        if code == -9 and name not in flight.died and name != "bag_recorder":
+        if code == 1 and name in flight.processes and TEARDOWN_TIMEOUT_MARK in flight.processes[name].log_tail(60):
+            flight.forced.append(name)
+            say(f"fly: warning: {name} took over {TEARDOWN_LIMIT_S:g} s to tear down and was stopped by its "
+                f"own time limit; its stacks are at the end of {flight.processes[name].log_path}")
+        elif code == -9 and name not in flight.died and name != "bag_recorder":
             flight.hung.append(name)
             say(f"fly: warning: {name} did not stop on SIGINT or SIGTERM and was killed; its Python "
                 f"stacks are at the end of {flight.processes[name].log_path}")

@@ -15,6 +15,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Sequence
 
@@ -63,6 +64,9 @@ class RosProcess:
         self.popen: subprocess.Popen | None = None
         self.returncode: int | None = None
         self._interrupted = False
+        self._interrupted_at: float | None = None
+        #: seconds from the first SIGINT to the exit, as far as :meth:`poll_exit` saw it
+        self.exit_after_s: float | None = None
         self._log_file = None
 
     @property
@@ -130,8 +134,17 @@ class RosProcess:
             try:
                 self.popen.send_signal(signal.SIGINT)
                 self._interrupted = True
+                self._interrupted_at = time.monotonic()
             except ProcessLookupError:
                 pass
+
+    def poll_exit(self) -> bool:
+        """True once the process has exited; the first time, notes how long after :meth:`interrupt`."""
+        if self.popen is None or self.popen.poll() is None:
+            return False
+        if self.exit_after_s is None and self._interrupted_at is not None:
+            self.exit_after_s = time.monotonic() - self._interrupted_at
+        return True
 
     def stop(self, sigint_timeout_s: float = 10.0, sigterm_timeout_s: float = 5.0,
              sigkill_timeout_s: float = 5.0) -> int:

@@ -125,6 +125,8 @@ def summarise(record: RunRecord) -> dict:
         "notes": list(record.notes),
         "status": "done" if record.completed else "interrupted" if record.interrupted else "incomplete",
         **({"domain_id": record.domain_id} if record.domain_id is not None else {}),
+        **({"shutdown": record.shutdown} if record.shutdown else {}),
+        **({"integrity": record.integrity} if record.integrity else {}),
     }
 
 
@@ -165,7 +167,8 @@ def human_summary(summary: dict, run_dir: Optional[Path] = None) -> str:
     fdi = f"FDI on, {summary['method']} method" if summary["fdi"] else "FDI off"
     head = f"{summary['scenario']} ({summary['mode']}, {fdi}): {summary['duration_s']:.0f} s simulated"
     if summary.get("real_time_factor"):
-        head += f" in {summary['wall_time_s']:.1f} s (x{summary['real_time_factor']:.0f} real time)"
+        rtf = summary["real_time_factor"]
+        head += f" in {summary['wall_time_s']:.1f} s (x{rtf:.{0 if rtf >= 10 else 1}f} real time)"
     fails = [f"UAV {f['uav']} at {f['time_s']:g} s ({f['kind']})" for f in summary["failures"]]
     dets = [f"UAV {d['uav']} at {d['time_s']:.2f} s (+{d['delay_s']:.2f} s)" for d in summary["detections"]]
     alarms = [f"UAV {a['uav']} at {a['time_s']:.2f} s" for a in summary["false_alarms"]]
@@ -190,6 +193,15 @@ def human_summary(summary: dict, run_dir: Optional[Path] = None) -> str:
     left = [f"UAV {f['uav']} at {f['time_s']:g} s" for f in summary.get("failures_left_out", [])]
     if left:
         lines.append(f"left out:     {', '.join(left)} (after the end of the flight)")
+    integ = summary.get("integrity") or {}
+    for topic, writers in integ.get("foreign_writers", {}).items():
+        n = integ.get("foreign_samples_recorded", {}).get(topic, 0)
+        lines.append(f"FOREIGN WRITER on {topic}: {', '.join(writers)}; its {n} samples were not used "
+                     f"(in the bag under /_foreign{topic})")
+    dropped = {node: sum(c.values()) for node, c in integ.get("dropped_by_nodes", {}).items()}
+    if dropped:
+        lines.append(f"dropped:      {sum(dropped.values())} samples by {len(dropped)} nodes (summary.json, "
+                     f"integrity.dropped_by_nodes)")
     lines.extend(f"note: {n}" for n in summary.get("notes", []))
     if run_dir is not None:
         lines.append(f"run folder:   {run_dir}")

@@ -38,7 +38,7 @@ from formation_msgs.srv import InjectFailure
 from formation_ros import conversions as cv
 from formation_ros import names, qos
 from formation_ros.markers import marker_array
-from formation_ros.node import FormationNode, make_executor, run_node
+from formation_ros.node import FormationNode, Stopped, make_executor, run_node, stop_requested
 from formation_ros.params import declare_sim
 
 
@@ -191,6 +191,8 @@ class SimNode(FormationNode):
         while not done():
             if time.monotonic() > deadline:
                 return False
+            if stop_requested():
+                raise Stopped
             executor.spin_once(timeout_sec=0.002)
         return True
 
@@ -231,6 +233,8 @@ class SimNode(FormationNode):
             if (slow := self.barrier.slow()) is not None:
                 self.get_logger().warn(f"t={step_time(k, self.p.dt_s):.2f} s: step {k} still waits after 1 s "
                                        f"for {', '.join(slow)}")
+            if stop_requested():
+                raise Stopped
             executor.spin_once(timeout_sec=0.002)
 
     def run_lockstep(self, executor) -> None:

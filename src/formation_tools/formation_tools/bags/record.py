@@ -33,7 +33,9 @@ from rosbags.interfaces import Connection
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys.store import Typestore
 
+from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
 from formation_ros.conversions import message_class
+from formation_ros.names import stream_writer
 from formation_tools.bags.qos import SUBSCRIPTION_DEPTH, qos_from_endpoint, subscription_qos
 from formation_tools.bags.typestore import ensure_type, typestore
 
@@ -41,13 +43,15 @@ from formation_tools.bags.typestore import ensure_type, typestore
 #: ``--exclude``): every node publishes them, and they are noise in a flight bag.
 DEFAULT_EXCLUDED_TOPICS = frozenset({"/rosout", "/parameter_events"})
 DISCOVERY_PERIOD_S = 0.5
+#: a one-writer topic's samples from another writer are recorded under this prefix (a hidden name)
+FOREIGN_PREFIX = "/_foreign"
 BAG_VERSION = 9
 
 
 class _Recording:
     """One recorded topic: its subscription, its bag connection, its count."""
 
-    __slots__ = ("topic", "msgtype", "connection", "subscription", "qos", "count")
+    __slots__ = ("topic", "msgtype", "connection", "subscription", "qos", "count", "writers", "foreign")
 
     def __init__(self, topic: str, msgtype: str, connection: Connection, qos: QoSProfile):
         self.topic = topic
@@ -56,6 +60,9 @@ class _Recording:
         self.qos = qos
         self.subscription = None
         self.count = 0
+        #: a topic with one writer by design follows the writer accepted first (formation_core.provenance)
+        self.writers = WriterFilter() if stream_writer(topic) is not None else None
+        self.foreign: Optional[Connection] = None  #: where another writer's samples go: /_foreign<topic>
 
 
 class BagRecorder(Node):
@@ -220,7 +227,30 @@ class BagRecorder(Node):
                 self.first_message_ns = t_ns
             self.last_message_ns = t_ns
 
-        return on_message
+        if rec.writers is None:
+            return on_message
+
+        def on_stream_message(data: bytes, info) -> None:
+            seq = info.get("publication_sequence_number")
+            verdict = rec.writers.admit(seq, lambda: rec.subscription.get_publisher_count())
+            if verdict == FOREIGN:
+                self._write_foreign(rec, now().nanoseconds, data)
+            elif verdict == ACCEPTED:
+                on_message(data)
+            # a replay of the accepted writer's history is in the bag already
+
+        return on_stream_message
+
+    def _write_foreign(self, rec: _Recording, t_ns: int, data: bytes) -> None:
+        """Another writer's sample on a one-writer topic: kept, but on ``/_foreign<topic>``, so that a
+        reader of the bag's ``<topic>`` sees only the writer the flight's nodes used."""
+        if rec.foreign is None:
+            rec.foreign = self.writer.add_connection(FOREIGN_PREFIX + rec.topic, rec.msgtype, typestore=self.store,
+                                                     serialization_format="cdr",
+                                                     offered_qos_profiles=[qos_from_endpoint(rec.qos)])
+            self.get_logger().warning(f"{rec.topic}: a second writer; its samples are recorded on "
+                                      f"{FOREIGN_PREFIX + rec.topic}")
+        self.writer.write(rec.foreign, t_ns, data)
 
     # ---------------------------------------------------------------- results
 
@@ -229,8 +259,11 @@ class BagRecorder(Node):
         return sum(r.count for r in self.recordings.values())
 
     def counts(self) -> dict[str, int]:
-        """Messages recorded so far, per topic."""
-        return {t: r.count for t, r in sorted(self.recordings.items())}
+        """Messages recorded so far, per topic (another writer's under /_foreign<topic>)."""
+        out = {t: r.count for t, r in self.recordings.items()}
+        out.update({FOREIGN_PREFIX + t: r.writers.foreign for t, r in self.recordings.items()
+                    if r.writers is not None and r.writers.foreign})
+        return dict(sorted(out.items()))
 
     def close(self) -> None:
         """Stop recording; write the MCAP summary and metadata.yaml. Idempotent."""

@@ -1,0 +1,72 @@
+"""Nothing foreign is taken as truth: a second writer on a UAV's streams during a real flight.
+
+The attack of the hardening issue, on the real system: the test process publishes a spoofed
+``/uav3/odom`` (30 m off, at each new sim time, with the simulator's own stamps) and a rogue
+``/uav4/cmd_vel`` (5 m/s) while a lockstep flight flies.  Every reader follows the writer it
+accepted first, so the flight's numbers are those of the in-process run, bit for bit; the second
+writer is named on /diagnostics and in the summary, and its samples are kept in the bag apart.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+from test_fly_system import assert_same_as_the_in_process_run, node_logs_are_clean, start_fly
+
+from formation_core import scenario as S
+from formation_ros import conversions as cv
+from formation_ros import names, qos
+from formation_tools.bags.read import read_messages
+
+pytestmark = [pytest.mark.system, pytest.mark.slow]
+
+
+@pytest.mark.timeout(300)
+def test_a_spoofed_odometry_and_a_rogue_command_change_nothing_and_are_reported(tmp_path, ros_node):
+    fly, run_dir = start_fly(tmp_path, "--fail", "2@4", "--duration", "14")
+    node = ros_node.node
+    odom_pub = node.create_publisher(Odometry, names.odom_topic(3), qos.STREAM)
+    cmd_pub = node.create_publisher(TwistStamped, names.cmd_topic(4), qos.STREAM)
+    now = [0.0]
+    node.create_subscription(Clock, names.CLOCK, lambda m: now.__setitem__(0, cv.clock_s(m)), qos.CLOCK)
+    sent = [0, 0]
+
+    def attack() -> bool:
+        if 1.0 <= now[0] <= 12.0:  # each spin: the stamp of the latest step, 30 m off / 5 m/s
+            odom_pub.publish(cv.odometry_msg(3, np.array([30.0 + now[0], 30.0, 0.0, 10.0, 0.0]), now[0]))
+            cmd_pub.publish(cv.command_msg(4, np.array([5.0, 0.0]), now[0]))
+            sent[0] += 1
+        return not fly.running
+
+    ros_node.spin_until(attack, 240, "the end of the flight")
+    assert fly.wait(timeout_s=10) == 0, fly.log_tail(40)
+    assert sent[0] > 50
+    node_logs_are_clean(run_dir)
+
+    sc = S.load("paper").with_overrides(failures=[S.Failure(2, 4.0, "stop")], duration_s=14.0)
+    got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
+    assert [d["uav"] for d in got["detections"]] == [2] and got["false_alarms"] == []
+
+    integ = got["integrity"]
+    me = f"/{node.get_name()}"
+    assert integ["foreign_writers"][names.odom_topic(3)] == [me]
+    assert integ["foreign_writers"][names.cmd_topic(4)] == [me]
+    assert set(integ["foreign_writers"]) == {names.odom_topic(3), names.cmd_topic(4)}
+    recorded = integ["foreign_samples_recorded"]
+    assert 0 < recorded[names.odom_topic(3)] <= sent[0] and 0 < recorded[names.cmd_topic(4)] <= sent[0]
+    # the readers dropped and counted the spoofed samples: the simulator the commands, agents and monitors the odometry
+    assert integ["dropped_by_nodes"]["sim_world"]["foreign_writer"] > 0
+    assert integ["dropped_by_nodes"]["uav3/fdi_monitor"]["foreign_writer"] > 0
+    assert "FOREIGN WRITER on /uav3/odom" in fly.log_text()
+    # the bag keeps the foreign samples apart, under a hidden name, and nothing of them on the real topic
+    spoofed = [m for _t, _ty, _ns, m in read_messages(run_dir / "bag", topics=["/_foreign/uav3/odom"])]
+    assert len(spoofed) == recorded[names.odom_topic(3)]
+    assert all(m.pose.pose.position.y == 30.0 for m in spoofed)
+    real = [m for _t, _ty, _ns, m in read_messages(run_dir / "bag", topics=[names.odom_topic(3)])]
+    assert real and all(m.pose.pose.position.y != 30.0 for m in real)
+    assert json.loads((run_dir / "summary.json").read_text())["integrity"] == integ
