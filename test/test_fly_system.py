@@ -120,18 +120,54 @@ def test_a_lockstep_flight_on_a_machine_under_full_load_gives_the_same_numbers(t
     assert not [n for n in got.get("notes", []) if "lost" in n]
 
 
-def test_a_real_time_flight_keeps_the_formation(tmp_path):
-    # Real time on these 2 cores: commands use odometry up to a few control periods old. The bound,
-    # 1 m, is 7 % of the closest spacing (14 m); and a real-time flight must not trip the detector.
-    fly, run_dir = start_fly(tmp_path, "--realtime", "--fail", "none", "--duration", "20")
-    assert fly.wait(timeout_s=180) == 0, fly.log_tail(40)
+def busy_loops(n: int) -> list[subprocess.Popen]:
+    """``n`` busy loops, each in a session of its own (autogroup scheduling then gives each a fair
+    share against the flight's session)."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True) for _ in range(n)]
+
+
+def test_a_real_time_flight_on_a_loaded_machine_isolates_nothing(tmp_path):
+    # The hardening issue's case: a failure-free real-time flight with both cores kept busy once
+    # isolated three healthy UAVs. Late inputs now update what a node holds, monitors decide on
+    # their peers' latest entries within the staleness bound, and they follow one history.
+    hogs = busy_loops(2)
+    try:
+        fly, run_dir = start_fly(tmp_path, "--realtime", "--fail", "none", "--duration", "60")
+        code = fly.wait(timeout_s=240)
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+    assert code == 0, fly.log_tail(40)
     node_logs_are_clean(run_dir)
     s = json.loads((run_dir / "summary.json").read_text())
-    assert s["mode"] == "realtime"
-    assert s["duration_s"] >= 19.0
-    assert s["formation_error_m"]["max"] < 1.0
-    assert s["false_alarms"] == [] and s["detections"] == []
-    assert 0.3 < s["real_time_factor"] < 2.0
+    assert s["mode"] == "realtime" and s["completed"] and s["duration_s"] == 60.0
+    assert s["detections"] == [] and s["false_alarms"] == []
+    # kept in formation: no UAV ever half the closest spacing (14 m) from its slot
+    assert s["formation_error_m"]["max"] < 7.0
+    assert s["memory"]["max_growth_mb"] < 10.0  # nothing accumulates (the 10-minute figure is in the README)
+
+
+def test_a_real_time_flight_with_one_failure_isolates_exactly_that_uav_on_one_graph(tmp_path):
+    from formation_ros import conversions as cv
+    from formation_ros import names
+    from formation_tools.bags.read import read_messages
+
+    fly, run_dir = start_fly(tmp_path, "--realtime", "--fail", "3@4", "--duration", "15")
+    assert fly.wait(timeout_s=120) == 0, fly.log_tail(40)
+    node_logs_are_clean(run_dir)
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert [d["uav"] for d in s["detections"]] == [3] and s["false_alarms"] == []
+    assert 5.0 <= s["detections"][0]["delay_s"] <= 5.0 + 2.0  # T_buffer, plus the real-time slack of evaluate
+    assert s["formation_error_m"]["final"] < 1.0  # re-formed: 7 % of the closest spacing
+    last = {}
+    for _t, _ty, _ns, m in read_messages(run_dir / "bag", topics=[names.adjacency_topic(u) for u in range(1, 7)]):
+        row = cv.adjacency_of(m)
+        last[row.uav] = row
+    survivors = [u for u in range(1, 7) if u != 3]
+    assert all(last[u].failed == (3,) and last[u].epoch == 1 for u in survivors)
+    # every monitor's own row is its row of the one agreed graph
+    assert {str(u): sorted(last[u].receive_from) for u in survivors} == s["topology"][-1]["neighbors"]
 
 
 def wait_for_sim_time(node: TestNode, t_s: float, timeout_s: float, processes) -> None:

@@ -20,7 +20,7 @@ from nav_msgs.msg import Odometry
 
 from formation_core.errors import BadMessage
 from formation_core.fdi.indices import IndexArray
-from formation_core.fdi.monitor import Isolation, MonitorCore
+from formation_core.fdi.monitor import STALE_AFTER_S, Isolation, MonitorCore
 from formation_core.lockstep import MonitorSteps
 from formation_core.reference import step_time
 from formation_msgs.msg import Adjacency, FailureReport, FdiIndexArray, LockstepAck
@@ -49,6 +49,12 @@ class MonitorNode(FormationNode):
         inputs += [self.sub(FdiIndexArray, names.fdi_index_topic(u), lambda m, u=u: self.on_index(u, m), qos.STREAM)
                    for u in ids if u != self.uav]
         self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS)
+        if not self.lockstep:  # real time: follow one agreed history (formation_core.fdi.agreement)
+            for u in ids:
+                if u != self.uav:
+                    self.sub(FailureReport, names.failure_topic(u), lambda msg, u=u: self.on_peer_failure(u, msg),
+                             qos.EVENTS)
+        self.stale_steps = max(1, round(STALE_AFTER_S / self.p.dt_s))
         self.publish_adjacency(0.0, None)
         self.announce_ready_when(lambda: inputs, names.monitor_name(self.uav),
                                  f"method {m.fdi.method}, FDI {'on' if m.fdi.enabled else 'off'}, mode {self.p.mode}")
@@ -75,6 +81,19 @@ class MonitorNode(FormationNode):
         if self.steps.add_shared(owner, k, (arr.epoch, arr.entries)):
             self.try_steps()
 
+    def on_peer_failure(self, owner: int, msg: FailureReport) -> None:
+        try:
+            notice = cv.failure_report_of(msg)
+        except BadMessage as exc:
+            self.drop("failure_report", exc, names.failure_topic(owner))
+            return
+        if self.core.hear([notice]):
+            self.health.count("followed_agreement")
+            self.get_logger().warn(
+                f"followed the agreed history after monitor {owner}'s isolation of UAV {notice.failed} at "
+                f"{notice.time_s:.2f} s: isolated {self.core.isolated}, now receive from {self.core.neighbours}")
+            self.publish_adjacency(notice.time_s, None)
+
     def on_dead(self, msg: LockstepAck) -> None:
         participant, step = cv.ack_of(msg)
         for u in self.p.ids:
@@ -97,15 +116,20 @@ class MonitorNode(FormationNode):
         if k < self.steps.k:
             return
         states = {u: latest[u][1] for u in self.p.ids}
-        shared = {u: v for u, (_k, v) in self.steps.shared.latest.items() if u not in self.steps.shared.lost}
-        self.process(k, states, shared)
+        # the latest entries of each live monitor, within the staleness bound; a decision taken with
+        # some left out says so (FailureReport.stale_ids)
+        shared, stale = self.steps.latest_shared(k, self.stale_steps)
+        stale = tuple(u for u in stale if u not in self.core.isolated)
+        if stale:
+            self.health.count("steps_with_stale_peers")
+        self.process(k, states, shared, stale)
         self.steps.k = k + 1
         self.steps.odometry.prune(k)  # real time keeps only the latest
         self.steps.shared.prune(k)
 
-    def process(self, k: int, states: dict, shared: dict) -> None:
+    def process(self, k: int, states: dict, shared: dict, stale: tuple = ()) -> None:
         t = step_time(k, self.p.dt_s)
-        step = self.core.step(t, states, shared)
+        step = self.core.step(t, states, shared, stale)
         self.index_pub.publish(cv.index_array_msg(IndexArray(self.uav, step.epoch, self.core.config.method, t,
                                                              step.entries)))
         self.steps.add_shared(self.uav, k, (step.epoch, step.entries))
@@ -122,7 +146,8 @@ class MonitorNode(FormationNode):
         self.get_logger().info(
             f"t={t_s:.2f} s: isolated UAV {iso.failed} (indices of {list(iso.reporters)}); now receive from "
             f"{list(row.receive_from)}; gains {'stable' if rep.stable else 'UNSTABLE'}, margin {rep.margin:.3f}"
-            + ("" if rep.spanning_tree else "; no spanning tree"))
+            + ("" if rep.spanning_tree else "; no spanning tree")
+            + (f"; the entries of monitors {list(iso.stale)} were stale or missing" if iso.stale else ""))
         self.fail_pub.publish(cv.failure_report_msg(iso.notice))
 
 

@@ -64,6 +64,7 @@ class RunRecord:
     domain_id: Optional[int] = None   #: the ROS domain a distributed flight flew on
     shutdown: dict = field(default_factory=dict)  #: how a distributed flight's nodes stopped
     integrity: dict = field(default_factory=dict)  #: foreign writers and dropped samples (a distributed flight)
+    memory: dict = field(default_factory=dict)     #: each node's resident memory, first and last report
 
 
 def make_agents(sc: Scenario) -> dict[int, AgentCore]:

@@ -221,6 +221,20 @@ class MonitorSteps:
             self.odometry.prune(self.k)
             self.shared.prune(self.k - 1)
 
+    def latest_shared(self, k: int, stale_steps: int) -> tuple[dict, tuple]:
+        """Real time at step ``k``: every live monitor's latest shared value, those more than
+        ``stale_steps`` behind step ``k - 1`` left out; and the owners left out (stale or missing)."""
+        fresh, stale = {}, []
+        for owner in self.monitors:
+            if owner in self.shared.lost:
+                continue
+            got = self.shared.latest.get(owner)
+            if got is None or got[0] < k - 1 - stale_steps:
+                stale.append(owner)
+            else:
+                fresh[owner] = got[1]
+        return fresh, tuple(stale)
+
     def waiting_for(self) -> list[tuple[str, int]]:
         """The inputs step ``k`` lacks, as ``(kind, uav)``: kinds ``odom`` and ``fdi_index``."""
         k = self.k

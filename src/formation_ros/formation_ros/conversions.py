@@ -35,6 +35,7 @@ from rosgraph_msgs.msg import Clock
 
 from formation_core.dynamics import Failure
 from formation_core.errors import BadMessage
+from formation_core.fdi.agreement import freeze_graph
 from formation_core.fdi.indices import IndexArray, IndexEntry
 from formation_core.fdi.monitor import AdjacencyRow, FailureNotice
 from formation_core.graph import StabilityReport
@@ -225,12 +226,28 @@ def failure_report_msg(notice: FailureNotice) -> FailureReport:
     msg.header.frame_id = WORLD_FRAME
     msg.failed_id, msg.reporting_ids, msg.epoch = notice.failed, list(notice.reporters), notice.epoch
     set_stamp(msg.isolation_time, notice.time_s)
+    msg.failed_before, msg.stale_ids = list(notice.before), list(notice.stale)
+    msg.survivors = [u for u, _row in notice.receive_from]
+    msg.edge_to = [u for u, row in notice.receive_from for _j in row]
+    msg.edge_from = [j for _u, row in notice.receive_from for j in row]
     return msg
 
 
 def failure_report_of(msg: Any) -> FailureNotice:
+    """The notice of a ``FailureReport``; a graph whose edges do not pair up, or name a UAV that is not
+    a survivor, is a :class:`BadMessage`."""
+    survivors = [int(u) for u in msg.survivors]
+    to, frm = [int(u) for u in msg.edge_to], [int(j) for j in msg.edge_from]
+    if len(to) != len(frm) or not set(to) | set(frm) <= set(survivors):
+        raise BadMessage(f"failure report of UAV {msg.failed_id}: a graph of {len(to)}/{len(frm)} edge ends "
+                         f"not all among the survivors {survivors}")
+    rows = {u: [] for u in survivors}
+    for u, j in zip(to, frm):
+        rows[u].append(j)
     return FailureNotice(failed=int(msg.failed_id), time_s=stamp_s(msg.isolation_time), epoch=int(msg.epoch),
-                         reporters=tuple(sorted(int(i) for i in msg.reporting_ids)))
+                         reporters=tuple(sorted(int(i) for i in msg.reporting_ids)),
+                         before=tuple(int(i) for i in msg.failed_before), receive_from=freeze_graph(rows),
+                         stale=tuple(int(i) for i in msg.stale_ids))
 
 
 def fault_event_msg(failure: Failure, t_s: float) -> FaultEvent:

@@ -52,6 +52,15 @@ TEARDOWN_TIMEOUT_MARK = "Timeout ("
 _stop = threading.Event()
 
 
+def resident_mb() -> float:
+    """This process's resident memory [MB] (Linux ``/proc/self/statm``; NaN elsewhere)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+
+
 class Stopped(Exception):
     """Raised out of a node's own loop (the simulator's stepping) once a stop was asked for."""
 
@@ -164,6 +173,7 @@ class FormationNode(Node):
             if waiting_for is not None and step is not None and self._ready_timer is None:
                 self.health.note_progress(step(), lambda: [input_topic(kind, u) for kind, u in waiting_for()])
             self.health.values.update({k: str(v) for k, v in values().items()})
+            self.health.values["rss_mb"] = f"{resident_mb():.1f}"
             self.check_writers()
             self._diag_pub.publish(cv.diagnostics_msg(self.health, self.get_clock().now().to_msg()))
 

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from formation_core.dynamics import Failure
 from formation_core.errors import BadMessage
+from formation_core.fdi.agreement import freeze_graph
 from formation_core.fdi.indices import IndexArray, IndexEntry
 from formation_core.fdi.monitor import AdjacencyRow, FailureNotice
 from formation_core.graph import StabilityReport
@@ -116,8 +117,22 @@ def test_a_non_finite_index_is_a_bad_message():
 
 
 def test_failure_report_round_trip():
-    n = FailureNotice(failed=5, time_s=140.5, epoch=2, reporters=(4, 5, 6))
+    graph = freeze_graph({2: [3, 4], 3: [2, 6], 4: [2], 6: [3], 5: []})
+    n = FailureNotice(failed=5, time_s=140.5, epoch=2, reporters=(4, 5, 6), before=(1,), receive_from=graph,
+                      stale=(3,))
     assert cv.failure_report_of(cv.failure_report_msg(n)) == n
+    assert n.decision.epoch == 2 and n.decision.history == (1, 5)
+
+
+def test_a_failure_report_whose_graph_does_not_pair_up_is_a_bad_message():
+    msg = cv.failure_report_msg(FailureNotice(failed=5, time_s=1.0, epoch=1, reporters=(4,), before=(),
+                                              receive_from=freeze_graph({1: [2], 2: [1]})))
+    msg.edge_from = [2, 3]
+    with pytest.raises(BadMessage):
+        cv.failure_report_of(msg)
+    msg.edge_from, msg.edge_to = [9], [1]  # 9 is no survivor
+    with pytest.raises(BadMessage):
+        cv.failure_report_of(msg)
 
 
 @pytest.mark.parametrize("kind", ["stop", "freeze"])

@@ -17,8 +17,9 @@ import numpy as np
 from formation_core.batch import RunRecord, TopologyChange
 from formation_core.dynamics import Failure
 from formation_core.errors import BadMessage
-from formation_core.fdi.monitor import AdjacencyRow, FailureNotice, Isolation
-from formation_core.graph import StabilityReport
+from formation_core.fdi.agreement import Decision, outcome, settle
+from formation_core.fdi.monitor import AdjacencyRow, Isolation
+from formation_core.graph import StabilityReport, stability
 from formation_core.scenario import Scenario
 from formation_ros import conversions as cv
 from formation_ros import names
@@ -41,13 +42,13 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     streams = [t for t, (kind, _u) in by_topic.items() if names.stream_writer(t) is not None]
     by_topic.update({FOREIGN_PREFIX + t: ("foreign", 0) for t in streams})
     health: dict[str, dict[str, str]] = {}  # node -> its last /diagnostics values
+    memory: dict[str, list[float]] = {}     # node -> its first and last resident memory reported [MB]
     foreign_samples: Counter = Counter()    # topic -> another writer's samples the recorder set apart
     truth: dict[int, dict[int, np.ndarray]] = {}
     cmds: dict[tuple[int, int], np.ndarray] = {}
     fdi = []
     adjacency: dict[int, dict[int, AdjacencyRow]] = {}  # epoch -> uav -> row
-    reports: dict[int, FailureNotice] = {}              # epoch -> the first notice of it
-    reporters: dict[int, set[int]] = {}                 # epoch -> every monitor's convicting indices
+    notices: dict[Decision, list[int]] = {}             # every announced decision -> the monitors that took it
     faults: dict[int, Failure] = {}
     notes = []
     dropped: Counter = Counter()  # topic -> samples not taken: malformed, or a second one of a step
@@ -79,11 +80,12 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
             row = cv.adjacency_of(msg)
             adjacency.setdefault(row.epoch, {})[u] = row
         elif kind == "fail":
-            n = cv.failure_report_of(msg)
-            first = reports.setdefault(n.epoch, n)
-            reporters.setdefault(n.epoch, set()).update(n.reporters)
-            if first.failed != n.failed:
-                notes.append(f"epoch {n.epoch}: monitor {u} isolated {n.failed}, another {first.failed}")
+            try:
+                n = cv.failure_report_of(msg)
+            except BadMessage:
+                dropped[topic] += 1
+                continue
+            notices.setdefault(n.decision, []).append(u)
         elif kind == "fault":
             f = cv.fault_event_of(msg)
             faults.setdefault(f.uav, f)
@@ -91,7 +93,12 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
             participant, step = cv.ack_of(msg)
             notes.append(f"{participant} lost at step {step} (did not answer in time)")
         elif kind == "diag":
-            health.update(cv.diagnostic_values(msg))
+            values = cv.diagnostic_values(msg)
+            health.update(values)
+            for node, v in values.items():
+                rss = _float(v.get("rss_mb"))
+                if rss is not None:
+                    memory.setdefault(node, [rss, rss])[1] = rss
         elif kind == "foreign":
             foreign_samples[topic[len(FOREIGN_PREFIX):]] += 1
     notes += [f"{topic}: {n} recorded samples not taken (malformed, off the grid, or a second one of a step)"
@@ -104,27 +111,52 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     times = np.array([round(k * sc.dt_s, 9) for k in steps])
     fdi.sort(key=lambda r: (r[0], r[2].owner))
 
-    def graph(epoch: int) -> tuple[dict[int, list[int]], StabilityReport]:
-        rows = adjacency.get(epoch, {})
-        failed = {reports[e].failed for e in reports if e <= epoch}
-        g = {u: sorted(rows[u].receive_from) for u in sorted(rows) if u not in failed}
-        any_row = next(iter(rows.values()), None)
-        rep = any_row.report if any_row else StabilityReport(stable=True, margin=float("nan"), spanning_tree=True)
-        return g, rep
+    # every monitor's decisions, settled by the rule the monitors follow (formation_core.fdi.agreement)
+    history = settle(notices)
+    agreed = {outcome(h) for h in history}
+    for d, by in sorted(notices.items(), key=lambda kv: (kv[0].epoch, kv[0].time_s)):
+        if outcome(d) not in agreed:  # not the same isolation and graph decided a little later
+            notes.append(f"epoch {d.epoch}: monitor(s) {by} isolated {d.failed} at {d.time_s:.2f} s and then "
+                         f"followed the agreed history {[h.failed for h in history]}")
+    g = sc.gains
 
-    g0, rep0 = graph(0)
-    topology = [TopologyChange(0.0, g0, rep0)]
+    def report(rows) -> StabilityReport:
+        return stability(rows, sorted(rows), g.alpha, g.beta, g.gamma)
+
+    g0 = {u: sorted(row.receive_from) for u, row in sorted(adjacency.get(0, {}).items())} or \
+        {u: sorted(r) for u, r in sc.receive_from.items()}
+    topology = [TopologyChange(0.0, g0, report(g0))]
     isolations = []
-    for epoch in sorted(reports):
-        n = reports[epoch]
-        g, rep = graph(epoch)
-        isolations.append(Isolation(failed=n.failed, time_s=n.time_s, epoch=epoch,
-                                    reporters=tuple(sorted(reporters[epoch])), receive_from=g, report=rep))
-        topology.append(TopologyChange(n.time_s, g, rep))
+    for epoch, d in enumerate(history, start=1):
+        rows = {u: list(row) for u, row in d.graph}
+        reporters = sorted({r for other in notices if (other.before, other.failed) == (d.before, d.failed)
+                            for r in other.reporters})
+        rep = report(rows)
+        isolations.append(Isolation(failed=d.failed, time_s=d.time_s, epoch=epoch, reporters=tuple(reporters),
+                                    receive_from=rows, report=rep, before=d.before, stale=d.stale))
+        topology.append(TopologyChange(d.time_s, rows, rep))
     sc = replace(sc, failures=tuple(sorted(faults.values(), key=lambda f: (f.time_s, f.uav))))
     return RunRecord(scenario=sc, mode=mode, times=times, states=states, commands=commands, fdi=fdi,
                      isolations=isolations, topology=topology, wall_time_s=wall_time_s, notes=notes,
-                     integrity=integrity(health, foreign_samples))
+                     integrity=integrity(health, foreign_samples), memory=memory_growth(memory))
+
+
+def _float(text) -> "float | None":
+    try:
+        x = float(text)
+    except (TypeError, ValueError):
+        return None
+    return x if np.isfinite(x) else None
+
+
+def memory_growth(memory: dict[str, list[float]]) -> dict:
+    """Each node's resident memory at its first and last health report, and the largest growth [MB]."""
+    if not memory:
+        return {}
+    growth = {n: last - first for n, (first, last) in memory.items()}
+    worst = max(growth, key=growth.get)
+    return {"max_growth_mb": round(growth[worst], 1), "max_growth_node": worst,
+            "rss_mb": {n: [round(a, 1), round(b, 1)] for n, (a, b) in sorted(memory.items())}}
 
 
 def integrity(health: dict[str, dict[str, str]], foreign_samples: Counter) -> dict:

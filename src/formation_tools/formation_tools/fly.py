@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from formation_core.errors import BadMessage
 from formation_core.scenario import Scenario
 from formation_msgs.msg import FailureReport, FaultEvent, LockstepAck
 from formation_ros import conversions as cv
@@ -177,13 +178,18 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         events.append(f"UAV {f.uav} failed ({f.kind}) at {f.time_s:.2f} s")
 
     node.create_subscription(FaultEvent, names.FAULT_EVENTS, on_fault, qos.EVENTS)
-    reported: set[int] = set()
+    reported: set[tuple] = set()
 
     def on_failure(m) -> None:
-        n = cv.failure_report_of(m)
-        if n.epoch not in reported:
-            reported.add(n.epoch)
-            events.append(f"UAV {n.failed} isolated at {n.time_s:.2f} s")
+        try:
+            n = cv.failure_report_of(m)
+        except BadMessage as exc:
+            events.append(f"a malformed failure report, not taken: {exc}")
+            return
+        if (n.before, n.failed) not in reported:  # every monitor announces the decisions it took
+            reported.add((n.before, n.failed))
+            events.append(f"UAV {n.failed} isolated at {n.time_s:.2f} s"
+                          + (f" (with the entries of monitors {list(n.stale)} stale)" if n.stale else ""))
 
     for u in sc.ids:
         node.create_subscription(FailureReport, names.failure_topic(u), on_failure, qos.EVENTS)

@@ -24,6 +24,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from formation_core.errors import BadMessage
 from formation_core.lockstep import Barrier
 from formation_msgs.msg import FailureReport, FdiIndexArray, LockstepAck
 from formation_ros import conversions as cv
@@ -69,7 +70,10 @@ def redetect(run_dir: Path, thresholds: Optional[Path], out_dir: Path, timeout_s
                                  qos.STREAM)
 
         def on_report(m, u=u):
-            n = cv.failure_report_of(m)
+            try:
+                n = cv.failure_report_of(m)
+            except BadMessage:
+                return
             r = reports.setdefault(n.epoch, {"uav": n.failed, "time_s": n.time_s, "by": list(n.reporters)})
             r.setdefault("decided_by", []).append(u)
 

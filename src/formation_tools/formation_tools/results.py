@@ -127,6 +127,7 @@ def summarise(record: RunRecord) -> dict:
         **({"domain_id": record.domain_id} if record.domain_id is not None else {}),
         **({"shutdown": record.shutdown} if record.shutdown else {}),
         **({"integrity": record.integrity} if record.integrity else {}),
+        **({"memory": record.memory} if record.memory else {}),
     }
 
 

@@ -69,7 +69,7 @@ class SimNode(FormationNode):
         # what the picture shows of the graph: every monitor's latched adjacency
         self.initial_rows: dict[int, list[int]] = {}
         self.rows: dict[int, tuple[int, list[int]]] = {}
-        self.isolated: set[int] = set()
+        self.failed_by: dict[int, set[int]] = {}  # monitor -> the UAVs it holds isolated
         for u in ids:
             self.sub(Adjacency, names.adjacency_topic(u), self.on_adjacency, qos.LATCHED)
         for u in ids:
@@ -124,19 +124,29 @@ class SimNode(FormationNode):
         self.ready.add(cv.ack_of(msg)[0])
 
     def on_adjacency(self, msg: Adjacency) -> None:
-        row = cv.adjacency_of(msg)
+        try:
+            row = cv.adjacency_of(msg, self.ids)
+        except BadMessage as exc:
+            self.drop("adjacency", exc)
+            return
         if row.epoch == 0:
             self.initial_rows.setdefault(row.uav, list(row.receive_from))
-        if row.uav not in self.rows or self.rows[row.uav][0] <= row.epoch:
-            self.rows[row.uav] = (row.epoch, list(row.receive_from))
-        self.isolated.update(row.failed)
+        # a monitor's latest row is its graph (in real time a monitor may follow an agreed history
+        # back to an epoch it had passed: docs/design.md)
+        self.rows[row.uav] = (row.epoch, list(row.receive_from))
+        self.failed_by[row.uav] = set(row.failed)
+
+    @property
+    def isolated(self) -> set[int]:
+        return set().union(*self.failed_by.values())
 
     def publish_markers(self, t: float) -> None:
         ref = self.p.reference.sample(t)
-        current = {u: row for u, (_e, row) in self.rows.items() if u not in self.isolated}
+        isolated = self.isolated
+        current = {u: row for u, (_e, row) in self.rows.items() if u not in isolated}
         self.marker_pub.publish(marker_array(cv.time_msg(t), self.ids, self.world.states[:, :2], ref.centre + ref.slots,
                                              self.initial_rows, current, {f.uav for f in self.world.failed_at(t)},
-                                             self.isolated))
+                                             isolated))
 
     def on_inject(self, req, resp):
         """``/sim/inject_failure``: an unknown UAV or kind, a time that is not finite, or a UAV that

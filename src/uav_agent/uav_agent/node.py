@@ -77,7 +77,10 @@ class AgentNode(FormationNode):
             self.drop("adjacency", exc, names.adjacency_topic(self.uav))
             return
         self.steps.add_row(row.epoch, row.receive_from)
-        if not self.lockstep and row.epoch > self.core.epoch:
+        if not self.lockstep and (row.epoch, tuple(sorted(row.receive_from))) != (self.core.epoch,
+                                                                                  self.core.neighbours):
+            # real time: the monitor's latest row, whatever its epoch (it may follow an agreed history
+            # back to an epoch it had passed: docs/design.md, "Real time: stale data and one history")
             self.adopt(row.epoch, row.receive_from)
         self.try_steps()
 
@@ -122,6 +125,9 @@ class AgentNode(FormationNode):
             return
         k = max(latest[u][0] for u in states)
         self.steps.odometry.prune(k)  # real time keeps only each UAV's latest
+        if k < self.steps.k:
+            return  # no newer odometry since the last command: the simulator holds that one
+        self.steps.k = k + 1
         self.publish_command(step_time(k, self.p.dt_s), states)
 
     def publish_command(self, t_s: float, states: dict) -> None:

@@ -18,6 +18,7 @@ import numpy as np
 
 from formation_core.consensus import Gains
 from formation_core.dynamics import VehicleParams
+from formation_core.fdi.agreement import Agreement, Decision, freeze_graph
 from formation_core.fdi.indices import METHODS, IndexEntry, index_members, index_sets, paper_index, residual
 from formation_core.fdi.isolation import Persistence, isolate
 from formation_core.fdi.reconnect import default_degrees, reconnect
@@ -25,6 +26,10 @@ from formation_core.fdi.thresholds import ThresholdTable
 from formation_core.fdi.twin import FormationTwin, TwinPool
 from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, stability
 from formation_core.reference import FormationReference
+
+#: real time: a peer's shared entries older than this (behind the step before the one decided) are
+#: left out of a decision, and the decision says it was taken without them [s]
+STALE_AFTER_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -56,11 +61,14 @@ class Isolation:
     reporters: tuple[int, ...]          #: owners of the indices that convicted it
     receive_from: dict[int, list[int]]  #: the whole new graph (Eq. 32)
     report: StabilityReport             #: Sec. 4 check of the gains on the new graph
+    before: tuple[int, ...] = ()        #: the UAVs isolated before it, in order
+    stale: tuple[int, ...] = ()         #: real time: peers whose entries were stale or missing
 
     @property
     def notice(self) -> "FailureNotice":
         """What the monitor announces of this decision."""
-        return FailureNotice(failed=self.failed, time_s=self.time_s, epoch=self.epoch, reporters=self.reporters)
+        return FailureNotice(failed=self.failed, time_s=self.time_s, epoch=self.epoch, reporters=self.reporters,
+                             before=self.before, receive_from=freeze_graph(self.receive_from), stale=self.stale)
 
 
 @dataclass(frozen=True)
@@ -71,6 +79,15 @@ class FailureNotice:
     time_s: float                #: when it was isolated [s]
     epoch: int                   #: the topology epoch it opened
     reporters: tuple[int, ...]   #: owners of the indices that convicted it
+    before: tuple[int, ...] = ()                      #: the UAVs isolated before it, in order
+    receive_from: tuple = ()                          #: the whole graph after it (agreement.Graph)
+    stale: tuple[int, ...] = ()                       #: peers whose entries were stale or missing
+
+    @property
+    def decision(self) -> Decision:
+        """This notice as a decision to settle (formation_core.fdi.agreement)."""
+        return Decision(failed=self.failed, time_s=self.time_s, before=self.before, graph=self.receive_from,
+                        reporters=self.reporters, stale=self.stale)
 
 
 @dataclass(frozen=True)
@@ -113,6 +130,7 @@ class MonitorCore:
                  vehicle: VehicleParams, gains: Gains, dt_s: float, substeps: int,
                  twins: Optional[TwinPool] = None):
         self.uav = uav
+        self.rows0 = copy_receive_from(receive_from)
         self.rows = copy_receive_from(receive_from)
         self.k_def = default_degrees(self.rows)
         self.reference = reference
@@ -126,6 +144,7 @@ class MonitorCore:
         self.epoch = 0
         self.isolated: list[int] = []
         self.persistence = Persistence()
+        self.agreement = Agreement()
 
     @property
     def neighbours(self) -> list[int]:
@@ -147,8 +166,9 @@ class MonitorCore:
         return stability(self.rows, sorted(self.rows), self.gains.alpha, self.gains.beta, self.gains.gamma)
 
     def decide(self, now_s: float, shared: Mapping[int, tuple[int, Sequence[IndexEntry]]],
-               states: Mapping[int, np.ndarray]) -> Optional[Isolation]:
-        """Isolate from the entries all monitors shared (owner -> (epoch, entries)) and reconnect."""
+               states: Mapping[int, np.ndarray], stale: Sequence[int] = ()) -> Optional[Isolation]:
+        """Isolate from the entries all monitors shared (owner -> (epoch, entries)) and reconnect;
+        ``stale``: the peers left out of ``shared`` as stale or missing (real time)."""
         if not self.config.enabled:
             return None
         live = [e for owner, (epoch, entries) in sorted(shared.items())
@@ -158,12 +178,31 @@ class MonitorCore:
             return None
         reporters = tuple(sorted({e.owner for e in live if failed in e.members and e.over}))
         positions = {u: np.asarray(s[:2]) for u, s in states.items() if u not in self.isolated}
-        self.rows = reconnect(self.rows, failed, self.k_def, positions, self.config.detect_range_m)
-        self.isolated.append(failed)
-        self.epoch += 1
-        self.persistence.reset()
+        rows = reconnect(self.rows, failed, self.k_def, positions, self.config.detect_range_m)
+        decision = Decision(failed=failed, time_s=now_s, before=tuple(self.isolated), graph=freeze_graph(rows),
+                            reporters=reporters, stale=tuple(sorted(stale)))
+        self.agreement.offer([decision])  # always taken: it extends the history held
+        self._follow()
         return Isolation(failed=failed, time_s=now_s, epoch=self.epoch, reporters=reporters,
-                         receive_from=copy_receive_from(self.rows), report=self.stability())
+                         receive_from=copy_receive_from(self.rows), report=self.stability(),
+                         before=decision.before, stale=decision.stale)
+
+    def hear(self, notices: Sequence[FailureNotice]) -> bool:
+        """Real time: the peers' announced isolations (formation_core.fdi.agreement); True when the
+        history this monitor follows changed (its graph, timers and prediction then restart)."""
+        if self.agreement.offer(n.decision for n in notices) is None:
+            return False
+        self._follow()
+        self._restart_twin = True
+        return True
+
+    def _follow(self) -> None:
+        """Take the settled history: its ids, its last graph, its epoch; every timer restarts."""
+        history = self.agreement.history
+        self.isolated = [d.failed for d in history]
+        self.rows = {u: list(row) for u, row in history[-1].graph} if history else copy_receive_from(self.rows0)
+        self.epoch = len(history)
+        self.persistence.reset()
 
     def entries(self, now_s: float, states: Mapping[int, np.ndarray]) -> tuple[IndexEntry, ...]:
         """This monitor's indices at ``now_s`` on the topology in force."""
@@ -191,9 +230,9 @@ class MonitorCore:
         return tuple(out)
 
     def step(self, now_s: float, states: Mapping[int, np.ndarray],
-             shared: Mapping[int, tuple[int, Sequence[IndexEntry]]]) -> MonitorStep:
+             shared: Mapping[int, tuple[int, Sequence[IndexEntry]]], stale: Sequence[int] = ()) -> MonitorStep:
         """One control period: decide from last period's shared entries, then compute this period's."""
-        isolation = self.decide(now_s, shared, states)
+        isolation = self.decide(now_s, shared, states, stale)
         if self.config.method == "residual":
             # The agents adopt a new graph one step after the decision (docs/design.md, information
             # timing), so the prediction restarts on it one step later too, from that step's odometry.
