@@ -97,6 +97,24 @@ def test_the_paper_scenario_in_lockstep_reproduces_the_in_process_run(tmp_path, 
     assert "storage_identifier: mcap" in meta and "version: 9" in meta
 
 
+def fly_under_load(tmp_path: Path, busy_loops: int, timeout_s: float, *args: str) -> Path:
+    """``fly *args`` while ``busy_loops`` busy loops run, each in a session of its own (the kernel's
+    autogroup scheduling shares the CPU between sessions); returns the run folder of the flight,
+    which exited 0 with clean logs."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True)
+            for _ in range(busy_loops)]
+    try:
+        fly, run_dir = start_fly(tmp_path, *args)
+        code = fly.wait(timeout_s=timeout_s)
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+    assert code == 0, fly.log_tail(40)
+    node_logs_are_clean(run_dir)
+    return run_dir
+
+
 def test_a_lockstep_flight_on_a_machine_under_full_load_gives_the_same_numbers(tmp_path):
     # Three busy loops, each in a session of its own (the kernel's autogroup scheduling shares the
     # CPU between sessions: the flight's 14 nodes, one session, get a quarter of the 2 cores), run
@@ -104,42 +122,18 @@ def test_a_lockstep_flight_on_a_machine_under_full_load_gives_the_same_numbers(t
     # (single steps took over 1 s here), no node is dead, and lockstep must neither declare one
     # lost nor change a number. (The 3 s stalls at a reconfiguration that once made the old 3 s
     # timeout declare an agent dead in CI were intermittent; this test did not reproduce them.)
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True) for _ in range(3)]
-    try:
-        fly, run_dir = start_fly(tmp_path, "--fail", "1@5", "--duration", "20")
-        code = fly.wait(timeout_s=400)
-    finally:
-        for hog in hogs:
-            hog.kill()
-            hog.wait()
-    assert code == 0, fly.log_tail(40)
-    node_logs_are_clean(run_dir)
+    run_dir = fly_under_load(tmp_path, 3, 400, "--fail", "1@5", "--duration", "20")
     sc = S.load("paper").with_overrides(failures=[S.Failure(1, 5.0, "stop")], duration_s=20.0)
     got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
     assert [d["uav"] for d in got["detections"]] == [1]
     assert not [n for n in got.get("notes", []) if "lost" in n]
 
 
-def busy_loops(n: int) -> list[subprocess.Popen]:
-    """``n`` busy loops, each in a session of its own (autogroup scheduling then gives each a fair
-    share against the flight's session)."""
-    return [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True) for _ in range(n)]
-
-
 def test_a_real_time_flight_on_a_loaded_machine_isolates_nothing(tmp_path):
     # The hardening issue's case: a failure-free real-time flight with both cores kept busy once
     # isolated three healthy UAVs. Late inputs now update what a node holds, monitors decide on
     # their peers' latest entries within the staleness bound, and they follow one history.
-    hogs = busy_loops(2)
-    try:
-        fly, run_dir = start_fly(tmp_path, "--realtime", "--fail", "none", "--duration", "60")
-        code = fly.wait(timeout_s=240)
-    finally:
-        for hog in hogs:
-            hog.kill()
-            hog.wait()
-    assert code == 0, fly.log_tail(40)
-    node_logs_are_clean(run_dir)
+    run_dir = fly_under_load(tmp_path, 2, 240, "--realtime", "--fail", "none", "--duration", "60")
     s = json.loads((run_dir / "summary.json").read_text())
     assert s["mode"] == "realtime" and s["completed"] and s["duration_s"] == 60.0
     assert s["detections"] == [] and s["false_alarms"] == []

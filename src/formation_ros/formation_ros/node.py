@@ -132,9 +132,10 @@ class FormationNode(Node):
             if verdict == ACCEPTED:
                 callback(msg)
             elif verdict == FOREIGN:
+                # named by the next health report (check_writers), not here: a flood must not cost a
+                # graph query per sample
                 self.health.drop("foreign_writer", f"{resolved}: sample {seq} is not from the writer accepted "
                                                    f"first (sample {writers.last})")
-                self.check_writers()
             else:
                 self.health.count("replayed")
 

@@ -74,11 +74,13 @@ def summarise(record: RunRecord) -> dict:
     onset = {f.uav: f.time_s for f in failures}
     detections, false_alarms = [], []
     for iso in record.isolations:
+        # real time: the monitors whose entries were stale or missing when it was decided
+        stale = {"stale": list(iso.stale)} if iso.stale else {}
         if iso.failed in onset and onset[iso.failed] <= iso.time_s:
             detections.append({"uav": iso.failed, "time_s": _r(iso.time_s),
-                               "delay_s": _r(iso.time_s - onset[iso.failed]), "by": list(iso.reporters)})
+                               "delay_s": _r(iso.time_s - onset[iso.failed]), "by": list(iso.reporters), **stale})
         else:
-            false_alarms.append({"uav": iso.failed, "time_s": _r(iso.time_s)})
+            false_alarms.append({"uav": iso.failed, "time_s": _r(iso.time_s), **stale})
     detected = {d["uav"] for d in detections}
     end = float(record.times[-1]) if len(record.times) else 0.0
     # A failure is missed once the window a detection is due in, [T_buffer, T_buffer + SLACK_S] after
