@@ -97,6 +97,29 @@ def test_the_paper_scenario_in_lockstep_reproduces_the_in_process_run(tmp_path, 
     assert "storage_identifier: mcap" in meta and "version: 9" in meta
 
 
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("layout", ["uav", "pods"])
+def test_every_layout_flies_the_same_numbers_as_the_in_process_run(tmp_path, layout):
+    # Several nodes per process (as ROS 2 composition loads them): only the process boundary moves,
+    # each node keeps its name, namespace, parameters and topics, and lockstep still equals sim.
+    fly, run_dir = start_fly(tmp_path, "--layout", layout, "--fail", "2@3", "--duration", "12")
+    assert fly.wait(timeout_s=240) == 0, fly.log_tail(40)
+    logs = sorted(p.name for p in (run_dir / "logs").glob("*.log"))
+    expected_pods = 6 if layout == "uav" else min(os.cpu_count() or 1, 6)
+    assert len([n for n in logs if n.startswith("pod_")]) == expected_pods
+    for log in (run_dir / "logs").glob("*.log"):
+        assert "Traceback" not in log.read_text(errors="replace"), log.name
+    sc = S.load("paper").with_overrides(failures=[S.Failure(2, 3.0, "stop")], duration_s=12.0)
+    got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
+    assert [d["uav"] for d in got["detections"]] == [2]
+    assert got["resources"]["layout"] == layout and got["resources"]["processes"] == expected_pods + 2
+    # every node still reports under its own name
+    health = got["integrity"]["dropped_by_nodes"]  # empty: nothing dropped
+    assert health == {}
+    assert set(got["memory"]["rss_mb"]) == {"sim_world"} | {f"uav{u}/{k}" for u in range(1, 7)
+                                                             for k in ("uav_agent", "fdi_monitor")}
+
+
 def fly_under_load(tmp_path: Path, busy_loops: int, timeout_s: float, *args: str) -> Path:
     """``fly *args`` while ``busy_loops`` busy loops run, each in a session of its own (the kernel's
     autogroup scheduling shares the CPU between sessions); returns the run folder of the flight,

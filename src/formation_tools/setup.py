@@ -20,6 +20,7 @@ setup(
         "console_scripts": [
             "probe_node = formation_tools.probe_node:main",
             "bag_recorder = formation_tools.bags.record:record_main",
+            "formation_pod = formation_tools.pod:main",
         ],
     },
 )

@@ -31,8 +31,8 @@ from formation_ros.params import declare_monitor
 
 
 class MonitorNode(FormationNode):
-    def __init__(self) -> None:
-        super().__init__(names.MONITOR_NODE)
+    def __init__(self, **node_kw) -> None:
+        super().__init__(names.MONITOR_NODE, **node_kw)
         m = declare_monitor(self)
         self.p, self.uav = m.formation, m.uav
         ids = self.p.ids

@@ -65,6 +65,7 @@ class RunRecord:
     shutdown: dict = field(default_factory=dict)  #: how a distributed flight's nodes stopped
     integrity: dict = field(default_factory=dict)  #: foreign writers and dropped samples (a distributed flight)
     memory: dict = field(default_factory=dict)     #: each node's resident memory, first and last report
+    resources: dict = field(default_factory=dict)  #: CPU seconds, callbacks, step times (a distributed flight)
 
 
 def make_agents(sc: Scenario) -> dict[int, AgentCore]:

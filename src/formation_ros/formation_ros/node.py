@@ -41,10 +41,12 @@ READY_CHECK_S = 0.1
 #: how long a spin waits at most before it looks at the stop flag again [s]
 STOP_POLL_S = 0.1
 #: at shutdown: at most this long for readers to acknowledge the last samples [s] (they were
-#: delivered when sent; an acknowledgement waits for the writer's next heartbeat, up to ~1.5 s) ...
-FLUSH_AT_STOP_S = 0.5
-#: ... and at most this long to destroy the node and shut down (then stacks to the log, exit 1) [s]
-TEARDOWN_LIMIT_S = 1.5
+#: delivered when sent, through shared memory on one host; an acknowledgement waits for the writer's
+#: next heartbeat, up to ~1.5 s, which is not worth waiting for) ...
+FLUSH_AT_STOP_S = 0.2
+#: ... and at most this long to destroy the node and shut down (then stacks to the log, exit 1) [s];
+#: FORMATION_TEARDOWN_LIMIT_S sets another (to catch a hang with FORMATION_HANG_PROBE_S, docs/design.md)
+TEARDOWN_LIMIT_S = float(os.environ.get("FORMATION_TEARDOWN_LIMIT_S", "1.0"))
 #: the first line faulthandler writes when the teardown limit fired (the launcher looks for it)
 TEARDOWN_TIMEOUT_MARK = "Timeout ("
 
@@ -71,16 +73,23 @@ def stop_requested() -> bool:
 
 
 def make_executor():
-    """The executor the nodes spin in: the single-threaded one, or rclpy's experimental events
-    executor with ``FORMATION_EXECUTOR=events``.  Under ``rclpy.spin`` the events executor never
-    fires steady-clock timers (it blocks with no timeout), so the nodes stay silent; with a
-    ``spin_once(timeout_sec=...)`` loop it runs, but a lockstep step was only about 10 % faster
-    (40 against 45 ms), so it is not the default."""
-    if os.environ.get("FORMATION_EXECUTOR", "single") == "single":
+    """The executor the nodes spin in, by ``FORMATION_EXECUTOR``: ``single`` (rclpy's
+    single-threaded one, the default and the reference), ``lean``
+    (:class:`formation_ros.executor.LeanExecutor`) or ``events`` (rclpy's experimental events
+    executor; under ``rclpy.spin`` it never fires steady-clock timers, in the nodes'
+    ``spin_once(timeout_sec=...)`` loops it runs).  docs/design.md, "Speed", has the measurements."""
+    kind = os.environ.get("FORMATION_EXECUTOR", "single")
+    if kind == "single":
         return SingleThreadedExecutor()
-    from rclpy.experimental import EventsExecutor
+    if kind == "lean":
+        from formation_ros.executor import LeanExecutor
 
-    return EventsExecutor()
+        return LeanExecutor()
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    raise ParameterError(f"FORMATION_EXECUTOR: got {kind!r}; allowed: single, lean, events")
 
 
 class FormationNode(Node):
@@ -96,8 +105,10 @@ class FormationNode(Node):
     health_name : the name it reports on ``/diagnostics`` (default: its fully qualified name)
     """
 
-    def __init__(self, node_name: str, health_name: Optional[str] = None) -> None:
-        super().__init__(node_name)
+    def __init__(self, node_name: str, health_name: Optional[str] = None, **node_kw) -> None:
+        """``node_kw`` go to rclpy's ``Node`` (a process holding several nodes gives each its own
+        ``cli_args``: namespace and parameter file)."""
+        super().__init__(node_name, **node_kw)
         self.health = Health(health_name or self.get_fully_qualified_name().lstrip("/"))
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_pub = self.pub(DiagnosticArray, DIAGNOSTICS, qos.STATUS)
@@ -121,12 +132,19 @@ class FormationNode(Node):
         events = SubscriptionEventCallbacks(liveliness=liveliness, use_default_callbacks=False)
         resolved = self.resolve_topic_name(topic)
         expected = stream_writer(resolved)
+        counters = self.health.counters
+        counters.setdefault("callbacks", 0)
         if expected is None:
-            return self.create_subscription(msg_type, topic, callback, qos_profile, event_callbacks=events, **kw)
+            def counted(msg) -> None:
+                counters["callbacks"] += 1
+                callback(msg)
+
+            return self.create_subscription(msg_type, topic, counted, qos_profile, event_callbacks=events, **kw)
         writers = WriterFilter()
         holder: list = []
 
         def guarded(msg, info) -> None:
+            counters["callbacks"] += 1
             seq = info.get("publication_sequence_number")
             verdict = writers.admit(seq, lambda: holder[0].get_publisher_count())
             if verdict == ACCEPTED:
@@ -175,6 +193,8 @@ class FormationNode(Node):
                 self.health.note_progress(step(), lambda: [input_topic(kind, u) for kind, u in waiting_for()])
             self.health.values.update({k: str(v) for k, v in values().items()})
             self.health.values["rss_mb"] = f"{resident_mb():.1f}"
+            self.health.values["cpu_s"] = f"{time.process_time():.3f}"  # this process's, all threads
+            self.health.values["pid"] = str(os.getpid())
             self.check_writers()
             self._diag_pub.publish(cv.diagnostics_msg(self.health, self.get_clock().now().to_msg()))
 
@@ -243,8 +263,21 @@ class FormationNode(Node):
         executor.remove_node(self)
 
 
-def run_node(make_node: Callable[[], FormationNode], args: Optional[list[str]] = None) -> int:
+def node_arguments(namespace: str, params_file: str) -> dict:
+    """The ``Node`` keywords of one node among several in a process: its own namespace and parameter
+    file, and none of the process's command-line arguments (as ROS 2 composition loads a node)."""
+    args = ["--ros-args", "--params-file", str(params_file)]
+    if namespace.strip("/"):
+        args += ["-r", f"__ns:={namespace}"]
+    return {"cli_args": args, "use_global_arguments": False}
+
+
+def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], FormationNode]],
+             args: Optional[list[str]] = None) -> int:
     """The house-style ``main``: init, build, spin, then flush, destroy and shut down, in that order.
+
+    ``make_node`` may be several factories: the nodes then share the process and one executor
+    (``formation_pod``; the simulator, with its own stepping loop, is always alone).
 
     rclpy's own SIGINT handler shuts the context down from the signal, under the spinning executor;
     the node was then destroyed on a context already shut down, and now and then that hung inside
@@ -254,16 +287,21 @@ def run_node(make_node: Callable[[], FormationNode], args: Optional[list[str]] =
     shut down.  The whole teardown is bounded: past :data:`TEARDOWN_LIMIT_S` faulthandler writes every
     thread's stack to the log and exits 1, so a hang says where and never outlives the flight.
     A bad parameter exits 2 with its message."""
+    makers = list(make_node) if isinstance(make_node, (list, tuple)) else [make_node]
     # SIGUSR1 prints every thread's Python stack to the log: the launcher sends it to a node that
     # ignored SIGINT and SIGTERM, just before SIGKILL, so a hang says where it hung.
     faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda _signum, _frame: _stop.set())
-    node = None
+    nodes: list[FormationNode] = []
     try:
-        node = make_node()
-        node.run()
+        for make in makers:
+            nodes.append(make())
+        if len(nodes) == 1:
+            nodes[0].run()
+        else:
+            spin_together(nodes)
         return 0
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -272,11 +310,24 @@ def run_node(make_node: Callable[[], FormationNode], args: Optional[list[str]] =
         return 0
     finally:
         _stop.set()  # a signal from now on changes nothing: the teardown below always runs to its end
-        if node is not None:
+        for node in nodes:
             node.final_report()
-            node.flush(FLUSH_AT_STOP_S)
+        deadline = time.monotonic() + FLUSH_AT_STOP_S
+        for node in nodes:
+            node.flush(max(0.0, deadline - time.monotonic()))
         faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
         faulthandler.cancel_dump_traceback_later()
+
+
+def spin_together(nodes: Sequence[FormationNode]) -> None:
+    """Spin several nodes in one executor until SIGINT or SIGTERM."""
+    executor = make_executor()
+    for node in nodes:
+        executor.add_node(node)
+    while not _stop.is_set():
+        executor.spin_once(timeout_sec=STOP_POLL_S)
+    for node in nodes:
+        executor.remove_node(node)

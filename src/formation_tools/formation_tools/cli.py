@@ -123,7 +123,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
             results.link_latest(run_dir)
 
     try:
-        flight, wall = fly.fly(sc, mode, run_dir, domain_id=domain, domain_source=source, on_start=on_start)
+        flight, wall = fly.fly(sc, mode, run_dir, domain_id=domain, domain_source=source, on_start=on_start,
+                               layout=args.layout)
     except fly.FlightError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -139,6 +140,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
         return 1
     record.interrupted, record.domain_id = flight.interrupted, domain
     record.shutdown = flight.shutdown_report()
+    record.resources = {**record.resources, "cpu_s": round(flight.cpu_s, 3), "processes": len(flight.processes) + 1,
+                        "layout": args.layout}
     record.completed = not flight.interrupted and names.SIM_NODE not in flight.died \
         and len(record.times) == sc.n_steps + 1
     if flight.interrupted:
@@ -190,6 +193,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             cells.append(f"{row['straight_m']:.3g} / {turn:.3g}")
         t2 = table["paper"]["paper"][u]
         print(f"{u:>4}  {cells[0]:>31}  {cells[1]:>28}  T_min 0, T_max {t2['t_max']:.4g} over {t2['variable']}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from formation_tools import bench
+
+    layouts = tuple(args.layouts or LAYOUTS)
+    try:
+        result = bench.run(args.scenario or "paper", layouts, tuple(args.executors or bench.EXECUTORS),
+                           quick=args.quick, out=args.out,
+                           progress=lambda m: print(m, file=sys.stderr, flush=True))
+    except RuntimeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(bench.table(result))
+    print(f"\nbench.json: {Path(result['out']) / 'bench.json'}")
     return 0
 
 
@@ -349,6 +368,9 @@ def cmd_redetect(args: argparse.Namespace) -> int:
     return 0
 
 
+LAYOUTS = ("processes", "uav", "pods")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="scripts/formation",
                                      description="Decentralised UAV formation flight with failure detection (ROS 2).")
@@ -365,7 +387,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--subnet", action="store_true",
                    help="discover over the network (default: localhost only, unless ROS_AUTOMATIC_DISCOVERY_RANGE "
                         "is set), for nodes on other hosts")
+    p.add_argument("--layout", choices=LAYOUTS, default="processes",
+                   help="how the nodes share processes: processes (one per node, the default), uav (a UAV's agent "
+                        "and monitor together), pods (the agents and monitors in as many processes as cores); "
+                        "every node keeps its own name, namespace, parameters and topics")
     p.set_defaults(func=cmd_fly)
+    p = sub.add_parser("bench", help="what a lockstep step costs per layout, against the raw rclpy round trip")
+    p.add_argument("scenario", nargs="?", default=None, help="a scenario name or file (default: paper)")
+    p.add_argument("--quick", action="store_true", help="2 s flights and 100 round trips (about a minute)")
+    p.add_argument("--layouts", nargs="+", choices=LAYOUTS, metavar="LAYOUT",
+                   help=f"the layouts to fly (default: all of {', '.join(LAYOUTS)})")
+    p.add_argument("--executors", nargs="+", choices=("single", "lean", "events"), metavar="EXECUTOR",
+                   help="the executors the nodes spin in (default: single lean; FORMATION_EXECUTOR)")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="the bench's run folder (default: runs/<stamp>-<scenario>-bench)")
+    p.set_defaults(func=cmd_bench)
     p = sub.add_parser("calibrate", help="write the scenario's threshold table from failure-free flights")
     _scenario_arg(p)
     p.add_argument("--out", type=Path, metavar="FILE", help="default: the scenario's fdi.thresholds_file")

@@ -43,6 +43,7 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     by_topic.update({FOREIGN_PREFIX + t: ("foreign", 0) for t in streams})
     health: dict[str, dict[str, str]] = {}  # node -> its last /diagnostics values
     memory: dict[str, list[float]] = {}     # node -> its first and last resident memory reported [MB]
+    cpu_by_pid: dict[int, list[float]] = {}  # node process -> its CPU time at its first and last report [s]
     foreign_samples: Counter = Counter()    # topic -> another writer's samples the recorder set apart
     truth: dict[int, dict[int, np.ndarray]] = {}
     cmds: dict[tuple[int, int], np.ndarray] = {}
@@ -96,9 +97,14 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
             values = cv.diagnostic_values(msg)
             health.update(values)
             for node, v in values.items():
+                cpu = _float(v.get("cpu_s"))
+                if cpu is not None and v.get("pid", "").isdigit():
+                    c = cpu_by_pid.setdefault(int(v["pid"]), [cpu, cpu])
+                    c[1] = max(c[1], cpu)
                 rss = _float(v.get("rss_mb"))
                 if rss is not None:
-                    memory.setdefault(node, [rss, rss])[1] = rss
+                    m = memory.setdefault(node, [rss, rss, rss])
+                    m[1], m[2] = rss, max(m[2], rss)
         elif kind == "foreign":
             foreign_samples[topic[len(FOREIGN_PREFIX):]] += 1
     notes += [f"{topic}: {n} recorded samples not taken (malformed, off the grid, or a second one of a step)"
@@ -138,7 +144,21 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     sc = replace(sc, failures=tuple(sorted(faults.values(), key=lambda f: (f.time_s, f.uav))))
     return RunRecord(scenario=sc, mode=mode, times=times, states=states, commands=commands, fdi=fdi,
                      isolations=isolations, topology=topology, wall_time_s=wall_time_s, notes=notes,
-                     integrity=integrity(health, foreign_samples), memory=memory_growth(memory))
+                     integrity=integrity(health, foreign_samples), memory=memory_growth(memory),
+                     resources={"callbacks": sum(int(v.get("callbacks", "0")) for v in health.values()
+                                                 if v.get("callbacks", "").isdigit()),
+                                # the node processes' CPU between their first and last health reports
+                                # (start-up imports before the first one left out; the recorder is not in it)
+                                "node_cpu_s": round(sum(b - a for a, b in cpu_by_pid.values()), 3),
+                                **_step_times(health.get(names.SIM_NODE, {}))})
+
+
+def _step_times(sim: dict[str, str]) -> dict:
+    """The simulator's lockstep step-time statistics from its last health report."""
+    out = {k: _float(sim.get(k)) for k in ("step_ms_median", "step_ms_p95")}
+    if sim.get("steps_measured", "").isdigit():
+        out["steps_measured"] = int(sim["steps_measured"])
+    return {k: v for k, v in out.items() if v is not None}
 
 
 def _float(text) -> "float | None":
@@ -150,13 +170,15 @@ def _float(text) -> "float | None":
 
 
 def memory_growth(memory: dict[str, list[float]]) -> dict:
-    """Each node's resident memory at its first and last health report, and the largest growth [MB]."""
+    """Each node's resident memory (its process's) at its first and last health report and at its
+    largest, and the largest growth [MB]."""
     if not memory:
         return {}
-    growth = {n: last - first for n, (first, last) in memory.items()}
+    growth = {n: m[1] - m[0] for n, m in memory.items()}
     worst = max(growth, key=growth.get)
     return {"max_growth_mb": round(growth[worst], 1), "max_growth_node": worst,
-            "rss_mb": {n: [round(a, 1), round(b, 1)] for n, (a, b) in sorted(memory.items())}}
+            "peak_mb": round(max(m[2] for m in memory.values()), 1),
+            "rss_mb": {n: [round(m[0], 1), round(m[1], 1)] for n, m in sorted(memory.items())}}
 
 
 def integrity(health: dict[str, dict[str, str]], foreign_samples: Counter) -> dict:

@@ -10,8 +10,11 @@ then computed from the bag.
 
 from __future__ import annotations
 
+import os
+import resource
 import shutil
 import signal
+import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -52,12 +55,14 @@ class Flight:
     interrupted: bool = False
     #: the last sim time the launcher saw on /clock [s]
     t_reached_s: float = 0.0
+    #: CPU seconds (user + system) of every process of the flight, the recorder included
+    cpu_s: float = 0.0
 
     def shutdown_report(self) -> dict:
         """How the nodes stopped: the slowest from SIGINT to exit, and those forced or killed."""
         times = {n: p.exit_after_s for n, p in self.processes.items() if p.exit_after_s is not None}
         slowest = max(times, key=times.get) if times else None
-        return {"nodes": len(self.processes), "slowest": slowest,
+        return {"processes": len(self.processes), "slowest": slowest,
                 "slowest_s": round(times[slowest], 3) if slowest else None,
                 "over_2s": sorted(n for n, t in times.items() if t > 2.0),
                 "forced": list(self.forced), "killed": list(self.hung)}
@@ -85,7 +90,15 @@ class Flight:
         for proc in self.processes.values():
             proc.interrupt()
         deadline = time.monotonic() + patience_s
+        probe_at = time.monotonic() + float(os.environ.get("FORMATION_HANG_PROBE_S", "inf"))
         while time.monotonic() < deadline and not all(p.poll_exit() for p in self.processes.values()):
+            if time.monotonic() > probe_at:  # a diagnosis aid: the native stacks of a slow teardown
+                probe_at = float("inf")
+                for name, p in self.processes.items():
+                    if not p.poll_exit():
+                        out = subprocess.run(["gdb", "-p", str(p.popen.pid), "-batch", "-ex", "thread apply all bt"],
+                                             capture_output=True, text=True, timeout=60).stdout
+                        (self.run_dir / "logs" / f"{name.replace('/', '_')}.gdb.txt").write_text(out)
             time.sleep(0.01)
         for name, proc in self.processes.items():
             codes[name] = proc.stop(sigint_timeout_s=max(0.1, deadline - time.monotonic()))
@@ -116,8 +129,29 @@ def other_simulator(node: Node, wait_s: float = 4.0) -> list[str]:
     return found
 
 
+def _children_cpu_s() -> float:
+    """User + system CPU seconds of every child process waited for so far."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def pods(ids: list[int], layout: str, n_cpu: int) -> list[list[tuple[str, int]]]:
+    """The agents and monitors of UAVs ``ids`` as groups of ``(node, uav)`` sharing a process:
+    ``processes`` one node each, ``uav`` a UAV's agent and monitor together, ``pods`` as many
+    groups as ``n_cpu``, UAVs dealt round (every group holds whole UAVs)."""
+    if layout == "processes":
+        return [[(kind, u)] for u in ids for kind in (names.AGENT_NODE, names.MONITOR_NODE)]
+    per_uav = [[(names.AGENT_NODE, u), (names.MONITOR_NODE, u)] for u in ids]
+    if layout == "uav":
+        return per_uav
+    if layout != "pods":
+        raise ValueError(f"layout: got {layout!r}; allowed: processes, uav, pods")
+    n = max(1, min(n_cpu, len(ids)))
+    return [[node for group in per_uav[i::n] for node in group] for i in range(n)]
+
+
 def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id: Optional[int] = None,
-        domain_source: str = "", on_start=None) -> tuple[Flight, float]:
+        domain_source: str = "", on_start=None, layout: str = "processes") -> tuple[Flight, float]:
     """Fly ``sc`` as separate processes on ROS domain ``domain_id`` (already in ``os.environ``);
     returns the flight and its wall time [s].  ``on_start()`` is called once the nodes are started.
 
@@ -152,16 +186,23 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
                           f"started. Give this one its own domain: unset ROS_DOMAIN_ID (fly then claims a free "
                           f"one) or pass --domain N")
     flight = Flight(run_dir)
+    cpu0 = _children_cpu_s()
     flight.recorder = RosProcess([find_executable("formation_tools", "bag_recorder"), "-a", "-o",
                                   str(run_dir / "bag")], log_dir / "bag_recorder.log").start()
     args = ["--ros-args", "--params-file", str(params)]
     flight.start(names.SIM_NODE, [find_executable("sim_world", "sim_world"), *args], log_dir)
-    for u in sc.ids:
-        ns = ["-r", f"__ns:={names.namespace(u)}"]
-        flight.start(names.agent_name(u), [find_executable("uav_agent", "uav_agent"), *args, *ns], log_dir)
-        flight.start(names.monitor_name(u), [find_executable("fdi_monitor", "fdi_monitor"), *args, *ns], log_dir)
-    say(f"fly: {sc.name}, {len(flight.processes)} node processes ({mode}) on ROS domain {domain_id}"
-        f"{f' ({domain_source})' if domain_source else ''}, logs in {log_dir}")
+    for group in pods(list(sc.ids), layout, os.cpu_count() or 1):
+        if len(group) == 1:
+            (kind, u), = group
+            ns = ["-r", f"__ns:={names.namespace(u)}"]
+            flight.start(f"uav{u}/{kind}", [find_executable(kind, kind), *args, *ns], log_dir)
+        else:  # one process, several nodes, each with its own namespace and parameters
+            name = "pod_" + "_".join(f"uav{u}" for u in sorted({u for _k, u in group}))
+            flight.start(name, [find_executable("formation_tools", "formation_pod"), "--params-file", str(params),
+                                *(f"{kind}@{names.namespace(u)}" for kind, u in group)], log_dir)
+    n_nodes = 1 + 2 * len(sc.ids)
+    say(f"fly: {sc.name}, {n_nodes} nodes in {len(flight.processes)} processes ({mode}, layout {layout}) on ROS "
+        f"domain {domain_id}{f' ({domain_source})' if domain_source else ''}, logs in {log_dir}")
     if on_start is not None:
         on_start()
 
@@ -230,6 +271,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             flight.t_reached_s = seen["t"]
             flight.check(say)
             codes = flight.stop_all()
+            flight.cpu_s = _children_cpu_s() - cpu0
             executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown()

@@ -130,6 +130,7 @@ def summarise(record: RunRecord) -> dict:
         **({"shutdown": record.shutdown} if record.shutdown else {}),
         **({"integrity": record.integrity} if record.integrity else {}),
         **({"memory": record.memory} if record.memory else {}),
+        **({"resources": record.resources} if record.resources else {}),
     }
 
 

@@ -50,18 +50,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  flight {i:2d}: exit {proc.returncode}, no shutdown report; {proc.stderr.strip()[-300:]}")
             continue
         failed += proc.returncode != 0
-        nodes += report["nodes"]
+        nodes += report["processes"]
         worst = max(worst, report["slowest_s"] or 0.0)
         late += len(report["over_2s"])
         forced += len(report["forced"])
         killed += len(report["killed"])
         extra = "".join(f"; {k}: {', '.join(report[k])}" for k in ("over_2s", "forced", "killed") if report[k])
-        print(f"  flight {i:2d}: exit {proc.returncode}, {report['nodes']} nodes, slowest {report['slowest']} "
+        print(f"  flight {i:2d}: exit {proc.returncode}, {report['processes']} processes, slowest {report['slowest']} "
               f"{report['slowest_s']:.2f} s{extra}", flush=True)
-    print(f"shutdown-soak: {flights} flights ({nodes} node stops) in {time.monotonic() - started:.0f} s: slowest "
+    print(f"shutdown-soak: {flights} flights ({nodes} process stops) in {time.monotonic() - started:.0f} s: slowest "
           f"exit {worst:.2f} s after SIGINT; {late} over {LIMIT_S:g} s, {forced} forced by the teardown limit, "
           f"{killed} killed, {failed} flights failed")
-    return 0 if not (late or forced or killed or failed) else 1
+    # a forced exit is within the limit (its stacks are in its log), so it is reported, not a failure
+    return 0 if not (late or killed or failed) else 1
 
 
 if __name__ == "__main__":

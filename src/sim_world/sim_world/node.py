@@ -41,6 +41,9 @@ from formation_ros.markers import marker_array
 from formation_ros.node import FormationNode, Stopped, make_executor, run_node, stop_requested
 from formation_ros.params import declare_sim
 
+#: lockstep steps left out of the step-time statistics (start-up, the first deliveries)
+WARM_UP_STEPS = 10
+
 
 class SimNode(FormationNode):
     def __init__(self) -> None:
@@ -87,10 +90,12 @@ class SimNode(FormationNode):
         self.barrier = Barrier(participants, timeout_s=self.p.timeout_s, health=self.health)
         self.ready: set[str] = set()
         self.wall_total, self.slowest = 0.0, (0.0, 0)  # lockstep: wall time of the steps [s], (slowest, its k)
+        self.step_ms: list[float] = []  # lockstep: wall time of each step [ms]
         self.announced: set[int] = set()
         self.start_health(lambda: {"step": self.k, "lost": ",".join(sorted(self.barrier.lost)),
                                    "slowest_step_ms": f"{1e3 * self.slowest[0]:.0f}",
-                                   "failed": ",".join(map(str, sorted(self.world.failures)))})
+                                   "failed": ",".join(map(str, sorted(self.world.failures))),
+                                   **self.step_statistics()})
 
     # -- inputs -------------------------------------------------------------------------------------
     def on_cmd(self, uav: int, msg: TwistStamped) -> None:
@@ -234,6 +239,15 @@ class SimNode(FormationNode):
                      f"{1e3 * self.slowest[0]:.0f} ms at t = {step_time(self.slowest[1], self.p.dt_s):g} s")
         self.get_logger().info(done)
 
+    def step_statistics(self) -> dict:
+        """Lockstep: the median and 95th percentile of the step's wall time after the first
+        :data:`WARM_UP_STEPS` (start-up, first deliveries) [ms], and how many steps they cover."""
+        measured = self.step_ms[WARM_UP_STEPS:]
+        if not measured:
+            return {}
+        p50, p95 = np.percentile(measured, [50, 95])
+        return {"step_ms_median": f"{p50:.3f}", "step_ms_p95": f"{p95:.3f}", "steps_measured": len(measured)}
+
     def wait_for_step(self, executor, k: int) -> None:
         """Spin until every participant not lost has answered step ``k``, declaring lost those the
         barrier gives up on."""
@@ -255,6 +269,7 @@ class SimNode(FormationNode):
             self.publish_step(k)
             self.wait_for_step(executor, k)
             wall = time.monotonic() - t0
+            self.step_ms.append(1e3 * wall)
             self.wall_total += wall
             if wall > self.slowest[0]:
                 self.slowest = (wall, k)

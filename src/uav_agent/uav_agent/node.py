@@ -31,8 +31,8 @@ from formation_ros.params import declare_agent
 
 
 class AgentNode(FormationNode):
-    def __init__(self) -> None:
-        super().__init__(names.AGENT_NODE)
+    def __init__(self, **node_kw) -> None:
+        super().__init__(names.AGENT_NODE, **node_kw)
         a = declare_agent(self)
         self.p, self.uav = a.formation, a.uav
         self.core = AgentCore(self.uav, a.receive_from, self.p.reference, self.p.gains, self.p.vehicle)

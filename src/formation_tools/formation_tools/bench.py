@@ -1,0 +1,214 @@
+"""``scripts/formation bench``: what a lockstep step costs, against the raw rclpy round trip.
+
+Measured in one run, on one machine:
+
+- ``ping_pong_rtt_ms``: a raw two-process rclpy round trip (a ``LockstepAck`` to a pong process and
+  back, reliable, the stock single-threaded executor on both sides), the floor of one lockstep
+  step, whose critical path is two such hops;
+- the in-process ``sim`` of the scenario (the same core the nodes call);
+- the scenario flown by ``fly`` (lockstep, detection on, the recorder on) in each layout:
+  ``ms_per_step`` (median and p95 of the simulator's step wall time, the first steps left out),
+  ``real_time_factor`` (the control period over the median step), ``ratio_to_rtt``, CPU seconds per
+  step (every node process between its first and last health report, so start-up is left out; the
+  recorder is not counted), callbacks per step (every subscription callback of every node), and
+  the largest resident memory of a node's process.
+
+The table is printed and written, with ``nproc`` and the date, to ``bench.json`` in the bench's
+run folder (``runs/<stamp>-bench``; each flight's own run folder is inside it).
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+PING, PONG = "/bench/ping", "/bench/pong"
+
+
+def pong_main() -> int:
+    """The pong process: answers every ping with the same message."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from formation_msgs.msg import LockstepAck
+    from formation_ros import qos
+
+    rclpy.init()
+    node = Node("bench_pong")
+    pub = node.create_publisher(LockstepAck, PONG, qos.EVENTS)
+    node.create_subscription(LockstepAck, PING, pub.publish, qos.EVENTS)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.5)
+    except (KeyboardInterrupt, Exception):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def ping_pong(n: int, warm_up: int = 20) -> dict:
+    """``n`` round trips to a pong process after ``warm_up``; median and p95 [ms]."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from formation_msgs.msg import LockstepAck
+    from formation_ros import qos
+
+    pong = subprocess.Popen([sys.executable, "-m", "formation_tools.bench", "--pong"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = Node("bench_ping", context=ctx)
+    got: list[int] = []
+    pub = node.create_publisher(LockstepAck, PING, qos.EVENTS)
+    node.create_subscription(LockstepAck, PONG, lambda m: got.append(m.step), qos.EVENTS)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 30
+        while not (pub.get_subscription_count() and node.count_publishers(PONG)):
+            if time.monotonic() > deadline:
+                raise RuntimeError("the pong process did not appear within 30 s")
+            executor.spin_once(timeout_sec=0.05)
+        rtts = []
+        for i in range(warm_up + n):
+            msg = LockstepAck(participant="ping", step=i)
+            t0 = time.perf_counter()
+            pub.publish(msg)
+            while not got or got[-1] != i:
+                executor.spin_once(timeout_sec=1.0)
+            if i >= warm_up:
+                rtts.append(1e3 * (time.perf_counter() - t0))
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        ctx.try_shutdown()
+        pong.terminate()
+        pong.wait(timeout=10)
+    rtts.sort()
+    return {"median_ms": round(statistics.median(rtts), 4), "p95_ms": round(rtts[int(0.95 * (len(rtts) - 1))], 4),
+            "round_trips": len(rtts)}
+
+
+def in_process(scenario: str, duration: Optional[float]) -> dict:
+    """The in-process run of ``scenario``: wall time and real-time factor."""
+    from formation_core import batch
+    from formation_core import scenario as S
+
+    sc = S.load(scenario)
+    if duration is not None:
+        sc = sc.with_overrides(duration_s=duration)
+    t0 = time.perf_counter()
+    batch.run(sc)
+    wall = time.perf_counter() - t0
+    return {"case": "sim (in-process)", "duration_s": sc.duration_s, "wall_s": round(wall, 3),
+            "real_time_factor": round(sc.duration_s / wall, 1), "ms_per_step": round(1e3 * wall / (sc.n_steps + 1), 4)}
+
+
+def fly_case(formation: Path, scenario: str, layout: str, executor: str, duration: Optional[float], out: Path,
+             rtt_ms: float) -> dict:
+    """One lockstep flight of ``scenario`` in ``layout`` with every node on ``executor``; the figures
+    from its ``summary.json``."""
+    argv = [str(formation), "fly", scenario, "--layout", layout, "--no-figures", "--out", str(out)]
+    if duration is not None:
+        argv += ["--duration", f"{duration:g}"]
+    t0 = time.monotonic()
+    proc = subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                          env={**os.environ, "FORMATION_EXECUTOR": executor})
+    wall = time.monotonic() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"fly --layout {layout} ({executor} executor) exited {proc.returncode}: "
+                           f"{proc.stderr.strip()[-600:]}")
+    s = json.loads((out / "summary.json").read_text())
+    res, steps = s.get("resources", {}), round(s["duration_s"] / s["dt_s"]) + 1
+    median, p95 = res.get("step_ms_median"), res.get("step_ms_p95")
+    if median is None:
+        raise RuntimeError(f"{out}: the simulator reported no step times")
+    return {"case": f"fly --layout {layout}, {executor} executor", "layout": layout, "executor": executor,
+            "processes": res.get("processes"),
+            "duration_s": s["duration_s"], "steps": steps,
+            "ms_per_step": {"median": round(median, 3), "p95": round(p95, 3)},
+            "real_time_factor": round(s["dt_s"] * 1e3 / median, 2), "ratio_to_rtt": round(median / rtt_ms, 1),
+            "cpu_s_per_step": round(res.get("node_cpu_s", 0.0) / steps, 5),
+            "callbacks_per_step": round(res.get("callbacks", 0) / steps, 1),
+            "peak_rss_mb_per_process": s.get("memory", {}).get("peak_mb"),
+            "flight_wall_s": round(wall, 1), "run_dir": str(out)}
+
+
+def table(result: dict) -> str:
+    """The bench as the table the README quotes."""
+    rtt = result["ping_pong_rtt_ms"]
+    span = "" if result["duration_s"] is None else f", {result['duration_s']:g} s"
+    lines = [f"bench {result['date']} on {result['machine']} (nproc {result['nproc']}), scenario "
+             f"{result['scenario']}{span}",
+             f"ping_pong_rtt_ms: median {rtt['median_ms']:.3f}, p95 {rtt['p95_ms']:.3f} "
+             f"({rtt['round_trips']} round trips)",
+             "",
+             "| case | processes | ms/step median | p95 | x real time | / RTT | CPU s/step | callbacks/step "
+             "| peak RSS MB |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for c in result["cases"]:
+        if "layout" in c:
+            lines.append(f"| {c['case']} | {c['processes']} | {c['ms_per_step']['median']:.2f} | "
+                         f"{c['ms_per_step']['p95']:.2f} | {c['real_time_factor']:.2f} | {c['ratio_to_rtt']:.0f} | "
+                         f"{c['cpu_s_per_step']:.4f} | {c['callbacks_per_step']:.0f} | "
+                         f"{c['peak_rss_mb_per_process']} |")
+        else:
+            lines.append(f"| {c['case']} | 1 | {c['ms_per_step']:.3f} | | {c['real_time_factor']:.0f} | | | | |")
+    return "\n".join(lines)
+
+
+EXECUTORS = ("single", "lean")
+
+
+def run(scenario: str = "paper", layouts: tuple[str, ...] = ("processes", "uav", "pods"),
+        executors: tuple[str, ...] = EXECUTORS, quick: bool = False, out: Optional[Path] = None,
+        progress=print) -> dict:
+    """The whole bench; returns what ``bench.json`` holds."""
+    from formation_tools import domains, results
+
+    duration = 2.0 if quick else None
+    out = out or results.default_run_dir(scenario, "bench")
+    out.mkdir(parents=True, exist_ok=True)
+    formation = next((p / "scripts" / "formation" for p in Path(__file__).resolve().parents
+                      if (p / "scripts" / "formation").is_file()), Path("scripts/formation"))
+    if "ROS_DOMAIN_ID" not in os.environ:  # the flights below then fly on this domain too, one after another
+        domains.isolate_environment(domains.claim(), localhost="ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ)
+    progress("bench: ping-pong round trips (two processes) ...")
+    rtt = ping_pong(100 if quick else 1000)
+    cases = []
+    progress("bench: the in-process sim ...")
+    cases.append(in_process(scenario, duration))
+    for executor in executors:
+        for layout in layouts:
+            progress(f"bench: fly --layout {layout}, {executor} executor ...")
+            cases.append(fly_case(formation, scenario, layout, executor, duration, out / f"fly-{layout}-{executor}",
+                                  rtt["median_ms"]))
+    result = {"date": datetime.date.today().isoformat(), "nproc": os.cpu_count(), "machine": platform.machine(),
+              "python": platform.python_version(), "scenario": scenario, "duration_s": duration, "quick": quick,
+              "ping_pong_rtt_ms": rtt, "cases": cases}
+    (out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+    result["out"] = str(out)
+    return result
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] == ["--pong"]:
+        sys.exit(pong_main())
+    print("usage: scripts/formation bench [--quick]", file=sys.stderr)
+    sys.exit(2)

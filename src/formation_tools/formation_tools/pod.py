@@ -1,0 +1,46 @@
+"""``formation_pod``: several formation nodes in one process, as ROS 2 composition loads them.
+
+Each node keeps its own name, namespace, parameters and topics (its own ``--ros-args``, not the
+process's); only the process boundary moves.  The nodes share one executor.  The simulator is
+never in a pod (it runs its own stepping loop)::
+
+    formation_pod --params-file runs/latest/params.yaml uav_agent@/uav1 fdi_monitor@/uav1
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Optional
+
+from fdi_monitor.node import MonitorNode
+from formation_ros import names
+from formation_ros.node import node_arguments, run_node
+from uav_agent.node import AgentNode
+
+KINDS = {names.AGENT_NODE: AgentNode, names.MONITOR_NODE: MonitorNode}
+
+
+def parse(argv: list[str]) -> tuple[str, list[tuple[str, str]]]:
+    parser = argparse.ArgumentParser(prog="formation_pod", description=__doc__.splitlines()[0])
+    parser.add_argument("--params-file", required=True, help="the ROS parameter file of the flight")
+    parser.add_argument("nodes", nargs="+", metavar="NODE@NAMESPACE",
+                        help=f"a node to run: one of {sorted(KINDS)}, '@', its namespace (/uavN)")
+    args = parser.parse_args(argv)
+    nodes = []
+    for item in args.nodes:
+        kind, _, ns = item.partition("@")
+        if kind not in KINDS or not ns.startswith("/"):
+            parser.error(f"node {item!r}: allowed: <{'|'.join(sorted(KINDS))}>@/uavN")
+        nodes.append((kind, ns))
+    return args.params_file, nodes
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    params, nodes = parse(list(sys.argv[1:] if argv is None else argv))
+    makers = [lambda kind=kind, ns=ns: KINDS[kind](**node_arguments(ns, params)) for kind, ns in nodes]
+    return run_node(makers, args=["formation_pod"])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""``scripts/formation bench --quick``: it runs and writes every figure (never a timing assertion).
+
+Two layouts and both executors (the uav layout is flown by test_fly_system), so it stays near a minute.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = [pytest.mark.system, pytest.mark.slow]
+
+
+@pytest.mark.timeout(300)
+def test_the_quick_bench_measures_the_round_trip_the_sim_and_every_layout(tmp_path):
+    out = tmp_path / "bench"
+    proc = subprocess.run([sys.executable, "-m", "formation_tools.cli", "bench", "--quick", "--executors", "single",
+                           "lean", "--layouts", "processes", "pods", "--out", str(out)],
+                          capture_output=True, text=True, timeout=280)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    b = json.loads((out / "bench.json").read_text())
+    assert b["nproc"] >= 1 and b["quick"] is True and b["date"]
+    assert b["ping_pong_rtt_ms"]["round_trips"] == 100 and 0 < b["ping_pong_rtt_ms"]["median_ms"]
+    cases = {c["case"]: c for c in b["cases"]}
+    assert set(cases) == {"sim (in-process)"} | {f"fly --layout {layout}, {executor} executor"
+                                                 for layout in ("processes", "pods") for executor in ("single", "lean")}
+    assert cases["fly --layout processes, single executor"]["processes"] == 14
+    for name, c in cases.items():
+        assert c["real_time_factor"] > 0, name
+        if name.startswith("fly"):
+            assert 0 < c["ms_per_step"]["median"] <= c["ms_per_step"]["p95"]
+            assert c["cpu_s_per_step"] > 0 and c["callbacks_per_step"] > 0 and c["peak_rss_mb_per_process"] > 0
+            assert c["ratio_to_rtt"] > 0
+    assert "| fly --layout pods, lean executor |" in proc.stdout and "ping_pong_rtt_ms" in proc.stdout
