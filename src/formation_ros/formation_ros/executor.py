@@ -1,4 +1,4 @@
-"""A lean single-threaded executor for the formation nodes (``FORMATION_EXECUTOR=lean``).
+"""A lean single-threaded executor for the formation nodes (``FORMATION_EXECUTOR=lean``, the default).
 
 rclpy's ``SingleThreadedExecutor`` rebuilds its wait set at every wake-up (every entity of every
 node gathered, filtered, entered in an ``ExitStack`` and added), then hands each ready entity out
@@ -10,8 +10,8 @@ entities change (an agent re-subscribes at a reconfiguration); at a wake-up ever
 subscription is drained (taken until empty) and its callback called directly; timers, services
 and guard conditions are handled as the stock executor does, without tasks.  It supports what
 the formation nodes use: plain (not coroutine) callbacks, one thread, no callback groups beyond
-the default.  rclpy's executor stays the reference (``FORMATION_EXECUTOR=single``, the default
-until the bench shows otherwise; docs/design.md, "Speed").
+the default.  It is the nodes' default; rclpy's executor stays the reference
+(``FORMATION_EXECUTOR=single``; docs/design.md, "Speed", has the bench figures).
 """
 
 from __future__ import annotations

@@ -73,12 +73,12 @@ def stop_requested() -> bool:
 
 
 def make_executor():
-    """The executor the nodes spin in, by ``FORMATION_EXECUTOR``: ``single`` (rclpy's
-    single-threaded one, the default and the reference), ``lean``
-    (:class:`formation_ros.executor.LeanExecutor`) or ``events`` (rclpy's experimental events
-    executor; under ``rclpy.spin`` it never fires steady-clock timers, in the nodes'
+    """The executor the nodes spin in, by ``FORMATION_EXECUTOR``: ``lean``
+    (:class:`formation_ros.executor.LeanExecutor`, the default: a step 23 % faster in the bench),
+    ``single`` (rclpy's single-threaded one, the reference) or ``events`` (rclpy's experimental
+    events executor; under ``rclpy.spin`` it never fires steady-clock timers, in the nodes'
     ``spin_once(timeout_sec=...)`` loops it runs).  docs/design.md, "Speed", has the measurements."""
-    kind = os.environ.get("FORMATION_EXECUTOR", "single")
+    kind = os.environ.get("FORMATION_EXECUTOR", "lean")
     if kind == "single":
         return SingleThreadedExecutor()
     if kind == "lean":
