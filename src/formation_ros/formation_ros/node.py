@@ -256,11 +256,7 @@ class FormationNode(Node):
 
     def run(self) -> None:
         """Spin until SIGINT or SIGTERM (the simulator runs its own stepping loop instead)."""
-        executor = make_executor()
-        executor.add_node(self)
-        while not _stop.is_set():
-            executor.spin_once(timeout_sec=STOP_POLL_S)
-        executor.remove_node(self)
+        spin_together([self])
 
 
 def node_arguments(namespace: str, params_file: str) -> dict:
@@ -299,7 +295,7 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
         for make in makers:
             nodes.append(make())
         if len(nodes) == 1:
-            nodes[0].run()
+            nodes[0].run()  # the simulator's own loop, or spin_together
         else:
             spin_together(nodes)
         return 0
@@ -323,7 +319,7 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
 
 
 def spin_together(nodes: Sequence[FormationNode]) -> None:
-    """Spin several nodes in one executor until SIGINT or SIGTERM."""
+    """Spin nodes (one, or several sharing a process) in one executor until SIGINT or SIGTERM."""
     executor = make_executor()
     for node in nodes:
         executor.add_node(node)

@@ -181,12 +181,12 @@ def run(scenario: str = "paper", layouts: tuple[str, ...] = ("processes", "uav",
         progress=print) -> dict:
     """The whole bench; returns what ``bench.json`` holds."""
     from formation_tools import domains, results
+    from formation_tools.processes import formation_script
 
     duration = 2.0 if quick else None
     out = out or results.default_run_dir(scenario, "bench")
     out.mkdir(parents=True, exist_ok=True)
-    formation = next((p / "scripts" / "formation" for p in Path(__file__).resolve().parents
-                      if (p / "scripts" / "formation").is_file()), Path("scripts/formation"))
+    formation = formation_script()
     if "ROS_DOMAIN_ID" not in os.environ:  # the flights below then fly on this domain too, one after another
         domains.isolate_environment(domains.claim(), localhost="ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ)
     progress("bench: ping-pong round trips (two processes) ...")

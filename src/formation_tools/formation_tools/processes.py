@@ -38,6 +38,15 @@ def find_executable(package: str, name: str) -> Path:
     )
 
 
+def formation_script() -> Path:
+    """``scripts/formation`` of the checkout this package runs from (the tools that fly flights
+    one after another call it as a user would)."""
+    for parent in Path(__file__).resolve().parents:
+        if (parent / "scripts" / "formation").is_file():
+            return parent / "scripts" / "formation"
+    return Path("scripts/formation")
+
+
 class RosProcess:
     """One node process, its log file, and a stop() that escalates SIGINT, SIGTERM, SIGKILL.
 

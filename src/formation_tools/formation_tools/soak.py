@@ -17,6 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from formation_tools.processes import formation_script
+
 LIMIT_S = 2.0
 
 
@@ -32,9 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     if not 0.1 <= duration <= 60:  # also refuses nan
         parser.error(f"--duration: got {duration:g}; allowed: 0.1 to 60 simulated seconds")
     root = args.keep or Path(tempfile.mkdtemp(prefix="shutdown-soak-"))
-    tool = Path(__file__).resolve()
-    formation = next((p / "scripts" / "formation" for p in tool.parents if (p / "scripts" / "formation").is_file()),
-                     Path("scripts/formation"))
+    formation = formation_script()
     print(f"shutdown-soak: {flights} flights of {duration:g} s, run folders in {root}; nproc {os.cpu_count()}, "
           f"{datetime.date.today()}", flush=True)
     worst, late, forced, killed, failed, nodes = 0.0, 0, 0, 0, 0, 0
