@@ -1,4 +1,4 @@
-"""Session-wide ROS isolation for every test under the repo root.
+"""Session-wide ROS isolation for every test under the repo root, and the property tests' settings.
 
 This file is imported by pytest before any test module, hence before any ``import rclpy``: it
 claims a ROS domain that no other test run or flight on this machine holds (the lock files of
@@ -7,7 +7,14 @@ on localhost, so parallel runs, flights and other users' nodes never see each ot
 processes started by the tests inherit both variables through ``os.environ``.
 """
 
+from hypothesis import settings
+
 from formation_tools import domains
+
+# Property tests assert what holds, not how fast: on a loaded 2-core machine the first example of a
+# test (imports, first calls) can take longer than hypothesis's default 200 ms deadline.
+settings.register_profile("formation", deadline=None)
+settings.load_profile("formation")
 
 ROS_DOMAIN_ID = domains.claim()
 domains.isolate_environment(ROS_DOMAIN_ID, localhost=True)

@@ -1,6 +1,8 @@
 """``scripts/formation bench --quick``: it runs and writes every figure (never a timing assertion).
 
-Two layouts and both executors (the uav layout is flown by test_fly_system), so it stays near a minute.
+Two layouts and both executors (the uav layout is flown by test_fly_system), and the lockstep
+skeleton in both layouts and with the graph before the positioning broadcast, so it stays near a
+minute and a half.
 """
 
 from __future__ import annotations
@@ -25,13 +27,22 @@ def test_the_quick_bench_measures_the_round_trip_the_sim_and_every_layout(tmp_pa
     assert b["nproc"] >= 1 and b["quick"] is True and b["date"]
     assert b["ping_pong_rtt_ms"]["round_trips"] == 100 and 0 < b["ping_pong_rtt_ms"]["median_ms"]
     cases = {c["case"]: c for c in b["cases"]}
-    assert set(cases) == {"sim (in-process)"} | {f"fly --layout {layout}, {executor} executor"
-                                                 for layout in ("processes", "pods") for executor in ("single", "lean")}
+    flights = {f"fly --layout {layout}, {executor} executor" for layout in ("processes", "pods")
+               for executor in ("single", "lean")}
+    skeletons = {"skeleton --layout processes, lean executor", "skeleton --layout pods, lean executor"}
+    old_graph = "skeleton --layout processes, lean executor, monitors on every /uavN/odom (no broadcast)"
+    assert set(cases) == {"sim (in-process)", old_graph} | flights | skeletons
     assert cases["fly --layout processes, single executor"]["processes"] == 14
+    assert cases["skeleton --layout processes, lean executor"]["processes"] == 13
+    # the positioning broadcast: each of the 6 monitors takes one message a step instead of 6 odometries
+    saved = cases[old_graph]["callbacks_per_step"] - cases["skeleton --layout processes, lean executor"][
+        "callbacks_per_step"]
+    assert saved == 6 * 5
     for name, c in cases.items():
         assert c["real_time_factor"] > 0, name
-        if name.startswith("fly"):
+        if name.startswith(("fly", "skeleton")):
             assert 0 < c["ms_per_step"]["median"] <= c["ms_per_step"]["p95"]
             assert c["cpu_s_per_step"] > 0 and c["callbacks_per_step"] > 0 and c["peak_rss_mb_per_process"] > 0
             assert c["ratio_to_rtt"] > 0
     assert "| fly --layout pods, lean executor |" in proc.stdout and "ping_pong_rtt_ms" in proc.stdout
+    assert "| skeleton --layout pods, lean executor |" in proc.stdout

@@ -1,8 +1,9 @@
 """Nothing foreign is taken as truth: a second writer on a UAV's streams during a real flight.
 
 The attack of the hardening issue, on the real system: the test process publishes a spoofed
-``/uav3/odom`` (30 m off, at each new sim time, with the simulator's own stamps) and a rogue
-``/uav4/cmd_vel`` (5 m/s) while a lockstep flight flies.  Every reader follows the writer it
+``/uav3/odom`` and a spoofed positioning broadcast ``/formation/states`` (UAV 3 30 m off, at each
+new sim time, with the simulator's own stamps) and a rogue ``/uav4/cmd_vel`` (5 m/s) while a
+lockstep flight flies.  Every reader follows the writer it
 accepted first, so the flight's numbers are those of the in-process run, bit for bit; the second
 writer is named on /diagnostics and in the summary, and its samples are kept in the bag apart.
 """
@@ -19,6 +20,7 @@ from rosgraph_msgs.msg import Clock
 from test_fly_system import assert_same_as_the_in_process_run, node_logs_are_clean, start_fly
 
 from formation_core import scenario as S
+from formation_msgs.msg import FormationStates
 from formation_ros import conversions as cv
 from formation_ros import names, qos
 from formation_tools.bags.read import read_messages
@@ -32,13 +34,20 @@ def test_a_spoofed_odometry_and_a_rogue_command_change_nothing_and_are_reported(
     node = ros_node.node
     odom_pub = node.create_publisher(Odometry, names.odom_topic(3), qos.STREAM)
     cmd_pub = node.create_publisher(TwistStamped, names.cmd_topic(4), qos.STREAM)
+    states_pub = node.create_publisher(FormationStates, names.STATES, qos.STREAM)
     now = [0.0]
     node.create_subscription(Clock, names.CLOCK, lambda m: now.__setitem__(0, cv.clock_s(m)), qos.CLOCK)
     sent = [0, 0]
+    last = [None]
 
     def attack() -> bool:
-        if 1.0 <= now[0] <= 12.0:  # each spin: the stamp of the latest step, 30 m off / 5 m/s
+        # once per new sim time, with that step's stamp, 30 m off / 5 m/s.  A spoofer that sends faster
+        # than the simulator could reach the accepted writer's next sequence number first and take the
+        # stream over: the limit of a filter by sequence numbers (formation_core.provenance)
+        if 1.0 <= now[0] <= 12.0 and now[0] != last[0]:
+            last[0] = now[0]
             odom_pub.publish(cv.odometry_msg(3, np.array([30.0 + now[0], 30.0, 0.0, 10.0, 0.0]), now[0]))
+            states_pub.publish(cv.states_msg([3], np.array([[30.0 + now[0], 30.0, 0.0, 10.0, 0.0]]), now[0]))
             cmd_pub.publish(cv.command_msg(4, np.array([5.0, 0.0]), now[0]))
             sent[0] += 1
         return not fly.running
@@ -56,12 +65,15 @@ def test_a_spoofed_odometry_and_a_rogue_command_change_nothing_and_are_reported(
     me = f"/{node.get_name()}"
     assert integ["foreign_writers"][names.odom_topic(3)] == [me]
     assert integ["foreign_writers"][names.cmd_topic(4)] == [me]
-    assert set(integ["foreign_writers"]) == {names.odom_topic(3), names.cmd_topic(4)}
+    assert integ["foreign_writers"][names.STATES] == [me]
+    assert set(integ["foreign_writers"]) == {names.odom_topic(3), names.cmd_topic(4), names.STATES}
     recorded = integ["foreign_samples_recorded"]
-    assert 0 < recorded[names.odom_topic(3)] <= sent[0] and 0 < recorded[names.cmd_topic(4)] <= sent[0]
-    # the readers dropped and counted the spoofed samples: the simulator the commands, agents and monitors the odometry
-    assert integ["dropped_by_nodes"]["sim_world"]["foreign_writer"] > 0
-    assert integ["dropped_by_nodes"]["uav3/fdi_monitor"]["foreign_writer"] > 0
+    assert all(0 < recorded[t] <= sent[0] for t in (names.odom_topic(3), names.cmd_topic(4), names.STATES))
+    # the readers dropped and counted the spoofed samples: the simulator the commands, agents the
+    # odometry, every monitor the broadcast
+    dropped = integ["dropped_by_nodes"]
+    assert dropped["sim_world"]["foreign_writer"] > 0 and dropped["uav3/uav_agent"]["foreign_writer"] > 0
+    assert all(dropped[f"uav{u}/fdi_monitor"]["foreign_writer"] > 0 for u in range(1, 7))
     assert "FOREIGN WRITER on /uav3/odom" in fly.log_text()
     # the bag keeps the foreign samples apart, under a hidden name, and nothing of them on the real topic
     spoofed = [m for _t, _ty, _ns, m in read_messages(run_dir / "bag", topics=["/_foreign/uav3/odom"])]

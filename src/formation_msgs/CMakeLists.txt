@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/FaultEvent.msg"
   "msg/FdiIndex.msg"
   "msg/FdiIndexArray.msg"
+  "msg/FormationStates.msg"
   "msg/LockstepAck.msg"
   "srv/InjectFailure.srv"
   DEPENDENCIES builtin_interfaces std_msgs

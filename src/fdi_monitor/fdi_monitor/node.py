@@ -3,11 +3,13 @@
 Its own topics are relative, resolved in its namespace: it publishes ``fdi/index``
 (``formation_msgs/FdiIndexArray``, one message a step: its share of the flags), ``adjacency``
 (latched: its agent's receive-from row, the re-checked stability margin and the failed ids) and,
-on an isolation, ``fdi/failure`` (``formation_msgs/FailureReport``).  It observes its own
-``odom`` and every other UAV's ``/uavJ/odom`` broadcast, and reads the other monitors'
-``/uavJ/fdi/index``.  The decisions are :meth:`formation_core.fdi.monitor.MonitorCore.step`, what
+on an isolation, ``fdi/failure`` (``formation_msgs/FailureReport``).  It observes the UAVs through
+the positioning broadcast ``/formation/states`` (``formation_msgs/FormationStates``: every UAV's
+broadcast state of a step in one message, the values of the ``/uavJ/odom`` of that step; one
+callback a step instead of one per UAV, docs/design.md, "Speed: the levers"), and reads the other
+monitors' ``/uavJ/fdi/index``.  The decisions are :meth:`formation_core.fdi.monitor.MonitorCore.step`, what
 the in-process run calls; the lockstep rule is :class:`formation_core.lockstep.MonitorSteps`: step
-``k`` is processed once the odometry of step ``k`` of every UAV and the index arrays of step
+``k`` is processed once the states of step ``k`` of every UAV and the index arrays of step
 ``k - 1`` of every live monitor are in, and its index array of step ``k`` is its answer to the
 simulator.
 """
@@ -16,14 +18,12 @@ from __future__ import annotations
 
 from typing import Optional
 
-from nav_msgs.msg import Odometry
-
 from formation_core.errors import BadMessage
 from formation_core.fdi.indices import IndexArray
 from formation_core.fdi.monitor import STALE_AFTER_S, Isolation, MonitorCore
 from formation_core.lockstep import MonitorSteps
 from formation_core.reference import step_time
-from formation_msgs.msg import Adjacency, FailureReport, FdiIndexArray, LockstepAck
+from formation_msgs.msg import Adjacency, FailureReport, FdiIndexArray, FormationStates, LockstepAck
 from formation_ros import conversions as cv
 from formation_ros import names, qos
 from formation_ros.node import FormationNode, run_node
@@ -44,8 +44,7 @@ class MonitorNode(FormationNode):
         self.index_pub = self.pub(FdiIndexArray, names.FDI_INDEX, qos.STREAM)
         self.adj_pub = self.pub(Adjacency, names.ADJACENCY, qos.LATCHED)
         self.fail_pub = self.pub(FailureReport, names.FDI_FAILURE, qos.EVENTS)
-        inputs = [self.sub(Odometry, names.ODOM if u == self.uav else names.odom_topic(u),
-                           lambda m, u=u: self.on_odom(u, m), qos.STREAM) for u in ids]
+        inputs = [self.sub(FormationStates, names.STATES, self.on_states, qos.STREAM)]
         inputs += [self.sub(FdiIndexArray, names.fdi_index_topic(u), lambda m, u=u: self.on_index(u, m), qos.STREAM)
                    for u in ids if u != self.uav]
         self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS)
@@ -60,14 +59,26 @@ class MonitorNode(FormationNode):
                                  f"method {m.fdi.method}, FDI {'on' if m.fdi.enabled else 'off'}, mode {self.p.mode}")
         self.start_health(lambda: {"step": self.steps.k, "epoch": self.core.epoch,
                                    "isolated": ",".join(map(str, self.core.isolated))},
-                          self.steps.waiting_for if self.lockstep else None, lambda: self.steps.k)
+                          self.waiting_for if self.lockstep else None, lambda: self.steps.k)
         if not self.lockstep:
             self.create_timer(self.p.dt_s, self.realtime_tick)
 
     # -- inputs -----------------------------------------------------------------------------------
-    def on_odom(self, uav: int, msg: Odometry) -> None:
-        if self.take_odometry(uav, msg, self.p.dt_s, self.steps):
+    def on_states(self, msg: FormationStates) -> None:
+        """The positioning broadcast of one step; a malformed one (NaN, a repeated or unknown id,
+        arrays of different lengths, a stamp off the grid) is dropped and counted whole."""
+        try:
+            states, k = cv.states_of(msg, self.p.ids), cv.grid_step(msg.header.stamp, self.p.dt_s)
+        except BadMessage as exc:
+            self.drop("states", exc, names.STATES)
+            return
+        new = [self.steps.add_odometry(u, k, state) for u, state in states.items()]
+        if any(new):
             self.try_steps()
+
+    def waiting_for(self) -> list[tuple[str, int]]:
+        """The inputs the current step lacks; a UAV's state comes with the positioning broadcast."""
+        return [("states" if kind == "odom" else kind, u) for kind, u in self.steps.waiting_for()]
 
     def on_index(self, owner: int, msg: FdiIndexArray) -> None:
         try:

@@ -119,6 +119,10 @@ class FormationReference:
         self.centre0 = np.asarray(centre0, dtype=float)
         self._last: Optional[ReferenceSample] = None
 
+    def signature(self) -> tuple:
+        """A hashable value equal for two references that describe the same formation motion."""
+        return (self.ids, self.slots0.tobytes(), self.turns, self.speed, self.centre0.tobytes())
+
     # -- rotation schedule -------------------------------------------------------
     def theta(self, t: float) -> tuple[float, float]:
         """Total rotation ``Theta(t)`` and its rate ``Theta'(t)``."""

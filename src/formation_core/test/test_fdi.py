@@ -126,3 +126,21 @@ def test_paper_threshold_is_eq_28_between_its_ends_and_clamped():
 def test_scheduled_threshold_interpolates_its_turn_envelope():
     t = ScheduledThreshold(straight_m=0.3, turn=((0.0, 0.3), (1.0, 1.3), (2.0, 0.3)))
     assert t.value(None) == 0.3 and t.value(0.5) == pytest.approx(0.8) and t.value(9.0) == 0.3
+
+
+def test_twin_pools_of_the_same_formation_have_one_signature_and_others_differ():
+    from formation_core.consensus import Gains
+    from formation_core.fdi.twin import TwinPool
+    from formation_core.scenario import load
+
+    def pool(sc, gains=None):  # each monitor of a pod builds its own reference from its parameters
+        return TwinPool(sc.reference(), gains or sc.gains, sc.vehicle, sc.dt_s, sc.substeps)
+
+    sc = load("paper")
+    assert pool(sc).signature() == pool(load("paper")).signature()
+    assert pool(sc).signature() != pool(sc, Gains(alpha=3.0)).signature()
+    assert pool(sc).signature() == pool(sc.with_overrides(duration_s=10.0)).signature()  # the same motion
+    other = load("paper")
+    other_ref = other.reference()
+    other_ref.speed += 1.0
+    assert pool(sc).signature() != TwinPool(other_ref, sc.gains, sc.vehicle, sc.dt_s, sc.substeps).signature()

@@ -9,6 +9,7 @@ attributes, so they work on rclpy messages and on the messages the ``rosbags`` r
 |---|---|
 | ``builtin_interfaces/Time`` | seconds (:func:`set_stamp`, :func:`stamp_s`, :func:`grid_step`) |
 | ``nav_msgs/Odometry`` | state ``(x, y, psi, v, omega)`` (:func:`odometry_msg`, :func:`state_of`) |
+| ``formation_msgs/FormationStates`` | UAV id -> state, of one step (:func:`states_msg`, :func:`states_of`) |
 | ``geometry_msgs/TwistStamped`` | command ``(v_c, omega_c)`` (:func:`command_msg`, :func:`command_of`) |
 | ``formation_msgs/Adjacency`` | :class:`~formation_core.fdi.monitor.AdjacencyRow` |
 | ``formation_msgs/FdiIndexArray`` | :class:`~formation_core.fdi.indices.IndexArray` |
@@ -41,7 +42,15 @@ from formation_core.fdi.monitor import AdjacencyRow, FailureNotice
 from formation_core.graph import StabilityReport
 from formation_core.health import Health
 from formation_core.reference import step_index, step_time
-from formation_msgs.msg import Adjacency, FailureReport, FaultEvent, FdiIndex, FdiIndexArray, LockstepAck
+from formation_msgs.msg import (
+    Adjacency,
+    FailureReport,
+    FaultEvent,
+    FdiIndex,
+    FdiIndexArray,
+    FormationStates,
+    LockstepAck,
+)
 from formation_ros.names import WORLD_FRAME, body_frame
 
 
@@ -137,6 +146,43 @@ def state_of(msg: Any, uav: Optional[int] = None) -> np.ndarray:
     state = np.array([p.x, p.y, 2.0 * math.atan2(o.z, o.w), tw.linear.x, tw.angular.z], dtype=float)
     _finite(state.tolist(), "state")
     return state
+
+
+# -- the positioning broadcast <-> states ----------------------------------------------------------
+def states_msg(ids: Sequence[int], states: np.ndarray, t_s: float,
+               msg: Optional[FormationStates] = None) -> FormationStates:
+    """``formation_msgs/FormationStates`` of the states ``(n, 5)`` of UAVs ``ids`` (in row order) at ``t_s``."""
+    msg = FormationStates() if msg is None else msg
+    set_stamp(msg.header.stamp, t_s)
+    msg.header.frame_id = WORLD_FRAME
+    cols = np.asarray(states, dtype=float).reshape(len(ids), 5).T
+    msg.uav_ids = [int(u) for u in ids]
+    msg.x_m, msg.y_m, msg.psi_rad, msg.v_m_s, msg.omega_rad_s = (c.tolist() for c in cols)
+    return msg
+
+
+def states_of(msg: Any, ids: Optional[Sequence[int]] = None) -> dict[int, np.ndarray]:
+    """UAV id -> ``(x, y, psi, v, omega)`` of a ``FormationStates``.
+
+    Raises
+    ------
+    BadMessage : a frame other than ``world``, arrays of different lengths, a repeated id, an id not
+        among ``ids`` (when given), a non-finite value
+    """
+    if msg.header.frame_id != WORLD_FRAME:
+        raise BadMessage(f"frame_id {msg.header.frame_id!r}, expected {WORLD_FRAME!r}")
+    uavs = [int(u) for u in msg.uav_ids]
+    cols = (msg.x_m, msg.y_m, msg.psi_rad, msg.v_m_s, msg.omega_rad_s)
+    if any(len(c) != len(uavs) for c in cols):
+        raise BadMessage(f"{len(uavs)} uav_ids but arrays of {[len(c) for c in cols]} values")
+    if len(set(uavs)) != len(uavs):
+        raise BadMessage(f"repeated uav_ids {uavs}")
+    if ids is not None and any(u not in ids for u in uavs):
+        raise BadMessage(f"uav_ids {uavs}; allowed: ids among {list(ids)}")
+    table = np.array(cols, dtype=float).reshape(5, len(uavs)).T
+    if not np.isfinite(table).all():
+        raise BadMessage(f"non-finite states of UAV(s) {[u for u, r in zip(uavs, table) if not np.isfinite(r).all()]}")
+    return {u: table[r].copy() for r, u in enumerate(uavs)}
 
 
 # -- commands ----------------------------------------------------------------------------------------

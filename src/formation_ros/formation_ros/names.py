@@ -18,6 +18,7 @@ INJECT_FAILURE = "/sim/inject_failure"
 LOCKSTEP_READY = "/lockstep/ready"
 LOCKSTEP_DEAD = "/lockstep/dead"
 MARKERS = "/formation/markers"
+STATES = "/formation/states"  #: the positioning broadcast (formation_msgs/FormationStates)
 DIAGNOSTICS = "/diagnostics"
 
 # -- one UAV's topics, relative to its namespace /uavN ------------------------------------------
@@ -94,7 +95,7 @@ def monitor_name(uav: int) -> str:
 def stream_writer(topic: str) -> "str | None":
     """The one node that writes ``topic`` by design, fully qualified (``/uav3/odom`` -> ``/sim_world``),
     or None for a topic with many writers (``/diagnostics``, ``/lockstep/ready``, ...)."""
-    if topic == CLOCK:
+    if topic in (CLOCK, STATES):
         return "/" + SIM_NODE
     head, _, rel = topic.strip("/").partition("/")
     try:
@@ -116,5 +117,8 @@ def parameter_section(node_name: str) -> str:
 
 
 def input_topic(kind: str, uav: int) -> str:
-    """The topic of an input named by the lockstep rules (``('odom', 3)`` -> ``/uav3/odom``)."""
+    """The topic of an input named by the lockstep rules (``('odom', 3)`` -> ``/uav3/odom``; a
+    monitor's ``('states', 3)`` -> the positioning broadcast, which carries UAV 3's state)."""
+    if kind == "states":
+        return STATES
     return uav_topic(uav, {"odom": ODOM, "fdi_index": FDI_INDEX, "adjacency": ADJACENCY}[kind])

@@ -51,6 +51,30 @@ def test_odometry_round_trip(uav, x, y, psi, v, w, k):
     assert cv.grid_step(msg.header.stamp, 0.05) == k
 
 
+@given(ids=st.lists(uav_ids, min_size=0, max_size=12, unique=True), data=st.data(), k=steps)
+def test_the_positioning_broadcast_round_trips_exactly(ids, data, k):
+    states = np.array([[data.draw(finite) for _ in range(5)] for _ in ids], dtype=float).reshape(len(ids), 5)
+    msg = cv.states_msg(ids, states, step_time(k, 0.05))
+    back = cv.states_of(msg, ids)
+    assert list(back) == ids and cv.grid_step(msg.header.stamp, 0.05) == k
+    for r, u in enumerate(ids):
+        assert back[u].tolist() == states[r].tolist()  # bit for bit: no quaternion on the way
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda m: m.x_m.__setitem__(1, math.nan), "non-finite states of UAV"),
+    (lambda m: setattr(m, "uav_ids", [1, 1, 3]), "repeated"),
+    (lambda m: setattr(m, "uav_ids", [1, 2, 9]), "allowed"),
+    (lambda m: setattr(m, "y_m", [0.0]), "arrays of"),
+    (lambda m: setattr(m.header, "frame_id", "map"), "frame_id"),
+])
+def test_a_malformed_positioning_broadcast_is_a_bad_message(change, words):
+    msg = cv.states_msg([1, 2, 3], np.zeros((3, 5)), 0.0)
+    change(msg)
+    with pytest.raises(BadMessage, match=words):
+        cv.states_of(msg, [1, 2, 3])
+
+
 @pytest.mark.parametrize("state, uav, words", [
     ([math.nan, 0, 0, 2, 0], 1, "non-finite"),
     ([0, 0, 0, 2, 0], 2, "child_frame_id"),

@@ -6,6 +6,10 @@ Measured in one run, on one machine:
   back, reliable, the stock single-threaded executor on both sides), the floor of one lockstep
   step, whose critical path is two such hops;
 - the in-process ``sim`` of the scenario (the same core the nodes call);
+- the lockstep skeleton (:mod:`formation_tools.skeleton`): the flight's topic graph, message types,
+  QoS and recorder with no application work, per layout, and once with the graph before the
+  positioning broadcast (the monitors on every ``/uavN/odom``), so that the framework's share of a
+  step and the broadcast's effect on it are measured apart;
 - the scenario flown by ``fly`` (lockstep, detection on, the recorder on) in each layout:
   ``ms_per_step`` (median and p95 of the simulator's step wall time, the first steps left out),
   ``real_time_factor`` (the control period over the median step), ``ratio_to_rtt``, CPU seconds per
@@ -164,8 +168,9 @@ def table(result: dict) -> str:
              "|---|---|---|---|---|---|---|---|---|"]
     for c in result["cases"]:
         if "layout" in c:
+            rtt_ratio = "" if c.get("ratio_to_rtt") is None else f"{c['ratio_to_rtt']:.0f}"
             lines.append(f"| {c['case']} | {c['processes']} | {c['ms_per_step']['median']:.2f} | "
-                         f"{c['ms_per_step']['p95']:.2f} | {c['real_time_factor']:.2f} | {c['ratio_to_rtt']:.0f} | "
+                         f"{c['ms_per_step']['p95']:.2f} | {c['real_time_factor']:.2f} | {rtt_ratio} | "
                          f"{c['cpu_s_per_step']:.4f} | {c['callbacks_per_step']:.0f} | "
                          f"{c['peak_rss_mb_per_process']} |")
         else:
@@ -176,11 +181,17 @@ def table(result: dict) -> str:
 EXECUTORS = ("single", "lean")
 
 
+#: lockstep steps of a skeleton case (the full bench; ``--quick`` flies a tenth of a full one)
+SKELETON_STEPS = 1000
+
+
 def run(scenario: str = "paper", layouts: tuple[str, ...] = ("processes", "uav", "pods"),
         executors: tuple[str, ...] = EXECUTORS, quick: bool = False, out: Optional[Path] = None,
-        progress=print) -> dict:
+        progress=print, skeleton: bool = True) -> dict:
     """The whole bench; returns what ``bench.json`` holds."""
+    from formation_core import scenario as S
     from formation_tools import domains, results
+    from formation_tools import skeleton as skel
     from formation_tools.processes import formation_script
 
     duration = 2.0 if quick else None
@@ -194,6 +205,13 @@ def run(scenario: str = "paper", layouts: tuple[str, ...] = ("processes", "uav",
     cases = []
     progress("bench: the in-process sim ...")
     cases.append(in_process(scenario, duration))
+    if skeleton:
+        sc, steps = S.load(scenario), (SKELETON_STEPS // 10 if quick else SKELETON_STEPS)
+        graphs = [(layout, True) for layout in layouts] + [(layouts[0], False)]
+        for layout, broadcast in graphs:
+            progress(f"bench: the lockstep skeleton, --layout {layout}{'' if broadcast else ', no broadcast'} ...")
+            cases.append(skel.run(sc, layout, steps, out / f"skeleton-{layout}{'' if broadcast else '-odometry'}",
+                                  broadcast=broadcast, rtt_ms=rtt["median_ms"]))
     for executor in executors:
         for layout in layouts:
             progress(f"bench: fly --layout {layout}, {executor} executor ...")

@@ -39,7 +39,9 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     by_topic.update({names.failure_topic(u): ("fail", u) for u in ids})
     by_topic.update({names.FAULT_EVENTS: ("fault", 0), names.LOCKSTEP_DEAD: ("dead", 0),
                      names.DIAGNOSTICS: ("diag", 0)})
-    streams = [t for t, (kind, _u) in by_topic.items() if names.stream_writer(t) is not None]
+    # every one-writer stream's foreign samples, whatever the run folder reads of the stream itself
+    streams = [t for t in [*by_topic, *map(names.odom_topic, ids), *map(names.ground_truth_topic, ids), names.STATES,
+                           names.CLOCK] if names.stream_writer(t) is not None]
     by_topic.update({FOREIGN_PREFIX + t: ("foreign", 0) for t in streams})
     health: dict[str, dict[str, str]] = {}  # node -> its last /diagnostics values
     memory: dict[str, list[float]] = {}     # node -> its first and last resident memory reported [MB]

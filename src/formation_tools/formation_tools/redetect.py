@@ -2,7 +2,8 @@
 
 Starts one ``fdi_monitor`` process per UAV with the flight's own parameter file (``params.yaml``
 in its run folder; ``--thresholds FILE`` swaps the threshold table), then plays the recorded
-``/uavN/odom`` bytes step by step: step ``k`` is published once every monitor has published its
+positioning broadcast (``/formation/states`` bytes; a bag recorded before it existed has it rebuilt
+from the ``/uavN/odom`` of each step) step by step: step ``k`` is published once every monitor has published its
 indices of step ``k - 1`` (a :class:`formation_core.lockstep.Barrier`, the simulator's own), so
 the replay is deterministic and as fast as the monitors allow.  It reports the isolations the
 monitors decide.  With the flight's thresholds it reproduces the flight's detections; with other
@@ -19,14 +20,14 @@ from pathlib import Path
 from typing import Optional
 
 import rclpy
-from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from formation_core.errors import BadMessage
 from formation_core.lockstep import Barrier
-from formation_msgs.msg import FailureReport, FdiIndexArray, LockstepAck
+from formation_core.reference import step_time
+from formation_msgs.msg import FailureReport, FdiIndexArray, FormationStates, LockstepAck
 from formation_ros import conversions as cv
 from formation_ros import names, qos
 from formation_ros.params import monitor_sections, read_parameter_file, write_parameter_file
@@ -78,7 +79,7 @@ def redetect(run_dir: Path, thresholds: Optional[Path], out_dir: Path, timeout_s
             r.setdefault("decided_by", []).append(u)
 
         node.create_subscription(FailureReport, names.failure_topic(u), on_report, qos.EVENTS)
-    pubs = {u: node.create_publisher(Odometry, names.odom_topic(u), qos.STREAM) for u in ids}
+    pub = node.create_publisher(FormationStates, names.STATES, qos.STREAM)
 
     def spin_until(cond, limit_s: float) -> bool:
         deadline = time.monotonic() + limit_s
@@ -91,19 +92,14 @@ def redetect(run_dir: Path, thresholds: Optional[Path], out_dir: Path, timeout_s
     try:
         if not spin_until(lambda: all(names.monitor_name(u) in ready for u in ids), 60.0):
             raise RuntimeError(f"monitors not ready; logs in {logs}")
-        steps: dict[int, dict[int, bytes]] = {}
-        topic_uav = {names.odom_topic(u): u for u in ids}
-        with open_reader(run_dir / "bag") as reader:
-            for m in reader.entries(topics=list(topic_uav)):
-                steps.setdefault(cv.grid_step(m.msg.header.stamp, dt), {})[topic_uav[m.topic]] = m.raw
+        steps = recorded_states(run_dir / "bag", ids, dt)
         t0 = time.monotonic()
         for k in sorted(steps):
             if k > 0 and not spin_until(lambda k=k: not barrier.owing(k - 1), timeout_s):
                 raise RuntimeError(f"the monitors did not answer step {k - 1} within {timeout_s} s "
                                    f"({', '.join(barrier.owing(k - 1))}); logs in {logs}")
             barrier.begin(k - 1)
-            for u, raw in sorted(steps[k].items()):
-                pubs[u].publish(raw)
+            pub.publish(steps[k])
             if k % 400 == 0:
                 print(f"redetect: step {k} / {max(steps)}", file=sys.stderr)
         spin_until(lambda: not barrier.owing(max(steps)), timeout_s)
@@ -121,3 +117,22 @@ def redetect(run_dir: Path, thresholds: Optional[Path], out_dir: Path, timeout_s
               "detections": [{k: v for k, v in r.items() if k != "decided_by"} for _e, r in sorted(reports.items())]}
     (out_dir / "redetect.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
+
+
+def recorded_states(bag: Path, ids: list[int], dt_s: float) -> dict:
+    """Step -> the positioning broadcast of that step as recorded (serialized bytes), or, in a bag
+    recorded before the broadcast existed, a ``FormationStates`` rebuilt from its odometry."""
+    steps: dict = {}
+    with open_reader(bag) as reader:
+        if any(c.topic == names.STATES for c in reader.connections):
+            for m in reader.entries(topics=[names.STATES]):
+                steps.setdefault(cv.grid_step(m.msg.header.stamp, dt_s), m.raw)
+            return steps
+        topic_uav = {names.odom_topic(u): u for u in ids}
+        by_step: dict[int, dict] = {}
+        for m in reader.entries(topics=list(topic_uav)):
+            by_step.setdefault(cv.grid_step(m.msg.header.stamp, dt_s), {})[topic_uav[m.topic]] = cv.state_of(m.msg)
+    for k, states in by_step.items():
+        if len(states) == len(ids):
+            steps[k] = cv.states_msg(ids, [states[u] for u in ids], step_time(k, dt_s))
+    return steps

@@ -1,7 +1,9 @@
 """``sim_world``: integrates the vehicles, injects failures and keeps the clock (one node).
 
 Publishes ``/clock``, every UAV's ``/uavN/odom`` (``nav_msgs/Odometry``, world frame, REP 103;
-position noise added here, seeded) and ``/uavN/ground_truth`` (the same without noise, for
+position noise added here, seeded), the positioning broadcast ``/formation/states``
+(``formation_msgs/FormationStates``: the same states of every UAV in one message, which the
+monitors observe) and ``/uavN/ground_truth`` (the same without noise, for
 scoring; only when there is noise), ground-truth ``formation_msgs/FaultEvent``s on
 ``/sim/fault_events`` and the live picture ``/formation/markers``
 (:mod:`formation_ros.markers`); subscribes to every ``/uavN/cmd_vel``; serves
@@ -33,7 +35,7 @@ from formation_core.dynamics import Failure, World, observe
 from formation_core.errors import BadMessage
 from formation_core.lockstep import KEPT, Barrier, StepInbox
 from formation_core.reference import step_time
-from formation_msgs.msg import Adjacency, FaultEvent, FdiIndexArray, LockstepAck
+from formation_msgs.msg import Adjacency, FaultEvent, FdiIndexArray, FormationStates, LockstepAck
 from formation_msgs.srv import InjectFailure
 from formation_ros import conversions as cv
 from formation_ros import names, qos
@@ -66,6 +68,7 @@ class SimNode(FormationNode):
         # Without noise the odometry is the ground truth: /uavN/ground_truth only exists with noise.
         self.truth_pubs = ({u: self.pub(Odometry, names.ground_truth_topic(u), qos.STREAM) for u in ids}
                            if self.sigma > 0 else {})
+        self.states_pub = self.pub(FormationStates, names.STATES, qos.STREAM)
         self.fault_pub = self.pub(FaultEvent, names.FAULT_EVENTS, qos.EVENTS)
         self.dead_pub = self.pub(LockstepAck, names.LOCKSTEP_DEAD, qos.EVENTS)
         self.marker_pub = self.pub(MarkerArray, names.MARKERS, qos.STATUS)
@@ -179,6 +182,7 @@ class SimNode(FormationNode):
             if self.truth_pubs:
                 self.truth_pubs[u].publish(cv.odometry_msg(u, self.world.states[r], t))
             self.odom_pubs[u].publish(cv.odometry_msg(u, obs[r], t))
+        self.states_pub.publish(cv.states_msg(self.ids, obs, t))
         for f in self.world.failed_at(t):
             if f.uav not in self.announced:
                 self.announced.add(f.uav)

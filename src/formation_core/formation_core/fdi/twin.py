@@ -86,6 +86,11 @@ class TwinPool:
         self._twins: dict[tuple, FormationTwin] = {}
         self._keep = keep
 
+    def signature(self) -> tuple:
+        """Equal for two pools that build the same twins (same reference, gains, vehicle and timing)."""
+        reference, gains, vehicle, dt_s, substeps = self._args
+        return (reference.signature(), gains, vehicle, dt_s, substeps)
+
     def get(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom) -> FormationTwin:
         """A twin reset at ``t_s`` from ``states`` on ``receive_from`` (built on first request)."""
         order = tuple(sorted(receive_from))

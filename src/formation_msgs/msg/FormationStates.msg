@@ -1,0 +1,16 @@
+# The positioning broadcast: the broadcast state of every UAV at one control step, as flat
+# arrays, published by sim_world right after the per-UAV odometry of the same step and with the
+# same values (noise included). The fdi_monitor nodes observe the formation through it: one
+# message a step instead of one /uavN/odom per UAV. UAV ids are 1-based.
+
+std_msgs/Header header
+
+# The UAVs of this step, in the order of the arrays below.
+uint8[] uav_ids
+
+# The vehicle state (x, y, psi, v, omega) of Eq. 1, world ENU frame (REP 103).
+float64[] x_m
+float64[] y_m
+float64[] psi_rad
+float64[] v_m_s
+float64[] omega_rad_s

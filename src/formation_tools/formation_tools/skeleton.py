@@ -1,0 +1,341 @@
+"""The lockstep skeleton: the flight's topic graph, message types and QoS, with no application work.
+
+``scripts/formation bench`` flies it beside the real flight so that the cost of a lockstep step
+splits into the framework's part (rclpy, DDS, the executor, serialisation, the recorder) and the
+application's (the conversions, the lockstep rules, the core's maths, the health reports).
+
+The stand-ins are plain rclpy nodes on the lean executor (:mod:`formation_ros.executor`), with the
+names, namespaces and fan-out of the real ones (docs/design.md, "Information timing"):
+
+- ``sim_world`` publishes ``/clock`` and every ``/uavN/odom`` of step ``k`` (and
+  ``/formation/markers`` at the markers' rate), then waits for every agent's ``cmd_vel`` and every
+  monitor's ``fdi/index`` of step ``k``;
+- agent ``N`` answers step ``k`` once it has the odometry of step ``k`` of itself and of the UAVs
+  it receives from, and its monitor's ``fdi/index`` of step ``k - 1``;
+- monitor ``N`` answers once it has every UAV's odometry of step ``k`` and every other monitor's
+  ``fdi/index`` of step ``k - 1``, with as many index entries as the real one publishes;
+- the real bag recorder records everything, as in ``fly``.
+
+The answers carry zeros: nothing is computed, converted or checked.  Each process writes its
+callbacks and CPU seconds over the measured steps to a JSON file in the output folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Optional, Sequence
+
+from formation_core.reference import step_time
+
+#: steps left out of the statistics, as the simulator leaves them out (sim_world.node.WARM_UP_STEPS)
+WARM_UP_STEPS = 10
+
+
+class _Meter:
+    """Callbacks and CPU seconds of one process over the measured steps."""
+
+    def __init__(self, last_step: int) -> None:
+        self.callbacks = 0
+        self.last_step = last_step
+        self.cpu0: Optional[float] = None
+        self.cpu1: Optional[float] = None
+        self.callbacks0 = 0
+
+    def step_seen(self, k: int) -> None:
+        if k == WARM_UP_STEPS and self.cpu0 is None:
+            self.cpu0, self.callbacks0 = time.process_time(), self.callbacks
+        if k == self.last_step and self.cpu1 is None:
+            self.cpu1 = time.process_time()
+            self.callbacks_measured = self.callbacks - self.callbacks0
+
+    def report(self) -> dict:
+        cpu = None if self.cpu0 is None or self.cpu1 is None else self.cpu1 - self.cpu0
+        return {"callbacks": self.callbacks, "callbacks_measured": getattr(self, "callbacks_measured", None),
+                "cpu_s_measured": cpu, "peak_rss_mb": _peak_rss_mb()}
+
+
+def _peak_rss_mb() -> Optional[float]:
+    """This process's peak resident memory (VmHWM) [MB]."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return round(int(line.split()[1]) / 1024, 1)
+    except OSError:
+        pass
+    return None
+
+
+def _graph_nodes(context, dt_s: float, ids: Sequence[int], receive_from: dict[int, list[int]],
+                 roles: Sequence[tuple[str, int]], meter: _Meter, broadcast: bool = False) -> list:
+    """The agent and monitor stand-ins ``roles`` (``("uav_agent", 3)``, ``("fdi_monitor", 3)``)."""
+    from geometry_msgs.msg import TwistStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+
+    from formation_msgs.msg import FdiIndex, FdiIndexArray, FormationStates
+    from formation_ros import conversions as cv
+    from formation_ros import names, qos
+
+    nodes = []
+    for kind, u in roles:
+        node = Node(kind, namespace=names.namespace(u), context=context)
+        odom: dict[int, set[int]] = {}  # step -> the UAVs whose odometry of that step is in
+        index: dict[int, set[int]] = {}  # step -> the monitors whose indices of that step are in
+
+        if kind == names.AGENT_NODE:
+            needed = {u, *receive_from[u]}
+            monitors_needed = {u}
+            pub = node.create_publisher(TwistStamped, names.CMD_VEL, qos.STREAM)
+            answer = TwistStamped()
+            answer.header.frame_id = names.body_frame(u)
+        else:
+            needed = set(ids)
+            monitors_needed = set(ids)
+            pub = node.create_publisher(FdiIndexArray, names.FDI_INDEX, qos.STREAM)
+            answer = FdiIndexArray()
+            answer.header.frame_id = names.WORLD_FRAME
+            answer.owner_id, answer.method = u, "residual"
+            members = sorted({u, *receive_from[u]})
+            answer.indices = [FdiIndex(owner_id=u, member_ids=[j]) for j in members]
+
+        state = {"k": 0}
+
+        def try_answer(state=state, odom=odom, index=index, needed=needed, monitors_needed=monitors_needed,
+                       pub=pub, answer=answer, u=u, kind=kind) -> None:
+            while True:
+                k = state["k"]
+                if odom.get(k, set()) < needed:
+                    return
+                if k > 0:
+                    got = index.get(k - 1, set())
+                    if kind == names.MONITOR_NODE:
+                        got = got | {u}  # a monitor keeps what it shared
+                    if got < monitors_needed:
+                        return
+                cv.set_stamp(answer.header.stamp, step_time(k, dt_s))
+                pub.publish(answer)
+                meter.step_seen(k)
+                odom.pop(k, None)
+                index.pop(k - 1, None)
+                state["k"] = k + 1
+
+        def on_odom(msg, j, odom=odom, try_answer=try_answer) -> None:
+            meter.callbacks += 1
+            odom.setdefault(cv.grid_step(msg.header.stamp, dt_s), set()).add(j)
+            try_answer()
+
+        def on_index(msg, j, index=index, try_answer=try_answer) -> None:
+            meter.callbacks += 1
+            index.setdefault(cv.grid_step(msg.header.stamp, dt_s), set()).add(j)
+            try_answer()
+
+        if kind == names.MONITOR_NODE and broadcast:  # the positioning broadcast: one message a step
+            def on_states(msg, odom=odom, try_answer=try_answer, ids=tuple(needed)) -> None:
+                meter.callbacks += 1
+                odom.setdefault(cv.grid_step(msg.header.stamp, dt_s), set()).update(ids)
+                try_answer()
+
+            node.create_subscription(FormationStates, names.STATES, on_states, qos.STREAM)
+        else:
+            for j in sorted(needed):
+                node.create_subscription(Odometry, names.odom_topic(j), lambda m, j=j, f=on_odom: f(m, j),
+                                         qos.STREAM)
+        for j in sorted(monitors_needed - ({u} if kind == names.MONITOR_NODE else set())):
+            node.create_subscription(FdiIndexArray, names.fdi_index_topic(j), lambda m, j=j, f=on_index: f(m, j),
+                                     qos.STREAM)
+        nodes.append(node)
+    return nodes
+
+
+def _world(context, dt_s: float, ids: Sequence[int], steps: int, markers_every: int, meter: _Meter,
+           participants: int, broadcast: bool = False, ready_timeout_s: float = 60.0) -> list[float]:
+    """The simulator stand-in: steps ``0..steps`` in lockstep; returns each step's wall time [ms]."""
+    from geometry_msgs.msg import TwistStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from formation_msgs.msg import FdiIndexArray, FormationStates
+    from formation_ros import conversions as cv
+    from formation_ros import names, qos
+    from formation_ros.executor import LeanExecutor
+
+    node = Node(names.SIM_NODE, context=context)
+    clock_pub = node.create_publisher(Clock, names.CLOCK, qos.CLOCK)
+    odom_pubs = {u: node.create_publisher(Odometry, names.odom_topic(u), qos.STREAM) for u in ids}
+    marker_pub = node.create_publisher(MarkerArray, names.MARKERS, qos.STATUS)
+    states_pub = node.create_publisher(FormationStates, names.STATES, qos.STREAM) if broadcast else None
+    answers: dict[int, int] = {}
+
+    def on_answer(msg) -> None:
+        meter.callbacks += 1
+        k = cv.grid_step(msg.header.stamp, dt_s)
+        answers[k] = answers.get(k, 0) + 1
+
+    for u in ids:
+        node.create_subscription(TwistStamped, names.cmd_topic(u), on_answer, qos.STREAM)
+        node.create_subscription(FdiIndexArray, names.fdi_index_topic(u), on_answer, qos.STREAM)
+    executor = LeanExecutor(context=context)
+    executor.add_node(node)
+    # ready: every answer topic has its writer, every odometry its readers, the recorder is on
+    deadline = time.monotonic() + ready_timeout_s
+    while not (all(node.count_publishers(names.cmd_topic(u)) and node.count_publishers(names.fdi_index_topic(u))
+                   for u in ids) and marker_pub.get_subscription_count() > 0
+               and sum(p.get_subscription_count() for p in odom_pubs.values()) >= participants):
+        if time.monotonic() > deadline:
+            writers = [(node.count_publishers(names.cmd_topic(u)), node.count_publishers(names.fdi_index_topic(u)))
+                       for u in ids]
+            raise RuntimeError(
+                f"the skeleton's nodes did not connect within {ready_timeout_s:g} s: odometry readers "
+                f"{sum(p.get_subscription_count() for p in odom_pubs.values())} of {participants}, markers readers "
+                f"{marker_pub.get_subscription_count()}, answer writers (cmd_vel, fdi/index) {writers}")
+        executor.spin_once(timeout_sec=0.05)
+    t_end = time.monotonic() + 1.0  # discovery settles
+    while time.monotonic() < t_end:
+        executor.spin_once(timeout_sec=0.05)
+    odom = {u: Odometry() for u in ids}
+    for u, msg in odom.items():
+        msg.header.frame_id, msg.child_frame_id = names.WORLD_FRAME, names.body_frame(u)
+        msg.pose.pose.orientation.w = 1.0
+    markers = MarkerArray(markers=[Marker(id=i) for i in range(3 * len(ids))])
+    clock = Clock()
+    states = FormationStates(uav_ids=list(ids), x_m=[0.0] * len(ids), y_m=[0.0] * len(ids),
+                             psi_rad=[0.0] * len(ids), v_m_s=[0.0] * len(ids), omega_rad_s=[0.0] * len(ids))
+    states.header.frame_id = names.WORLD_FRAME
+    wall = []
+    want = 2 * len(ids)
+    for k in range(steps + 1):
+        t0 = time.monotonic()
+        cv.set_stamp(clock.clock, step_time(k, dt_s))
+        clock_pub.publish(clock)
+        for u in ids:
+            cv.set_stamp(odom[u].header.stamp, step_time(k, dt_s))
+            odom_pubs[u].publish(odom[u])
+        if states_pub is not None:
+            cv.set_stamp(states.header.stamp, step_time(k, dt_s))
+            states_pub.publish(states)
+        if k % markers_every == 0:
+            marker_pub.publish(markers)
+        meter.step_seen(k)
+        while answers.get(k, 0) < want:
+            executor.spin_once(timeout_sec=0.002)
+        answers.pop(k, None)
+        wall.append(1e3 * (time.monotonic() - t0))
+    executor.shutdown()
+    node.destroy_node()
+    return wall
+
+
+def process_main(argv: Optional[Sequence[str]] = None) -> int:
+    """One skeleton process: ``--world`` or ``--roles uav_agent:1,fdi_monitor:1,...``."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from formation_ros.executor import LeanExecutor
+
+    ap = argparse.ArgumentParser(prog="python -m formation_tools.skeleton")
+    ap.add_argument("--graph", required=True, help="JSON: dt_s, ids, receive_from, steps, markers_every")
+    ap.add_argument("--world", action="store_true")
+    ap.add_argument("--roles", default="")
+    ap.add_argument("--report", required=True, type=Path)
+    args = ap.parse_args(argv)
+    g = json.loads(args.graph)
+    dt_s, ids, steps = float(g["dt_s"]), [int(u) for u in g["ids"]], int(g["steps"])
+    receive_from = {int(u): [int(j) for j in row] for u, row in g["receive_from"].items()}
+    meter = _Meter(steps)
+    stop = {"now": False}
+    signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
+    signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    report: dict = {}
+    try:
+        if args.world:
+            # the odometry's readers: agents, monitors (or none, with the broadcast) and the recorder
+            monitors = 0 if g["broadcast"] else len(ids)
+            readers = sum(2 + monitors + sum(u in receive_from[a] for a in ids) for u in ids)
+            report["step_ms"] = _world(context, dt_s, ids, steps, int(g["markers_every"]), meter, readers,
+                                       bool(g["broadcast"]))
+        else:
+            roles = [(kind, int(u)) for kind, u in (r.split(":") for r in args.roles.split(","))]
+            nodes = _graph_nodes(context, dt_s, ids, receive_from, roles, meter, bool(g["broadcast"]))
+            executor = LeanExecutor(context=context)
+            for n in nodes:
+                executor.add_node(n)
+            while not stop["now"]:
+                executor.spin_once(timeout_sec=0.1)
+            executor.shutdown()
+            for n in nodes:
+                n.destroy_node()
+    finally:
+        report.update(meter.report())
+        args.report.write_text(json.dumps(report) + "\n")
+        context.try_shutdown()
+    return 0
+
+
+def run(sc, layout: str, steps: int, out: Path, broadcast: bool = True, rtt_ms: Optional[float] = None) -> dict:
+    """Fly the skeleton of scenario ``sc`` in ``layout`` (the groups of :func:`formation_tools.fly.pods`)
+    for ``steps`` steps; the figures the bench tabulates.  ``broadcast``: the monitors observe the
+    positioning broadcast, as the real ones do; without it, every UAV's odometry (the graph before
+    the broadcast, kept to measure that lever)."""
+    from formation_tools.fly import pods
+    from formation_tools.processes import RosProcess, find_executable
+
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(out / "bag", ignore_errors=True)  # the skeleton's bag is only its recorder's load
+    graph = json.dumps({"dt_s": sc.dt_s, "ids": list(sc.ids), "steps": steps,
+                        "receive_from": {str(u): list(sc.receive_from[u]) for u in sc.ids},
+                        "markers_every": max(1, round(0.1 / sc.dt_s)), "broadcast": broadcast})
+    base = [sys.executable, "-m", "formation_tools.skeleton", "--graph", graph]
+    recorder = RosProcess([find_executable("formation_tools", "bag_recorder"), "-a", "-o", str(out / "bag")],
+                          out / "bag_recorder.log").start()
+    groups = pods(list(sc.ids), layout, os.cpu_count() or 1)
+    procs = []
+    for i, group in enumerate(groups):
+        roles = ",".join(f"{kind}:{u}" for kind, u in group)
+        procs.append(RosProcess([*base, "--roles", roles, "--report", str(out / f"nodes-{i}.json")],
+                                out / f"nodes-{i}.log").start())
+    world = RosProcess([*base, "--world", "--report", str(out / "world.json")], out / "world.log").start()
+    try:
+        code = world.wait(timeout_s=60.0 + steps * 1.0)
+    finally:
+        for p in procs:
+            p.interrupt()
+        for p in procs:
+            p.stop()
+        recorder.stop(sigint_timeout_s=30.0)
+    if code != 0:
+        raise RuntimeError(f"the skeleton's simulator exited {code}; log {out / 'world.log'}:\n{world.log_tail()}\n"
+                           f"recorder: {recorder.log_tail(5)}")
+    reports = [json.loads((out / f"nodes-{i}.json").read_text()) for i in range(len(groups))]
+    w = json.loads((out / "world.json").read_text())
+    measured = w["step_ms"][WARM_UP_STEPS:]
+    measured_steps = steps - WARM_UP_STEPS
+    cpu = [r["cpu_s_measured"] for r in reports + [w]]
+    cbs = [r["callbacks_measured"] for r in reports + [w]]
+    median = statistics.median(measured)
+    p95 = sorted(measured)[int(0.95 * (len(measured) - 1))]
+    graph_note = "" if broadcast else ", monitors on every /uavN/odom (no broadcast)"
+    return {"case": f"skeleton --layout {layout}, lean executor{graph_note}", "layout": layout, "executor": "lean",
+            "skeleton": True, "processes": len(groups) + 1, "steps": steps + 1,
+            "ms_per_step": {"median": round(median, 3), "p95": round(p95, 3)},
+            "real_time_factor": round(sc.dt_s * 1e3 / median, 2),
+            "ratio_to_rtt": None if not rtt_ms else round(median / rtt_ms, 1),
+            "cpu_s_per_step": round(sum(c for c in cpu if c is not None) / measured_steps, 5),
+            "callbacks_per_step": round(sum(c for c in cbs if c is not None) / measured_steps, 1),
+            "peak_rss_mb_per_process": max(r["peak_rss_mb"] for r in reports + [w]), "run_dir": str(out)}
+
+
+if __name__ == "__main__":
+    sys.exit(process_main())
