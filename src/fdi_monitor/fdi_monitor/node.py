@@ -55,6 +55,12 @@ class MonitorNode(FormationNode):
                     self.sub(FailureReport, names.failure_topic(u), lambda msg, u=u: self.on_peer_failure(u, msg),
                              qos.EVENTS)
         self.stale_steps = max(1, round(STALE_AFTER_S / self.p.dt_s))
+        # said at once: a monitor started alone is otherwise silent until its inputs have publishers
+        self.get_logger().info(
+            f"waiting for the odometry of UAVs {', '.join(map(str, ids))} and the indices of monitors "
+            f"{', '.join(str(u) for u in ids if u != self.uav)} "
+            f"({', '.join(s.topic_name for s in inputs)}); 'ready' is logged when every one has a publisher"
+            + ("; in lockstep the first step also needs sim_world's first odometry" if self.lockstep else ""))
         self.publish_adjacency(0.0, None)
         self.announce_ready_when(lambda: inputs, names.monitor_name(self.uav),
                                  f"method {m.fdi.method}, FDI {'on' if m.fdi.enabled else 'off'}, mode {self.p.mode}")

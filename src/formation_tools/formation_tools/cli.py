@@ -36,13 +36,14 @@ def _flight_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, metavar="N", help="noise seed (default: the scenario's)")
     p.add_argument("--noise", type=float, metavar="SIGMA_M",
                    help="standard deviation of the noise on every observed position [m] (default: the scenario's)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="run folder (default: runs/<timestamp>-<scenario>-<mode>)")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="run folder (default: runs/<timestamp>-<scenario>-<mode>-<fdi|nofdi>[-<what else differs>])")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
 
 
 def _load_flight(args: argparse.Namespace):
-
-    sc = S.load(args.scenario)
+    """(the scenario as its file says, the scenario with the command line's overrides)."""
+    base = sc = S.load(args.scenario)
     failures = None
     if args.fail:
         if args.fail == ["none"]:
@@ -57,18 +58,34 @@ def _load_flight(args: argparse.Namespace):
     for f in sc.left_out:
         print(f"note: the scenario's failure of UAV {f.uav} at {f.time_s:g} s is after the end of this "
               f"{sc.duration_s:g} s flight: left out", file=sys.stderr)
-    return sc
+    return base, sc
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
     from formation_core import batch
     from formation_tools import results
 
-    sc = _load_flight(args)
-    run_dir = args.out or results.default_run_dir(sc.name, "batch")
-    print(f"sim: {sc.name}, {len(sc.ids)} UAVs, {sc.duration_s:g} s at {1 / sc.dt_s:g} Hz, "
-          f"FDI {'on (' + sc.fdi.method + ')' if sc.fdi.enabled else 'off'}", file=sys.stderr)
-    _finish_run(run_dir, batch.run(sc, progress=print_progress), args)
+    base, sc = _load_flight(args)
+    if args.both and args.no_fdi:
+        raise ConfigError("--both flies with and without detection: leave out --no-fdi")
+    # --both: without detection first, so that runs/latest ends on the run with it
+    flights = [sc.with_overrides(fdi=False), sc.with_overrides(fdi=True)] if args.both else [sc]
+    done = []
+    for flown in flights:
+        if args.out is None:
+            run_dir = results.default_run_dir(sc.name, "batch", tags=results.run_tags(base, flown))
+        else:
+            run_dir = args.out / ("fdi" if flown.fdi.enabled else "nofdi") if args.both else args.out
+        print(f"sim: {flown.name}, {len(flown.ids)} UAVs, {flown.duration_s:g} s at {1 / flown.dt_s:g} Hz, "
+              f"FDI {'on (' + flown.fdi.method + ')' if flown.fdi.enabled else 'off'}", file=sys.stderr)
+        _finish_run(run_dir, batch.run(flown, progress=print_progress), args, "sim", figures=not args.both)
+        done.append(run_dir)
+    if args.both and not args.no_figures:
+        from formation_tools import figures
+
+        for run_dir in done:
+            figures.write_figures(run_dir)
+        print(f"figures:      {done[-1] / 'figures'} (trajectories with and without detection side by side)")
     return 0
 
 
@@ -80,18 +97,23 @@ def print_progress(t_s: float, duration_s: float) -> None:
         print(f"\rsim {t_s:7.1f} / {duration_s:.0f} s [{bar:<30}]", end="" if frac < 1 else "\n", file=sys.stderr)
 
 
-def _finish_run(run_dir: Path, record, args: argparse.Namespace) -> dict:
-    """Write the run folder (and runs/latest, and the figures) and print the summary."""
+def _finish_run(run_dir: Path, record, args: argparse.Namespace, kind: str, figures: bool = True) -> dict:
+    """Write the run folder (and runs/latest and runs/latest-<kind>, and the figures) and print the summary."""
     from formation_tools import results
 
     summary = results.write_run(run_dir, record)
     if args.out is None:
-        results.link_latest(run_dir)
-    if not args.no_figures:
-        from formation_tools import figures
+        results.link_latest(run_dir, kind)
+    beside = None
+    if figures and not args.no_figures:
+        from formation_tools import figures as figs
 
-        figures.write_figures(run_dir)
+        beside = results.counterpart(run_dir)
+        figs.write_figures(run_dir)
     print(results.human_summary(summary, run_dir))
+    if beside is not None:
+        print(f"figures:      trajectories.png beside the run {'with' if not summary['fdi'] else 'without'} "
+              f"detection in {beside}")
     return summary
 
 
@@ -102,9 +124,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     from formation_tools import domains, flight_record, fly, results
 
-    sc = _load_flight(args)
+    base, sc = _load_flight(args)
     mode = "realtime" if args.realtime else "lockstep"
-    run_dir = args.out or results.default_run_dir(sc.name, mode)
+    run_dir = args.out or results.default_run_dir(sc.name, mode, tags=results.run_tags(base, sc))
     # the flight's own ROS domain, so that two flights, or a flight and a test run, never mix
     if args.domain is not None:
         domain, source = domains.check_domain(args.domain, "--domain"), "--domain"
@@ -120,7 +142,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         (run_dir / "summary.json").write_text(json.dumps({"status": "flying", "domain_id": domain,
                                                           "scenario": sc.name, "mode": mode}, indent=2) + "\n")
         if args.out is None:
-            results.link_latest(run_dir)
+            results.link_latest(run_dir, "fly")
 
     try:
         flight, wall = fly.fly(sc, mode, run_dir, domain_id=domain, domain_source=source, on_start=on_start,
@@ -150,7 +172,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         record.stop_reason = f"{names.SIM_NODE} died (exit code {flight.died[names.SIM_NODE]})"
     elif not record.completed:
         record.stop_reason = f"the bag holds {len(record.times)} of the {sc.n_steps + 1} steps"
-    _finish_run(run_dir, record, args)
+    _finish_run(run_dir, record, args, "fly")
     print(f"bag:          {bag_dir} (results computed from it in {time.monotonic() - t0:.1f} s)")
     if flight.hung:
         print(f"warning: node(s) hung at shutdown, after the flight, and were killed: "
@@ -220,16 +242,31 @@ def cmd_gains(args: argparse.Namespace) -> int:
     g = sc.gains
     print(f"gains alpha={g.alpha:g} beta={g.beta:g} gamma={g.gamma:g}; detection range {sc.fdi.detect_range_m:g} m")
     print(f"{'isolated':>10}  {'margin 1/s':>10}  {'spanning':>8}  {'stable':>6}  graph (i<-receive-from)")
-    bad = 0
+    bad, any_without_tree = 0, False
     for seq, rows in reachable_topologies(sc.receive_from, sc.slot_positions(), sc.fdi.detect_range_m, depth=2):
         rep = stability(rows, sorted(rows), g.alpha, g.beta, g.gamma)
         bad += not rep.stable
+        any_without_tree |= not rep.spanning_tree
         graph = " ".join(f"{i}<-{','.join(map(str, v)) or '-'}" for i, v in sorted(rows.items()))
         isolated = ",".join(map(str, seq)) or "none"
         print(f"{isolated:>10}  {rep.margin:10.4f}  {'yes' if rep.spanning_tree else 'NO':>8}  "
               f"{'yes' if rep.stable else 'NO':>6}  {graph}")
-    print("all stable" if not bad else f"{bad} UNSTABLE topolog{'y' if bad == 1 else 'ies'}: change the gains")
+    print("isolated: the UAVs the detector took out, in order; "
+          "graph: i<-j,k means UAV i receives from UAVs j and k (row i of the Laplacian); i<-- receives from none")
+    print(gains_verdict(bad, beta=g.beta, any_without_tree=any_without_tree))
     return 1 if bad else 0
+
+
+def gains_verdict(unstable: int, beta: float, any_without_tree: bool) -> str:
+    """The last line(s) of ``gains``: the verdict, and why a graph with no spanning tree can still be stable."""
+    if unstable:
+        return f"{unstable} UNSTABLE topolog{'y' if unstable == 1 else 'ies'}: change the gains"
+    text = "all stable"
+    if any_without_tree:
+        text += (f"; the rows with spanning NO (no spanning tree) are stable too:\n"
+                 f"the beta = {beta:g} term of Eq. 13 pulls every agent to its own slot of the reference, so an agent "
+                 "that receives from none (i<--)\nstill converges, to its slot rather than by consensus with others")
+    return text
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -242,12 +279,42 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if not (run / "summary.json").is_file():
         raise ConfigError(f"{run}: not a run folder (no summary.json) nor a bag (no metadata.yaml)")
     if args.compare:
-        out = args.out or run / "figures" / "compare.png"
-        print(figures.compare(run, args.compare, out))
+        if compare_same_run(run, args.compare):
+            print(f"warning: --compare {args.compare} is the run being plotted ({run.resolve()}): "
+                  "the two panels are the same run", file=sys.stderr)
+        print(figures.compare(run, args.compare, compare_output(run, args.out)))
+        return 0
+    if args.animate:
+        import time
+
+        from formation_tools import animation
+
+        t0 = time.monotonic()
+        out = (args.out or run / "figures") / "formation.gif"
+        made = animation.animate(run, out, speed=args.speed, fps=args.fps)
+        print(f"plot: {made.path} ({made.frames} frames at {args.fps:g} fps, x{args.speed:g} sim time, "
+              f"{made.path.stat().st_size / 1e6:.1f} MB) in {time.monotonic() - t0:.1f} s", file=sys.stderr)
+        print(made.path)
         return 0
     for p in figures.write_figures(run, args.out):
         print(p)
     return 0
+
+
+IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+
+
+def compare_output(run: Path, out: Optional[Path]) -> Path:
+    """Where ``plot --compare`` writes: ``--out`` as a file when it ends in an image suffix, else
+    ``--out`` as a folder (``DIR/compare.png``); by default ``RUN/figures/compare.png``."""
+    if out is None:
+        return run / "figures" / "compare.png"
+    return out if out.suffix.lower() in IMAGE_SUFFIXES else out / "compare.png"
+
+
+def compare_same_run(run: Path, other: Path) -> bool:
+    """Whether ``other`` is ``run`` itself (symlinks such as runs/latest resolved)."""
+    return run.resolve() == other.resolve()
 
 
 def _run_from_bag(bag_dir: Path, out: Optional[Path]) -> Path:
@@ -377,6 +444,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("sim", help="fly a scenario in one process (the reference run)")
     _flight_args(p)
+    p.add_argument("--both", action="store_true",
+                   help="fly it twice, without and with detection (two run folders; with --out DIR: DIR/nofdi and "
+                        "DIR/fdi), and draw the trajectories side by side (Fig. 5 and 6)")
     p.set_defaults(func=cmd_sim)
     p = sub.add_parser("fly", help="fly a scenario as the distributed ROS 2 system (one process per node)")
     _flight_args(p)
@@ -462,13 +532,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_redetect)
     p = sub.add_parser("plot", help="the paper's figures from a run folder or a bag recorded by fly")
     p.add_argument("run", type=Path, metavar="RUN_DIR_OR_BAG")
-    p.add_argument("--out", type=Path, help="output folder (or file with --compare)")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="output folder (default RUN/figures); with --compare a folder for compare.png, or a file "
+                        f"ending in {'/'.join(IMAGE_SUFFIXES)}")
     p.add_argument("--compare", type=Path, metavar="OTHER_RUN_DIR", help="trajectories of two runs side by side")
+    p.add_argument("--animate", action="store_true",
+                   help="an animated replay of the formation from above: DIR/formation.gif")
+    p.add_argument("--speed", type=float, default=20.0, metavar="X",
+                   help="with --animate: sim seconds per second of animation (default 20)")
+    p.add_argument("--fps", type=float, default=10.0, help="with --animate: frames per second (default 10)")
     p.set_defaults(func=cmd_plot)
     return parser
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:2] == ["bag", "record"]:  # the recorder parses its own options (--help included)
+        from formation_tools.bags.record import record_main
+
+        return record_main(argv[2:], prog="scripts/formation bag record")
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

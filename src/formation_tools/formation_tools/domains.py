@@ -88,25 +88,36 @@ def isolate_environment(domain_id: int, localhost: bool = True) -> None:
     os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; it would override the range
 
 
+def running_flight(runs: Path = Path("runs")) -> Optional[tuple[int, str]]:
+    """(domain, link) of the flight ``runs/latest-fly`` (else ``runs/latest``) names, while it flies (its
+    ``summary.json`` says ``status: flying``); None when there is none. ``fly`` points both at its run
+    folder as its nodes start, and a ``sim`` meanwhile moves only ``runs/latest``."""
+    for link in ("latest-fly", "latest"):
+        try:
+            s = json.loads((runs / link / "summary.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if s.get("status") == "flying" and "domain_id" in s:
+            return int(s["domain_id"]), f"{runs}/{link}"
+    return None
+
+
 def running_flight_domain(runs: Path = Path("runs")) -> Optional[int]:
-    """The domain of the flight ``runs/latest`` names, while it flies (its ``summary.json`` says
-    ``status: flying``); None when there is none."""
-    try:
-        s = json.loads((runs / "latest" / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
-    return int(s["domain_id"]) if s.get("status") == "flying" and "domain_id" in s else None
+    """The domain of :func:`running_flight`, or None."""
+    found = running_flight(runs)
+    return None if found is None else found[0]
 
 
 def domain_for_tools(explicit: Optional[int] = None) -> tuple[Optional[int], str]:
     """The domain a second-terminal command (``topic``, ``bag play``) joins, and where it came from:
-    ``--domain``, else ``ROS_DOMAIN_ID``, else the running flight of ``runs/latest``, else ROS's default."""
+    ``--domain``, else ``ROS_DOMAIN_ID``, else the running flight of ``runs/latest-fly`` (or
+    ``runs/latest``), else ROS's default."""
     if explicit is not None:
         return check_domain(explicit, "--domain"), "--domain"
     d = user_domain()
     if d is not None:
         return d, "ROS_DOMAIN_ID"
-    d = running_flight_domain()
-    if d is not None:
-        return d, "the flight in runs/latest"
+    found = running_flight()
+    if found is not None:
+        return found[0], f"the flight in {found[1]}"
     return None, "the ROS default"

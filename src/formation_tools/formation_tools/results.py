@@ -27,25 +27,87 @@ STATES_COLUMNS = ("t", "uav", "x", "y", "psi", "v", "omega", "v_c", "omega_c")
 FDI_COLUMNS = ("t", "owner", "members", "epoch", "value_m", "normalised_m", "threshold_m", "over", "seconds_over_s")
 
 
-def default_run_dir(scenario_name: str, mode: str, root: Path = Path("runs")) -> Path:
+def run_tags(scenario, flown) -> list[str]:
+    """What a flight changed of its scenario, as the words of its run folder's name.
+
+    ``fdi`` or ``nofdi`` always (a run without detection never looks like one with it), then, only
+    where ``flown`` differs from ``scenario``: ``method-<m>``, ``thresholds-<model>``,
+    ``fail-<uav>@<t>[:<kind>]+...`` (or ``fail-none``), ``<duration>s``, ``noise<sigma>``, ``seed<n>``.
+    """
+    tags = ["fdi" if flown.fdi.enabled else "nofdi"]
+    if flown.fdi.method != scenario.fdi.method:
+        tags.append(f"method-{flown.fdi.method}")
+    if flown.fdi.thresholds.model != scenario.fdi.thresholds.model:
+        tags.append(f"thresholds-{flown.fdi.thresholds.model}")
+    if tuple(flown.failures) != tuple(scenario.failures) and not flown.left_out:
+        tags.append("fail-" + ("+".join(f"{f.uav}@{f.time_s:g}" + ("" if f.kind == "stop" else f":{f.kind}")
+                                        for f in flown.failures) or "none"))
+    if flown.duration_s != scenario.duration_s:
+        tags.append(f"{flown.duration_s:g}s")
+    if flown.noise_sigma_m != scenario.noise_sigma_m:
+        tags.append(f"noise{flown.noise_sigma_m:g}")
+    if flown.seed != scenario.seed:
+        tags.append(f"seed{flown.seed}")
+    return tags
+
+
+def default_run_dir(scenario_name: str, mode: str, root: Path = Path("runs"), tags=()) -> Path:
+    """``root/<stamp>-<scenario>-<mode>[-<tag>...]`` (see :func:`run_tags`), not an existing folder."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    path = root / f"{stamp}-{scenario_name}-{mode}"
+    base = "-".join([stamp, scenario_name, mode, *tags])
+    path = root / base
     n = 1
     while path.exists():
         n += 1
-        path = root / f"{stamp}-{scenario_name}-{mode}-{n}"
+        path = root / f"{base}-{n}"
     return path
 
 
-def link_latest(run_dir: Path) -> None:
-    """Point ``<parent>/latest`` at ``run_dir`` (a relative symlink)."""
-    latest = run_dir.parent / "latest"
+#: ``runs/latest`` is the last run of any command; these name the last of each kind
+LATEST_OF = {"sim": "latest-sim", "fly": "latest-fly"}
+
+
+def link_latest(run_dir: Path, kind: Optional[str] = None) -> None:
+    """Point ``<parent>/latest`` (and ``<parent>/latest-<kind>``, ``kind`` being ``sim`` or ``fly``) at
+    ``run_dir`` (relative symlinks)."""
+    if kind is not None and kind not in LATEST_OF:
+        raise ValueError(f"link_latest kind: got {kind!r}; allowed: one of {sorted(LATEST_OF)}")
+    for name in ("latest", *([LATEST_OF[kind]] if kind else [])):
+        link = run_dir.parent / name
+        try:
+            if link.is_symlink() or link.exists():
+                link.unlink()
+            link.symlink_to(run_dir.name)
+        except OSError:
+            pass
+
+
+def _same_flight(a: dict, b: dict) -> bool:
+    keys = ("scenario", "planned_duration_s", "noise_sigma_m", "seed")
+    fails = [(f["uav"], f["time_s"], f["kind"]) for f in a.get("failures", [])]
+    return all(a.get(k) == b.get(k) for k in keys) and fails == [
+        (f["uav"], f["time_s"], f["kind"]) for f in b.get("failures", [])]
+
+
+def counterpart(run_dir: Path) -> Optional[Path]:
+    """The newest other run folder beside ``run_dir`` that flew the same scenario, failures, duration,
+    noise and seed with detection the other way (on when ``run_dir``'s was off, and the reverse),
+    finished; a run of the same mode is preferred. None when there is none."""
     try:
-        if latest.is_symlink() or latest.exists():
-            latest.unlink()
-        latest.symlink_to(run_dir.name)
-    except OSError:
-        pass
+        this = json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    found = []
+    for other in run_dir.resolve().parent.iterdir():
+        if other.is_symlink() or not other.is_dir() or other.resolve() == run_dir.resolve():
+            continue
+        try:
+            s = json.loads((other / "summary.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if s.get("status") == "done" and s.get("fdi") is not this.get("fdi") and _same_flight(this, s):
+            found.append((s.get("mode") == this.get("mode"), (other / "summary.json").stat().st_mtime, other))
+    return max(found)[2] if found else None
 
 
 def formation_errors(record: RunRecord) -> np.ndarray:

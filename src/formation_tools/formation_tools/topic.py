@@ -185,13 +185,28 @@ class _Session:
 INTERRUPTED = (KeyboardInterrupt, ExternalShutdownException)
 
 
+#: ``topic list`` polls the graph this often and prints it once it has not changed for LIST_SETTLE_S
+LIST_POLL_S, LIST_SETTLE_S = 0.05, 0.3
+
+
 def list_topics(show_types: bool, wait_s: float = 1.0) -> int:
-    """Print every topic on the graph, sorted, one per line (``/t [pkg/msg/T]`` with types)."""
+    """Print every topic on the graph, sorted, one per line (``/t [pkg/msg/T]`` with types).
+
+    It prints as soon as the graph has stood still for :data:`LIST_SETTLE_S` (a running flight's
+    participants are discovered in one burst), and after ``wait_s`` at most."""
     session = None
     try:
         session = _Session("list")
-        session.spin_for(wait_s)
-        for name, types in sorted(session.node.get_topic_names_and_types()):
+        start = time.monotonic()
+        topics, since = [], start
+        while time.monotonic() - start < wait_s:
+            session.spin_for(LIST_POLL_S)
+            now_topics = sorted(session.node.get_topic_names_and_types())
+            if now_topics != topics:
+                topics, since = now_topics, time.monotonic()
+            elif len(topics) > 1 and time.monotonic() - since >= LIST_SETTLE_S:
+                break  # more than our own node's /parameter_events, and no news for a while
+        for name, types in topics:
             if show_types:
                 print(f"{name} [{', '.join(types)}]")
             else:
@@ -334,7 +349,9 @@ def hz(topic: str, window: int = 100, timeout_s: Optional[float] = None,
         if isinstance(found, int):
             return found
         msg_cls, infos = found
-        qos = compatible([i.qos_profile for i in infos], ECHO_DEPTH)
+        # volatile, as ros2 topic hz: a transient-local reader would first get the writer's whole
+        # history in one burst, and the first rates would be that burst's
+        qos = compatible([i.qos_profile for i in infos], ECHO_DEPTH, durability="volatile")
         arrivals: deque = deque(maxlen=max(int(window), 1) + 1)
         state = {"count": 0, "printed_at": 0}
 

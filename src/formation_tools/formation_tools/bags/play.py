@@ -8,6 +8,7 @@ nodes with ``use_sim_time`` run against the recording).
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Optional, Sequence
@@ -22,8 +23,17 @@ from formation_ros import names
 from formation_ros.qos import compatible
 from formation_tools.bags.qos import SUBSCRIPTION_DEPTH
 from formation_tools.bags.read import open_reader
+from formation_tools.wording import plural
 
 CLOCK_PERIOD_S = 0.025  #: /clock at 40 Hz of playback time, as ros2 bag play --clock
+PROGRESS_PERIOD_S = 5.0  #: a progress line every this many wall seconds (off a terminal; on one it is redrawn)
+
+
+def progress_line(bag_s: float, total_s: float, played: int, rate: float) -> str:
+    """``bag play: 12.5 / 220.0 s of the bag (6 %), 1520 messages, rate 1``."""
+    pct = 100.0 * bag_s / total_s if total_s > 0 else 100.0
+    return (f"bag play: {bag_s:.1f} / {total_s:.1f} s of the bag ({pct:.0f} %), {plural(played, 'message')}, "
+            f"rate {rate:g}")
 
 
 def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = None, start_offset_s: float = 0.0,
@@ -49,11 +59,16 @@ def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = Non
                                                           compatible(c.ext.offered_qos_profiles, SUBSCRIPTION_DEPTH))
             clock_pub = node.create_publisher(Clock, names.CLOCK, 10) if clock else None
             start_ns = reader.start_time_ns + int(start_offset_s * 1e9)
-            print(f"bag play: {len(conns)} topics from {bag_dir} at rate {rate:g}")
+            topic_count = len({c.topic for c in conns})
+            total_s = max((reader.end_time_ns - start_ns) / 1e9, 0.0)
+            print(f"bag play: {plural(topic_count, 'topic')} from {bag_dir} at rate {rate:g} "
+                  f"({total_s:.1f} s of the bag, {total_s / rate:.1f} s to play)", flush=True)
+            tty = sys.stdout.isatty()
             while True:
                 time.sleep(delay_s)
                 wall0 = time.monotonic()
                 last_clock = -1.0
+                next_progress = wall0 + (1.0 if tty else PROGRESS_PERIOD_S)
                 for m in reader.entries(topics):
                     if m.log_time_ns < start_ns:
                         continue
@@ -65,12 +80,16 @@ def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = Non
                         last_clock = now
                     pubs[m.topic].publish(m.raw)
                     played += 1
+                    if now >= next_progress:
+                        next_progress = now + (1.0 if tty else PROGRESS_PERIOD_S)
+                        line = progress_line((m.log_time_ns - start_ns) / 1e9, total_s, played, rate)
+                        print("\r" + line if tty else line, end="" if tty else "\n", flush=True)
                 if not loop:
                     break
-        print(f"bag play: {played} messages played")
+        print(("\n" if tty and played else "") + f"bag play: {plural(played, 'message')} played")
         return 0
     except KeyboardInterrupt:
-        print(f"bag play: interrupted after {played} messages")
+        print(f"\nbag play: interrupted after {plural(played, 'message')}")
         return 0
     finally:
         node.destroy_node()

@@ -71,6 +71,10 @@ class BagReader:
     def start_time_ns(self) -> int:
         return self.reader.start_time
 
+    @property
+    def end_time_ns(self) -> int:
+        return self.reader.end_time
+
     def connections_of(self, topics: Optional[Iterable[str]] = None) -> list[Connection]:
         """The connections of ``topics`` (all with None)."""
         if topics is None:

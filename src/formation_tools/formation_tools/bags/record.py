@@ -13,6 +13,7 @@ Foxglove read it::
 from __future__ import annotations
 
 import argparse
+import re
 import signal
 import sys
 import time
@@ -46,6 +47,8 @@ DISCOVERY_PERIOD_S = 0.5
 #: a one-writer topic's samples from another writer are recorded under this prefix (a hidden name)
 FOREIGN_PREFIX = "/_foreign"
 BAG_VERSION = 9
+#: the ROS distro written into metadata.yaml (the wheels of requirements.txt are Jazzy's)
+ROS_DISTRO = "jazzy"
 
 
 class _Recording:
@@ -275,6 +278,7 @@ class BagRecorder(Node):
                 self.destroy_subscription(rec.subscription)
                 rec.subscription = None
         self.writer.close()
+        _set_ros_distro(Path(self.output) / "metadata.yaml")
 
     def destroy_node(self) -> None:
         try:
@@ -283,12 +287,23 @@ class BagRecorder(Node):
             super().destroy_node()
 
 
+def _set_ros_distro(metadata: Path, distro: str = ROS_DISTRO) -> None:
+    """``ros_distro`` of a closed bag's metadata.yaml: the distro the bag was recorded on, not the
+    ``rosbags`` library's name that its writer puts there (``ros2 bag info`` shows the field)."""
+    if not metadata.is_file():
+        return
+    text = metadata.read_text()
+    fixed = re.sub(r"^(\s*ros_distro:).*$", rf"\1 {distro}", text, count=1, flags=re.MULTILINE)
+    if fixed != text:
+        metadata.write_text(fixed)
+
+
 # --------------------------------------------------------------------------- CLI
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(prog: str = "bag_recorder") -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="bag_recorder",
+        prog=prog,
         description="Record ROS 2 topics to a rosbag2 bag (MCAP storage), like "
                     "`ros2 bag record -s mcap`. Stop with Ctrl-C (SIGINT) or SIGTERM.",
         epilog="ROS arguments go after --ros-args, e.g. --ros-args -r __node:=my_recorder.")
@@ -313,10 +328,10 @@ def _drain(executor, recorder: BagRecorder, max_s: float = 0.25) -> None:
         idle = idle + 1 if recorder.message_count == before else 0
 
 
-def record_main(argv: Optional[Sequence[str]] = None) -> int:
+def record_main(argv: Optional[Sequence[str]] = None, prog: str = "bag_recorder") -> int:
     """``bag_recorder [TOPICS ...] [-a|--all] -o|--output DIR [--use-sim-time]``."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = _parser()
+    parser = _parser(prog)
     args = parser.parse_args(remove_ros_args(["bag_recorder", *argv])[1:])
     if not args.topics and not args.all:
         parser.error("give topics to record, or -a/--all")
