@@ -39,7 +39,11 @@ def test_a_monitor_started_alone_latches_its_adjacency(ros_process, ros_node, pa
     assert (msg.uav_id, list(msg.receive_from), msg.epoch, list(msg.failed_ids)) == (2, [1, 4], 0, [])
     assert msg.stable and math.isclose(msg.stability_margin, -1.0) and msg.spanning_tree
     assert proc.stop() == 0
-    assert "Traceback" not in proc.log_text()
+    log = proc.log_text()
+    assert "Traceback" not in log
+    # alone, it says at once what it waits for (and is never 'ready': no odometry publisher)
+    assert "waiting for the odometry of UAVs 1, 2, 3, 4, 5, 6 and the indices of monitors 1, 3, 4, 5, 6" in log, log
+    assert "/uav2/odom" in log and "/uav1/fdi/index" in log and "ready:" not in log, log
 
 
 def test_an_agent_drops_and_counts_malformed_odometry_and_keeps_running(ros_process, ros_node, params_file):

@@ -133,6 +133,33 @@ def test_hz_reports_probe_rate(probe, capsys):
     assert "\tmin: " in out and " std dev: " in out and " window: " in out
 
 
+def test_hz_of_a_transient_local_topic_is_its_rate_not_the_burst_of_its_history(ros_node, capsys):
+    import threading
+
+    from formation_ros import qos
+
+    # a stream as the flight's: reliable, transient local, keep last 100, with 100 samples held already
+    pub = ros_node.node.create_publisher(FdiIndexArray, "/t/stream", qos.STREAM)
+    for _ in range(100):
+        pub.publish(FdiIndexArray(owner_id=1))
+    stop = threading.Event()
+
+    def ten_hz() -> None:
+        while not stop.wait(0.1):
+            pub.publish(FdiIndexArray(owner_id=1))
+
+    thread = threading.Thread(target=ten_hz)
+    thread.start()
+    try:
+        assert topic.hz("/t/stream", duration_s=3.5, timeout_s=10.0) == 0
+    finally:
+        stop.set()
+        thread.join()
+    out = capsys.readouterr().out
+    rates = [float(line.split(":")[1]) for line in out.splitlines() if line.startswith("average rate:")]
+    assert rates and all(6.0 < r < 14.0 for r in rates), out  # the history of 100 would give 1000s of Hz
+
+
 @pytest.mark.unit
 def test_message_to_dict_and_flatten_pure():
     msg = FdiIndexArray(method="it's", indices=[FdiIndex(member_ids=[9])])

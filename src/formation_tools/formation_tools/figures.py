@@ -19,7 +19,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 FLOOR = 1e-3  #: values below this are drawn at it on the log axes [m]
+LINEAR_BELOW_M = 1e-2  #: the index axes are linear under this (zero included) and logarithmic above [m]
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+#: the pairs of the distance figure, told apart by colour; no red, which marks the failures
+PAIR_COLOURS = [c for n, c in enumerate(plt.get_cmap("tab10").colors) if n != 3] + list(plt.get_cmap("Dark2").colors)
+FAIL_STYLE = dict(marker="X", ms=11, mfc="tab:red", mec="black", mew=0.8, ls="none")
+ISOLATED_STYLE = dict(marker="o", ms=18, mfc="none", mec="black", mew=1.6, ls="none")
+FALSE_STYLE = dict(marker="s", ms=15, mfc="none", mec="tab:orange", mew=2.0, ls="none")
 
 
 @dataclass
@@ -31,7 +37,8 @@ class Run:
     t: np.ndarray                 #: (K,) [s]
     ids: list[int]
     states: np.ndarray            #: (K, n, 5)
-    fdi: dict[tuple[int, str], tuple[np.ndarray, np.ndarray, np.ndarray]]  #: (owner, members) -> t, value, threshold
+    #: (owner, members) -> t, normalised value, threshold, over threshold (0/1)
+    fdi: dict[tuple[int, str], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
 
     @property
     def label(self) -> str:
@@ -52,7 +59,8 @@ def load_run(path: Path) -> Run:
     with open(path / "fdi.csv") as fh:
         for rec in csv.DictReader(fh):
             key = (int(rec["owner"]), rec["members"])
-            fdi.setdefault(key, []).append((float(rec["t"]), float(rec["normalised_m"]), float(rec["threshold_m"])))
+            fdi.setdefault(key, []).append((float(rec["t"]), float(rec["normalised_m"]), float(rec["threshold_m"]),
+                                            float(rec["over"])))
     fdi_arr = {k: tuple(np.array(col) for col in zip(*v)) for k, v in fdi.items()}
     return Run(path=path, summary=summary, t=t, ids=ids, states=states, fdi=fdi_arr)
 
@@ -63,52 +71,165 @@ def _mark_events(ax, run: Run) -> None:
     for d in run.summary["detections"]:
         ax.axvline(d["time_s"], color="black", ls=":", lw=0.8)
     for a in run.summary["false_alarms"]:
-        ax.axvline(a["time_s"], color="tab:orange", ls=":", lw=0.8)
+        ax.axvline(a["time_s"], color="tab:orange", ls=":", lw=1.2)
 
 
-def _event_legend(ax) -> None:
+def _event_handles(run: Optional[Run] = None):
     from matplotlib.lines import Line2D
 
+    handles = [Line2D([], [], color="tab:red", ls="--", lw=0.8), Line2D([], [], color="black", ls=":", lw=0.8)]
+    labels = ["failure", "isolation"]
+    if run is not None and run.summary["false_alarms"]:
+        handles.append(Line2D([], [], color="tab:orange", ls=":", lw=1.2))
+        labels.append("false isolation")
+    return handles, labels
+
+
+def _event_legend(ax, run: Optional[Run] = None, **kw) -> None:
     handles, labels = ax.get_legend_handles_labels()
-    handles += [Line2D([], [], color="tab:red", ls="--", lw=0.8), Line2D([], [], color="black", ls=":", lw=0.8)]
-    labels += ["failure", "isolation"]
-    ax.legend(handles, labels, fontsize=7, ncol=2, loc="best")
+    h, lab = _event_handles(run)
+    ax.legend(handles + h, labels + lab, fontsize=7, ncol=kw.pop("ncol", 2), loc=kw.pop("loc", "best"), **kw)
 
 
-def trajectories(ax, run: Run) -> None:
-    """Fig. 5 / 6: the UAVs' paths, failures (x) and isolations (o) marked."""
+def _k_at(run: Run, t_s: float) -> int:
+    return int(min(np.searchsorted(run.t, t_s), len(run.t) - 1))
+
+
+def trajectories(ax, run: Run, legend: bool = True) -> None:
+    """Fig. 5 / 6: the UAVs' paths from ^ to a square; a failure is a red X, its isolation a black ring
+    around where the UAV was when isolated (larger than the X, so neither hides the other), a false
+    isolation an orange square; each event labelled with its UAV and time."""
     fail_t = {f["uav"]: f["time_s"] for f in run.summary["failures"]}
     iso_t = {d["uav"]: d["time_s"] for d in run.summary["detections"]}
     for r, u in enumerate(run.ids):
         c = COLOURS[r % len(COLOURS)]
-        ax.plot(run.states[:, r, 0], run.states[:, r, 1], color=c, lw=1.0, label=f"UAV {u}")
-        ax.plot(run.states[0, r, 0], run.states[0, r, 1], "^", color=c, ms=5)
-        for times, marker in ((fail_t, "x"), (iso_t, "o")):
-            if u in times:
-                k = min(np.searchsorted(run.t, times[u]), len(run.t) - 1)
-                ax.plot(run.states[k, r, 0], run.states[k, r, 1], marker, color="black", ms=7, mfc="none")
+        xy = run.states[:, r, :2]
+        ax.plot(xy[:, 0], xy[:, 1], color=c, lw=1.1, label=f"UAV {u}")
+        ax.plot(*xy[0], "^", color=c, ms=6)
+        ax.plot(*xy[-1], "s", color=c, ms=4)
+        words = []
+        if u in fail_t:
+            ax.plot(*xy[_k_at(run, fail_t[u])], **FAIL_STYLE, zorder=5)
+            words.append(f"fails {fail_t[u]:g} s")
+        if u in iso_t:
+            ax.plot(*xy[_k_at(run, iso_t[u])], **ISOLATED_STYLE, zorder=6)
+            words.append(f"isolated {iso_t[u]:.1f} s")
+        if words:
+            ax.annotate(f"UAV {u} " + ", ".join(words), xy[_k_at(run, fail_t.get(u, iso_t.get(u, 0.0)))],
+                        xytext=(10, -14), textcoords="offset points", fontsize=7,
+                        bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=c, alpha=0.85))
+    for a in run.summary["false_alarms"]:
+        r = run.ids.index(a["uav"])
+        p = run.states[_k_at(run, a["time_s"]), r, :2]
+        ax.plot(*p, **FALSE_STYLE, zorder=6)
+        ax.annotate(f"UAV {a['uav']} FALSELY isolated {a['time_s']:.1f} s", p, xytext=(10, 8),
+                    textcoords="offset points", fontsize=7, color="tab:orange",
+                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="tab:orange", alpha=0.85))
     ax.set_xlabel("x (east) [m]")
     ax.set_ylabel("y (north) [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
-    ax.set_title(f"Trajectories, {run.label}\n(^ start, x failure, o isolation)", fontsize=9)
-    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(f"Trajectories, {run.label}", fontsize=9)
+    if legend:
+        ax.legend(*_trajectory_legend(ax), fontsize=7, ncol=2, loc="best")
 
 
-def distances(ax, run: Run) -> None:
-    """Fig. 7: distances between UAVs that are neighbours in the initial graph."""
-    nb = run.summary["topology"][0]["neighbors"]
-    pairs = sorted({tuple(sorted((int(i), j))) for i, js in nb.items() for j in js})
-    for n, (a, b) in enumerate(pairs):
-        ra, rb = run.ids.index(a), run.ids.index(b)
-        d = np.linalg.norm(run.states[:, ra, :2] - run.states[:, rb, :2], axis=1)
-        ax.plot(run.t, d, lw=0.9, color=COLOURS[n % len(COLOURS)], label=f"d{a}{b}")
-    _mark_events(ax, run)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("distance [m]")
-    ax.grid(alpha=0.3)
-    ax.set_title(f"Distances between neighbours, {run.label}", fontsize=9)
-    _event_legend(ax)
+def _trajectory_legend(ax):
+    from matplotlib.lines import Line2D
+
+    handles, labels = ax.get_legend_handles_labels()
+    handles += [Line2D([], [], marker="^", color="0.3", ls="none", ms=6),
+                Line2D([], [], marker="s", color="0.3", ls="none", ms=4),
+                Line2D([], [], **{**FAIL_STYLE, "ms": 8}), Line2D([], [], **{**ISOLATED_STYLE, "ms": 10}),
+                Line2D([], [], **{**FALSE_STYLE, "ms": 9})]
+    labels += ["start", "end", "failure", "isolation", "false isolation"]
+    return handles, labels
+
+
+def trajectory_pair(fig, left: Run, right: Run) -> list:
+    """Fig. 5 beside Fig. 6 (the run with detection on the left, the one without on the right, as
+    write_figures puts them), on the same axes: same limits and scale."""
+    axes = fig.subplots(1, 2, sharex=True, sharey=True)
+    for ax, run in zip(axes, (left, right)):
+        trajectories(ax, run, legend=False)
+        ax.set_aspect("equal", adjustable="box")
+    xy = np.concatenate([left.states[:, :, :2].reshape(-1, 2), right.states[:, :, :2].reshape(-1, 2)])
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = 0.06 * float(max(hi - lo))
+    axes[0].set_xlim(lo[0] - pad, hi[0] + pad)
+    axes[0].set_ylim(lo[1] - pad, hi[1] + pad)
+    axes[1].set_ylabel("")
+    handles, labels = _trajectory_legend(axes[0])
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    return list(axes)
+
+
+def _pairs(neighbours: dict) -> set[tuple[int, int]]:
+    return {tuple(sorted((int(i), int(j)))) for i, js in neighbours.items() for j in js}
+
+
+def link_pairs(summary: dict) -> tuple[list[tuple[int, int]], dict[tuple[int, int], float]]:
+    """(the pairs linked in the initial graph, {pair: time_s} of the links renewed later by Eq. 32,
+    each at the time it first appeared); a pair is (smaller id, larger id), in either direction."""
+    topo = summary["topology"]
+    initial = _pairs(topo[0]["neighbors"])
+    renewed: dict[tuple[int, int], float] = {}
+    for entry in topo[1:]:
+        for pair in sorted(_pairs(entry["neighbors"]) - initial):
+            renewed.setdefault(pair, float(entry["time_s"]))
+    return sorted(initial), renewed
+
+
+def dropped_at(summary: dict) -> dict[tuple[int, int], float]:
+    """{pair: time_s} of the links the detector dropped (first graph without them), never renewed after."""
+    out: dict[tuple[int, int], float] = {}
+    topo = summary["topology"]
+    for before, entry in zip(topo, topo[1:]):
+        for pair in _pairs(before["neighbors"]) - _pairs(entry["neighbors"]):
+            out.setdefault(pair, float(entry["time_s"]))
+    return out
+
+
+def distances(fig, run: Run) -> list:
+    """Fig. 7: distances between neighbours, the initial links (solid) and those renewed by Eq. 32
+    (dashed, from the time they were made). The pairs of UAVs that never fail are on the upper
+    panel, on their own scale; the pairs with a failed UAV, whose distance runs away, on the lower
+    panel (log scale)."""
+    initial, renewed = link_pairs(run.summary)
+    dropped = dropped_at(run.summary)
+    failed = {f["uav"] for f in run.summary["failures"]}
+    everything = initial + sorted(renewed)
+    panels = [(g, title, scale) for g, title, scale in (
+        ([p for p in everything if not failed & set(p)], "pairs of UAVs that never fail", "linear"),
+        ([p for p in everything if failed & set(p)], "pairs with a failed UAV (log scale)", "log")) if g]
+    axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False,
+                        gridspec_kw={"height_ratios": [2, 1.3][:len(panels)]})[:, 0]
+    for ax, (group, title, scale) in zip(axes, panels):
+        for a, b in group:
+            n = everything.index((a, b))
+            d = np.linalg.norm(run.states[:, run.ids.index(a), :2] - run.states[:, run.ids.index(b), :2], axis=1)
+            colour = PAIR_COLOURS[n % len(PAIR_COLOURS)]
+            if (a, b) in renewed:
+                d = np.where(run.t >= renewed[(a, b)], d, np.nan)
+                label, ls = f"d{a}{b} (renewed at {renewed[(a, b)]:.1f} s)", "--"
+            else:
+                label, ls = f"d{a}{b}", "-"
+            if (a, b) in dropped:  # after the link is dropped: thin and dotted, no longer a link
+                cut = run.t >= dropped[(a, b)]
+                ax.plot(run.t, np.where(cut, d, np.nan), lw=0.9, ls=":", color=colour)
+                d = np.where(cut & (run.t > dropped[(a, b)]), np.nan, d)
+                label += f" (dropped at {dropped[(a, b)]:.1f} s)"
+            ax.plot(run.t, d, lw=1.3, ls=ls, color=colour, label=label)
+        _mark_events(ax, run)
+        ax.set_yscale(scale)
+        ax.set_ylabel("distance [m]")
+        ax.set_title(title, fontsize=8)
+        ax.grid(alpha=0.3, which="both" if scale == "log" else "major")
+        _event_legend(ax, run, ncol=3, loc="upper left")
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle(f"Distances between neighbours, {run.label}\n(solid: initial links; dashed: renewed by Eq. 32; "
+                 "dotted: after the link was dropped)", fontsize=9)
+    return list(axes)
 
 
 def headings(ax, run: Run) -> None:
@@ -121,7 +242,7 @@ def headings(ax, run: Run) -> None:
     ax.set_ylabel("heading psi [deg]")
     ax.grid(alpha=0.3)
     ax.set_title(f"Heading, {run.label}", fontsize=9)
-    _event_legend(ax)
+    _event_legend(ax, run)
 
 
 def _key_series(run: Run, u: int):
@@ -131,32 +252,55 @@ def _key_series(run: Run, u: int):
     return series
 
 
-def indices(fig, run: Run) -> None:
-    """Fig. 9: index (normalised, Eq. 27) and threshold of every UAV over time."""
+def over_spans(t: np.ndarray, over: np.ndarray) -> list[tuple[float, float]]:
+    """The (start, end) times of each run of consecutive samples over threshold."""
+    spans, start = [], None
+    for ti, o in zip(t, over):
+        if o and start is None:
+            start = float(ti)
+        elif not o and start is not None:
+            spans.append((start, float(ti)))
+            start = None
+    if start is not None:
+        spans.append((start, float(t[-1])))
+    return spans
+
+
+def indices(fig, run: Run) -> list:
+    """Fig. 9: index (normalised, Eq. 27) and threshold of every UAV over time; the time an index is
+    over its threshold is shaded (an isolation follows after T_buffer of it). The y axis is linear
+    under 1 cm (zero included) and logarithmic above, so a 0.3 m threshold and 100 m both read."""
     n = len(run.ids)
     cols = 2 if n > 3 else 1
     rows = int(np.ceil(n / cols))
-    axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
+    axes = fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False).ravel()
+    buffer_s = run.summary.get("fdi_buffer_s", 5.0)
+    top = FLOOR
     for ax, u in zip(axes, run.ids):
-        for (_owner, members), (t, v, thr) in _key_series(run, u):
-            ax.semilogy(t, np.maximum(v, FLOOR), lw=0.9, label=f"index {{{members.replace(' ', ',')}}}")
-            ax.semilogy(t, np.maximum(thr, FLOOR), lw=0.9, ls="--", color="gray", label="threshold")
+        for (_owner, members), (t, v, thr, over) in _key_series(run, u):
+            ax.plot(t, v, lw=1.0, label=f"index {{{members.replace(' ', ',')}}}")
+            ax.plot(t, thr, lw=0.9, ls="--", color="gray", label="threshold")
+            for a, b in over_spans(t, over):
+                ax.axvspan(a, b, color="tab:red", alpha=0.18, lw=0, label="over threshold")
+            top = max(top, float(np.nanmax(v)) if len(v) else top, float(np.nanmax(thr)) if len(thr) else top)
         _mark_events(ax, run)
+        ax.set_yscale("symlog", linthresh=LINEAR_BELOW_M, linscale=0.5)
         ax.set_title(f"UAV {u}", fontsize=8)
         ax.set_ylabel("[m]", fontsize=8)
-        ax.set_ylim(bottom=FLOOR)
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=7)
         handles, labels = ax.get_legend_handles_labels()
         uniq = dict(zip(labels, handles))
         ax.legend(uniq.values(), uniq.keys(), fontsize=6, loc="upper left")
+    axes[0].set_ylim(0, top * 3)
     for ax in axes[n:]:
         ax.set_visible(False)
     for ax in axes[-cols:]:
         ax.set_xlabel("time [s]")
     fig.suptitle(f"Index and threshold per UAV (Eq. 27), {run.label}\n"
-                 f"(red dashed failure, black dotted isolation; values under {FLOOR:g} m drawn at {FLOOR:g} m)",
-                 fontsize=9)
+                 f"(shaded: over threshold, isolated after T_buffer = {buffer_s:g} s of it; red dashed failure, "
+                 f"black dotted isolation; linear under {LINEAR_BELOW_M:g} m, log above)", fontsize=9)
+    return list(axes)
 
 
 def detection(ax, run: Run) -> None:
@@ -168,50 +312,77 @@ def detection(ax, run: Run) -> None:
     for u, t in fails.items():
         r = run.ids.index(u)
         ax.broken_barh([(t, end - t)], (r - 0.3, 0.6), color="tab:red", alpha=0.5)
-    for d in run.summary["detections"] + run.summary["false_alarms"]:
+    for d in run.summary["detections"]:
         r = run.ids.index(d["uav"])
         ax.plot([d["time_s"]], [r], "kD", ms=6)
-        if "delay_s" in d:
-            ax.annotate(f"+{d['delay_s']:.2f} s", (d["time_s"], r), xytext=(5, 6), textcoords="offset points",
-                        fontsize=7)
+        ax.annotate(f"+{d['delay_s']:.2f} s", (d["time_s"], r), xytext=(5, 6), textcoords="offset points",
+                    fontsize=7)
+    for a in run.summary["false_alarms"]:
+        r = run.ids.index(a["uav"])
+        ax.plot([a["time_s"]], [r], "D", color="tab:orange", mec="black", ms=7)
+        ax.annotate("false", (a["time_s"], r), xytext=(5, 6), textcoords="offset points", fontsize=7,
+                    color="tab:orange")
     ax.set_yticks(range(len(run.ids)), [f"UAV {u}" for u in run.ids])
     ax.set_xlabel("time [s]")
     ax.set_xlim(0, end)
-    ax.set_title(f"Failure detection history, {run.label}\n(green healthy, red failed, diamond isolated)", fontsize=9)
+    ax.set_title(f"Failure detection history, {run.label}\n(green healthy, red failed, diamond isolated, "
+                 "orange diamond falsely isolated)", fontsize=9)
     ax.grid(alpha=0.3, axis="x")
 
 
-def write_figures(run_dir: Path, out_dir: Optional[Path] = None) -> list[Path]:
-    """Every figure of one run into ``run_dir/figures`` (or ``out_dir``)."""
+#: the default of write_figures' ``partner``: look for the run with detection the other way
+AUTO = "auto"
+
+
+def write_figures(run_dir: Path, out_dir: Optional[Path] = None, partner=AUTO) -> list[Path]:
+    """Every figure of one run into ``run_dir/figures`` (or ``out_dir``). ``trajectories.png`` puts the
+    run with detection beside the one without when ``partner`` (by default
+    :func:`formation_tools.results.counterpart`: the same flight with detection the other way, beside
+    ``run_dir``) is a run folder; ``partner=None`` draws this run alone."""
+    from formation_tools.results import counterpart
+
     run = load_run(run_dir)
+    if partner == AUTO:
+        partner = counterpart(run_dir)
+    other = load_run(Path(partner)) if partner is not None else None
     out_dir = out_dir or run_dir / "figures"
     out_dir.mkdir(parents=True, exist_ok=True)
     made = []
-    single = [("trajectories.png", trajectories, (6.5, 6)), ("distances.png", distances, (8, 4)),
-              ("headings.png", headings, (8, 4)), ("detection.png", detection, (8, 3.5))]
-    for name, fn, size in single:
-        fig, ax = plt.subplots(figsize=size, dpi=110)
-        fn(ax, run)
-        fig.tight_layout()
+
+    def save(fig, name: str) -> None:
         fig.savefig(out_dir / name)
         plt.close(fig)
         made.append(out_dir / name)
-    fig = plt.figure(figsize=(9, 7), dpi=110)
-    indices(fig, run)
-    fig.tight_layout()
-    fig.savefig(out_dir / "indices.png")
-    plt.close(fig)
-    made.append(out_dir / "indices.png")
+
+    if other is not None:
+        fig = plt.figure(figsize=(12, 6.4), dpi=110)
+        pair = (run, other) if run.summary["fdi"] else (other, run)
+        trajectory_pair(fig, *pair)
+        fig.tight_layout(rect=(0, 0.05, 1, 1))
+    else:
+        fig, ax = plt.subplots(figsize=(6.5, 6.5), dpi=110)
+        trajectories(ax, run)
+        fig.tight_layout()
+    save(fig, "trajectories.png")
+    for name, fn, size in (("headings.png", headings, (8, 4)), ("detection.png", detection, (8, 3.5))):
+        fig, ax = plt.subplots(figsize=size, dpi=110)
+        fn(ax, run)
+        fig.tight_layout()
+        save(fig, name)
+    for name, fn, size in (("distances.png", distances, (9, 6)), ("indices.png", indices, (9, 7))):
+        fig = plt.figure(figsize=size, dpi=110)
+        fn(fig, run)
+        fig.tight_layout()
+        save(fig, name)
     return made
 
 
 def compare(run_a: Path, run_b: Path, out: Path) -> Path:
-    """Two runs' trajectories side by side (Fig. 5 next to Fig. 6)."""
+    """Two runs' trajectories side by side, on the same axes (Fig. 5 next to Fig. 6)."""
     a, b = load_run(run_a), load_run(run_b)
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5.5), dpi=110)
-    trajectories(axes[0], a)
-    trajectories(axes[1], b)
-    fig.tight_layout()
+    fig = plt.figure(figsize=(12, 6.4), dpi=110)
+    trajectory_pair(fig, a, b)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     plt.close(fig)

@@ -161,6 +161,7 @@ def summarise(record: RunRecord) -> dict:
         "fdi": sc.fdi.enabled,
         "method": sc.fdi.method,
         "threshold_model": sc.fdi.thresholds.model,
+        "fdi_buffer_s": sc.fdi.buffer_s,
         "duration_s": _r(end),
         "planned_duration_s": sc.duration_s,
         "completed": record.completed,
