@@ -100,14 +100,15 @@ def animate(run_dir: Path, out: Path, speed: float = 20.0, fps: float = 10.0, dp
     labels = [ax.text(0, 0, str(u), fontsize=8, zorder=6, ha="left", va="bottom") for u in run.ids]
     clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", fontsize=11, family="monospace",
                     bbox=dict(fc="white", ec="0.7", alpha=0.9))
-    log = ax.text(0.98, 0.02, "", transform=ax.transAxes, va="bottom", ha="right", fontsize=8,
+    # the middle of the square the paper's formation flies around stays empty: the legend and the events go there
+    log = ax.text(0.5, 0.36, "", transform=ax.transAxes, va="top", ha="center", fontsize=8,
                   bbox=dict(fc="white", ec="0.7", alpha=0.9))
     from matplotlib.lines import Line2D
 
     ax.legend([Line2D([], [], marker="o", ls="none", mfc=c, mec="black") for c in (HEALTHY, FAILED, ISOLATED)]
               + [Line2D([], [], color=INITIAL_LINK), Line2D([], [], color=RENEWED_LINK)],
               ["healthy", "failed", "isolated", "link (initial)", "link (renewed, Eq. 32)"],
-              loc="upper right", fontsize=7, framealpha=0.9)
+              loc="lower center", bbox_to_anchor=(0.5, 0.42), fontsize=7, framealpha=0.9)
     fig.tight_layout()
     arrows: list = []
     colour_of = {"healthy": HEALTHY, "failed": FAILED, "isolated": ISOLATED}

@@ -185,28 +185,17 @@ class _Session:
 INTERRUPTED = (KeyboardInterrupt, ExternalShutdownException)
 
 
-#: ``topic list`` polls the graph this often and prints it once it has not changed for LIST_SETTLE_S
-LIST_POLL_S, LIST_SETTLE_S = 0.05, 0.3
-
-
 def list_topics(show_types: bool, wait_s: float = 1.0) -> int:
     """Print every topic on the graph, sorted, one per line (``/t [pkg/msg/T]`` with types).
 
-    It prints as soon as the graph has stood still for :data:`LIST_SETTLE_S` (a running flight's
-    participants are discovered in one burst), and after ``wait_s`` at most."""
+    It spins ``wait_s`` first: a fresh participant learns the others' endpoints over several
+    discovery messages, so printing as soon as the list stops changing can leave topics out on a
+    loaded machine."""
     session = None
     try:
         session = _Session("list")
-        start = time.monotonic()
-        topics, since = [], start
-        while time.monotonic() - start < wait_s:
-            session.spin_for(LIST_POLL_S)
-            now_topics = sorted(session.node.get_topic_names_and_types())
-            if now_topics != topics:
-                topics, since = now_topics, time.monotonic()
-            elif len(topics) > 1 and time.monotonic() - since >= LIST_SETTLE_S:
-                break  # more than our own node's /parameter_events, and no news for a while
-        for name, types in topics:
+        session.spin_for(wait_s)
+        for name, types in sorted(session.node.get_topic_names_and_types()):
             if show_types:
                 print(f"{name} [{', '.join(types)}]")
             else:
