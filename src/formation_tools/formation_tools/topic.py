@@ -186,7 +186,11 @@ INTERRUPTED = (KeyboardInterrupt, ExternalShutdownException)
 
 
 def list_topics(show_types: bool, wait_s: float = 1.0) -> int:
-    """Print every topic on the graph, sorted, one per line (``/t [pkg/msg/T]`` with types)."""
+    """Print every topic on the graph, sorted, one per line (``/t [pkg/msg/T]`` with types).
+
+    It spins ``wait_s`` first: a fresh participant learns the others' endpoints over several
+    discovery messages, so printing as soon as the list stops changing can leave topics out on a
+    loaded machine."""
     session = None
     try:
         session = _Session("list")
@@ -334,7 +338,9 @@ def hz(topic: str, window: int = 100, timeout_s: Optional[float] = None,
         if isinstance(found, int):
             return found
         msg_cls, infos = found
-        qos = compatible([i.qos_profile for i in infos], ECHO_DEPTH)
+        # volatile, as ros2 topic hz: a transient-local reader would first get the writer's whole
+        # history in one burst, and the first rates would be that burst's
+        qos = compatible([i.qos_profile for i in infos], ECHO_DEPTH, durability="volatile")
         arrivals: deque = deque(maxlen=max(int(window), 1) + 1)
         state = {"count": 0, "printed_at": 0}
 
