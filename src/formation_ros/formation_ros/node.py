@@ -15,10 +15,11 @@ import signal
 import sys
 import threading
 import time
-from typing import Callable, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
@@ -116,6 +117,10 @@ class FormationNode(Node):
         self._report: Optional[Callable[[], None]] = None
         self._guarded: dict[str, str] = {}  # topic -> its designed writer
         self._foreign_seen: set = set()
+        # parameters a running node lets `param set` change: name -> (refuse() -> reason or None, apply(value))
+        self._runtime: dict[str, tuple[Callable[[], Optional[str]], Callable[[Any], None]]] = {}
+        self.add_on_set_parameters_callback(self._check_parameter_change)
+        self.add_post_set_parameters_callback(self._apply_parameter_change)
 
     def pub(self, msg_type, topic: str, qos_profile):
         return self.create_publisher(msg_type, topic, qos_profile,
@@ -180,6 +185,43 @@ class FormationNode(Node):
             if foreign:
                 found.append(f"{topic}<-{','.join(foreign)}")
         self.health.values["foreign_writers"] = ";".join(found)
+
+    # -- parameters at run time ---------------------------------------------------------------
+    def allow_runtime_change(self, name: str, apply: Callable[[Any], None],
+                             refuse: Callable[[], Optional[str]] = lambda: None) -> None:
+        """Let a set-parameters request change the declared parameter ``name`` while the node runs:
+        ``apply(value)`` puts a new value in force; ``refuse()`` returns why not now (or None).  Every
+        other parameter is refused with a reason (:meth:`fixed_reason`): the nodes read their parameters
+        once, at start-up, into the core's frozen configuration."""
+        self._runtime[name] = (refuse, apply)
+
+    def fixed_reason(self, name: str) -> str:
+        settable = ", ".join(sorted(self._runtime)) or "none"
+        node = self.get_fully_qualified_name()
+        if name == "use_sim_time":
+            why = "every node of a flight runs on the simulator's /clock"
+        else:
+            why = (f"{node} read it once at start-up, and every node flies the whole flight with the values it "
+                   "started with (the monitors must agree without a vote; a lockstep flight must stay equal to "
+                   "`sim`); set it in the scenario or the parameter file and fly again")
+        return f"parameter {name!r} cannot change during a flight: {why}. Settable at run time on {node}: {settable}"
+
+    def _check_parameter_change(self, params) -> SetParametersResult:
+        for p in params:
+            if not self.has_parameter(p.name):
+                continue  # being declared (start-up), not changed
+            if p.name not in self._runtime:
+                return SetParametersResult(successful=False, reason=self.fixed_reason(p.name))
+            reason = self._runtime[p.name][0]()
+            if reason:
+                return SetParametersResult(successful=False, reason=f"parameter {p.name!r}: {reason}")
+        return SetParametersResult(successful=True)
+
+    def _apply_parameter_change(self, params) -> None:
+        for p in params:
+            if p.name in self._runtime:
+                self._runtime[p.name][1](p.value)
+                self.get_logger().info(f"parameter {p.name} set to {p.value!r} at run time")
 
     # -- health -------------------------------------------------------------------------------
     def start_health(self, values: Callable[[], dict], waiting_for: Optional[Callable[[], Sequence]] = None,

@@ -190,8 +190,9 @@ def declare(node: Any, name: str, default: Any, description: str, *, lo: Optiona
     allowed range; arrays are checked element by element.
     """
     kind = default if isinstance(default, Parameter.Type) else Parameter.Type.from_parameter_value(default)
-    desc = ParameterDescriptor(description=description + (f"; one of {list(choices)}" if choices else ""),
-                               read_only=True)
+    # not read_only: a change is refused, or let through, by the node's set-parameters callback, which says why
+    # (formation_ros.node.FormationNode.allow_runtime_change); rclpy's read-only refusal would not
+    desc = ParameterDescriptor(description=description + (f"; one of {list(choices)}" if choices else ""))
     if lo is not None and hi is not None:
         if kind == Parameter.Type.INTEGER:
             desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]

@@ -15,6 +15,7 @@ from typing import Optional, Sequence
 from formation_core import scenario as S
 from formation_core.errors import ConfigError
 from formation_ros import names
+from formation_tools import graph_cli  # its parsers; it loads rclpy only when a command runs
 
 # Subcommands import what they need when they run: `sim`, `gains` and `calibrate` never load rclpy.
 
@@ -439,7 +440,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("topic")
     t.add_argument("--window", type=int, default=100, help="messages averaged over (default 100)")
     t.add_argument("--timeout", type=float, metavar="S", help="give up after S seconds without a publisher")
+    graph_cli.add_topic_pub(tsub, domain)  # topic pub: its own func
     p.set_defaults(func=cmd_topic)
+    graph_cli.add_parsers(sub, domain)  # service, node, param, inject
     p = sub.add_parser("bag", help="rosbag2 bags: info BAG | play BAG | record TOPICS... [-a] -o DIR")
     bsub = p.add_subparsers(dest="bag_command", required=True, metavar="BAG_COMMAND")
     b = bsub.add_parser("info", help="what ros2 bag info shows")

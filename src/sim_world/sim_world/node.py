@@ -88,6 +88,12 @@ class SimNode(FormationNode):
         self.latest_cmd = {u: self.world.states[r, 3:5].copy() for r, u in enumerate(ids)}
         participants = [names.agent_name(u) for u in self.agents] + [names.monitor_name(u) for u in self.monitors]
         self.barrier = Barrier(participants, timeout_s=self.p.timeout_s, health=self.health)
+        # what `param set` may change in flight: neither enters the states, the commands or the decisions
+        self.allow_runtime_change("markers_period_s", lambda v: setattr(
+            self, "markers_every", max(1, int(round(v / self.p.dt_s)))))
+        self.allow_runtime_change("lockstep_timeout_s", lambda v: setattr(self.barrier, "timeout_s", float(v)),
+                                  lambda: None if self.lockstep else "in realtime mode the simulator waits for "
+                                  "nobody, so this timeout has no effect; it is settable in lockstep only")
         self.ready: set[str] = set()
         self.wall_total, self.slowest = 0.0, (0.0, 0)  # lockstep: wall time of the steps [s], (slowest, its k)
         self.step_ms: list[float] = []  # lockstep: wall time of each step [ms]
