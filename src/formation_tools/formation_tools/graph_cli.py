@@ -32,12 +32,14 @@ from formation_core.errors import ConfigError
 
 #: how long a command waits for the node, service or subscription it needs [s] (--timeout)
 DEFAULT_TIMEOUT_S = 10.0
+#: ``topic pub`` keeps its publisher this long after the last message is acknowledged [s] (ros2's --keep-alive)
+KEEP_ALIVE_S = 0.1
 #: ``list`` commands listen to discovery at least this long [s] ...
 LIST_WAIT_S = 1.0
 #: ... and then until what they found has not changed for LIST_SETTLE_S, LIST_MAX_WAIT_S at most [s]
 #: (ros2cli asks its daemon, which has been listening all along; a fresh participant on a busy machine
 #: learns of a dozen others over a second or two)
-LIST_SETTLE_S, LIST_MAX_WAIT_S = 1.0, 6.0
+LIST_SETTLE_S, LIST_MAX_WAIT_S = 2.0, 8.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -675,6 +677,7 @@ def publish(topic: str, msg_type: str, values: str = "{}", once: bool = False, r
                 pub.publish(msg)
                 next_at += period
             pub.wait_for_all_acked(Duration(seconds=1.0))  # delivered before the writer goes away
+            session.spin_for(KEEP_ALIVE_S)
             return 0
         finally:
             session.close()
