@@ -41,9 +41,10 @@ def test_a_monitor_started_alone_latches_its_adjacency(ros_process, ros_node, pa
     assert proc.stop() == 0
     log = proc.log_text()
     assert "Traceback" not in log
-    # alone, it says at once what it waits for (and is never 'ready': no odometry publisher)
-    assert "waiting for the odometry of UAVs 1, 2, 3, 4, 5, 6 and the indices of monitors 1, 3, 4, 5, 6" in log, log
-    assert "/uav2/odom" in log and "/uav1/fdi/index" in log and "ready:" not in log, log
+    # alone, it says at once what it waits for (and is never 'ready': no broadcast publisher)
+    assert ("waiting for the positioning broadcast of UAVs 1, 2, 3, 4, 5, 6 and the indices of monitors "
+            "1, 3, 4, 5, 6") in log, log
+    assert "/formation/states" in log and "/uav1/fdi/index" in log and "ready:" not in log, log
 
 
 def test_an_agent_drops_and_counts_malformed_odometry_and_keeps_running(ros_process, ros_node, params_file):

@@ -56,10 +56,10 @@ class MonitorNode(FormationNode):
         self.stale_steps = max(1, round(STALE_AFTER_S / self.p.dt_s))
         # said at once: a monitor started alone is otherwise silent until its inputs have publishers
         self.get_logger().info(
-            f"waiting for the odometry of UAVs {', '.join(map(str, ids))} and the indices of monitors "
+            f"waiting for the positioning broadcast of UAVs {', '.join(map(str, ids))} and the indices of monitors "
             f"{', '.join(str(u) for u in ids if u != self.uav)} "
             f"({', '.join(s.topic_name for s in inputs)}); 'ready' is logged when every one has a publisher"
-            + ("; in lockstep the first step also needs sim_world's first odometry" if self.lockstep else ""))
+            + ("; in lockstep the first step also needs sim_world's first broadcast" if self.lockstep else ""))
         self.publish_adjacency(0.0, None)
         self.announce_ready_when(lambda: inputs, names.monitor_name(self.uav),
                                  f"method {m.fdi.method}, FDI {'on' if m.fdi.enabled else 'off'}, mode {self.p.mode}")
