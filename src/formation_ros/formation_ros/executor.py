@@ -7,8 +7,9 @@ lockstep step with a dozen subscriptions, so that machinery costs more than the 
 
 :class:`LeanExecutor` does the same work with less: the wait set is rebuilt only when a node's
 entities change (an agent re-subscribes at a reconfiguration); at a wake-up every ready
-subscription is drained (taken until empty) and its callback called directly; timers, services
-and guard conditions are handled as the stock executor does, without tasks.  It supports what
+subscription is drained (taken until empty) and its callback called directly; timers, services,
+guard conditions and waitables (the QoS event handlers: the simulator follows its participants'
+liveliness) are handled as the stock executor does, without tasks.  It supports what
 the formation nodes use: plain (not coroutine) callbacks, one thread, no callback groups beyond
 the default.  It is the nodes' default; rclpy's executor stays the reference
 (``FORMATION_EXECUTOR=single``; docs/design.md, "Speed", has the bench figures).
@@ -23,8 +24,20 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 from rclpy.utilities import get_default_context, timeout_sec_to_nsec
+from rclpy.waitable import NumberOfEntities
 
 _WITH_INFO = Subscription.CallbackType.WithMessageInfo
+
+
+def _run(coroutine) -> None:
+    """Run a waitable's ``execute`` coroutine to its end (a QoS event handler awaits a plain callback,
+    so it never suspends)."""
+    try:
+        coroutine.send(None)
+    except StopIteration:
+        return
+    coroutine.close()
+    raise RuntimeError("a waitable's execute() suspended; the lean executor runs plain callbacks only")
 
 
 class LeanExecutor:
@@ -36,20 +49,21 @@ class LeanExecutor:
         self._nodes: list = []
         self._key: Optional[tuple] = None
         self._wait_set = None
-        self._entities: tuple = ((), (), (), (), ())
+        self._entities: tuple = ((), (), (), (), (), ())
+        self._versions: Optional[tuple] = None
 
     # -- nodes --------------------------------------------------------------------------------------
     def add_node(self, node) -> bool:
         if node in self._nodes:
             return False
         self._nodes.append(node)
-        self._key = None
+        self._key = self._versions = None
         return True
 
     def remove_node(self, node) -> None:
         if node in self._nodes:
             self._nodes.remove(node)
-            self._key = None
+            self._key = self._versions = None
 
     def get_nodes(self) -> list:
         return list(self._nodes)
@@ -61,24 +75,36 @@ class LeanExecutor:
 
     # -- the loop -----------------------------------------------------------------------------------
     def _gather(self) -> tuple:
-        """The entities to wait on; the wait set is rebuilt only when they changed."""
+        """The entities to wait on; the wait set is rebuilt only when they changed.  A node that counts
+        its entity changes (``entities_version``, as :class:`formation_ros.node.FormationNode` does) is
+        not walked at every wake-up: an unchanged count means unchanged entities."""
+        versions = tuple(getattr(n, "entities_version", None) for n in self._nodes)
+        if versions == self._versions and None not in versions:
+            return self._entities
+        self._versions = versions
         subs = [s for n in self._nodes for s in n.subscriptions]
         timers = [t for n in self._nodes for t in n.timers]
         services = [s for n in self._nodes for s in n.services]
         clients = [c for n in self._nodes for c in n.clients]
         guards = [g for n in self._nodes for g in n.guards]
+        waitables = [w for n in self._nodes for w in n.waitables]
         key = tuple(map(id, subs)), tuple(map(id, timers)), tuple(map(id, services)), tuple(map(id, clients)), \
-            tuple(map(id, guards))
+            tuple(map(id, guards)), tuple(map(id, waitables))
         if key != self._key:
-            self._wait_set = _rclpy.WaitSet(len(subs), len(guards), len(timers), len(clients), len(services), 0,
-                                            self._context.handle)
-            self._entities = (subs, timers, services, clients, guards)
+            extra = NumberOfEntities()
+            for w in waitables:
+                extra += w.get_num_entities()
+            self._wait_set = _rclpy.WaitSet(
+                len(subs) + extra.num_subscriptions, len(guards) + extra.num_guard_conditions,
+                len(timers) + extra.num_timers, len(clients) + extra.num_clients,
+                len(services) + extra.num_services, extra.num_events, self._context.handle)
+            self._entities = (subs, timers, services, clients, guards, waitables)
             self._key = key
         return self._entities
 
     def spin_once(self, timeout_sec: Optional[float] = None) -> None:
         """Wait up to ``timeout_sec`` (None: forever) and handle everything that is ready."""
-        subs, timers, services, clients, guards = self._gather()
+        subs, timers, services, clients, guards, waitables = self._gather()
         ws = self._wait_set
         ws.clear_entities()
         for s in subs:
@@ -91,6 +117,8 @@ class LeanExecutor:
             ws.add_client(c.handle)
         for g in guards:
             ws.add_guard_condition(g.handle)
+        for w in waitables:
+            w.add_to_wait_set(ws)
         ws.wait(timeout_sec_to_nsec(timeout_sec))
         if not self._context.ok():
             raise ExternalShutdownException()
@@ -146,6 +174,10 @@ class LeanExecutor:
         for g in guards:
             if g.handle.pointer in ready and g.callback is not None:
                 g.callback()
+        for w in waitables:  # the QoS event handlers (a stream's liveliness): their status must be taken,
+            # or the middleware reports it again at every wait and the wait never sleeps
+            if w.is_ready(ws):
+                _run(w.execute(w.take_data()))
 
     def spin(self) -> None:
         while self._context.ok():

@@ -122,6 +122,50 @@ class FormationNode(Node):
         self.add_on_set_parameters_callback(self._check_parameter_change)
         self.add_post_set_parameters_callback(self._apply_parameter_change)
 
+    #: incremented whenever the node creates or destroys a subscription, timer, service, client, guard
+    #: condition or waitable, so the lean executor rebuilds its wait set only then (formation_ros.executor)
+    entities_version = 0
+
+    def _entities_changed(self, result):
+        self.entities_version += 1
+        return result
+
+    def create_subscription(self, *args, **kwargs):
+        return self._entities_changed(super().create_subscription(*args, **kwargs))
+
+    def destroy_subscription(self, subscription) -> bool:
+        return self._entities_changed(super().destroy_subscription(subscription))
+
+    def create_timer(self, *args, **kwargs):
+        return self._entities_changed(super().create_timer(*args, **kwargs))
+
+    def destroy_timer(self, timer) -> bool:
+        return self._entities_changed(super().destroy_timer(timer))
+
+    def create_service(self, *args, **kwargs):
+        return self._entities_changed(super().create_service(*args, **kwargs))
+
+    def destroy_service(self, service) -> bool:
+        return self._entities_changed(super().destroy_service(service))
+
+    def create_client(self, *args, **kwargs):
+        return self._entities_changed(super().create_client(*args, **kwargs))
+
+    def destroy_client(self, client) -> bool:
+        return self._entities_changed(super().destroy_client(client))
+
+    def create_guard_condition(self, *args, **kwargs):
+        return self._entities_changed(super().create_guard_condition(*args, **kwargs))
+
+    def destroy_guard_condition(self, guard) -> bool:
+        return self._entities_changed(super().destroy_guard_condition(guard))
+
+    def add_waitable(self, waitable) -> None:
+        return self._entities_changed(super().add_waitable(waitable))
+
+    def remove_waitable(self, waitable) -> None:
+        return self._entities_changed(super().remove_waitable(waitable))
+
     def pub(self, msg_type, topic: str, qos_profile):
         return self.create_publisher(msg_type, topic, qos_profile,
                                      event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
@@ -324,8 +368,20 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     :data:`STOP_POLL_S`, and the node delivers its last samples, is destroyed and then the context
     shut down.  The whole teardown is bounded: past :data:`TEARDOWN_LIMIT_S` faulthandler writes every
     thread's stack to the log and exits 1, so a hang says where and never outlives the flight.
-    A bad parameter exits 2 with its message."""
+    A bad parameter exits 2 with its message.
+
+    ``FORMATION_PROFILE=DIR`` profiles the process with cProfile from start to stop, timed by the CPU
+    time of the Python thread (a wait, or another process running meanwhile, costs nothing: on 2
+    cores a publish that wakes a reader is otherwise charged the reader's work), and writes
+    ``DIR/<node names>-<pid>.prof`` (read it with ``python -m pstats``; docs/design.md, "Speed")."""
     makers = list(make_node) if isinstance(make_node, (list, tuple)) else [make_node]
+    profile_dir = os.environ.get("FORMATION_PROFILE")
+    profiler = None
+    if profile_dir:
+        import cProfile
+
+        profiler = cProfile.Profile(time.thread_time)
+        profiler.enable()
     # SIGUSR1 prints every thread's Python stack to the log: the launcher sends it to a node that
     # ignored SIGINT and SIGTERM, just before SIGKILL, so a hang says where it hung.
     faulthandler.register(signal.SIGUSR1, all_threads=True)
@@ -348,6 +404,9 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
         return 0
     finally:
         _stop.set()  # a signal from now on changes nothing: the teardown below always runs to its end
+        if profiler is not None:
+            profiler.disable()
+            _write_profile(profiler, profile_dir, nodes)
         for node in nodes:
             node.final_report()
         deadline = time.monotonic() + FLUSH_AT_STOP_S
@@ -358,6 +417,16 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
             node.destroy_node()
         rclpy.try_shutdown()
         faulthandler.cancel_dump_traceback_later()
+
+
+def _write_profile(profiler, directory: str, nodes: Sequence[FormationNode]) -> None:
+    """``FORMATION_PROFILE``: the process's profile as ``<node names>-<pid>.prof`` in ``directory``."""
+    label = "+".join(n.get_fully_qualified_name().strip("/").replace("/", "_") for n in nodes) or "node"
+    try:
+        os.makedirs(directory, exist_ok=True)
+        profiler.dump_stats(os.path.join(directory, f"{label}-{os.getpid()}.prof"))
+    except OSError as exc:
+        print(f"FORMATION_PROFILE: could not write the profile to {directory}: {exc}", file=sys.stderr)
 
 
 def spin_together(nodes: Sequence[FormationNode]) -> None:

@@ -45,6 +45,10 @@ from formation_ros.params import declare_sim
 
 #: lockstep steps left out of the step-time statistics (start-up, the first deliveries)
 WARM_UP_STEPS = 10
+#: the longest wait of one spin [s]: any answer wakes the simulator at once, so this only bounds how
+#: late a lost participant, a stop or a deadline is seen (a spin costs CPU: a 2 ms wait spun some 30
+#: times a step)
+WAIT_S = 0.02
 
 
 class SimNode(FormationNode):
@@ -65,6 +69,11 @@ class SimNode(FormationNode):
 
         self.clock_pub = self.pub(ClockMsg, names.CLOCK, qos.CLOCK)
         self.odom_pubs = {u: self.pub(Odometry, names.odom_topic(u), qos.STREAM) for u in ids}
+        # one message object per stream, refilled at every step (publish serializes it at once):
+        # building a nav_msgs/Odometry costs more than filling one
+        self.odom_msgs = {u: Odometry() for u in ids}
+        self.truth_msgs = {u: Odometry() for u in ids}
+        self.states_msg = FormationStates()
         # Without noise the odometry is the ground truth: /uavN/ground_truth only exists with noise.
         self.truth_pubs = ({u: self.pub(Odometry, names.ground_truth_topic(u), qos.STREAM) for u in ids}
                            if self.sigma > 0 else {})
@@ -186,9 +195,9 @@ class SimNode(FormationNode):
         obs = observe(self.world.states, self.rng, self.sigma)
         for r, u in enumerate(self.ids):
             if self.truth_pubs:
-                self.truth_pubs[u].publish(cv.odometry_msg(u, self.world.states[r], t))
-            self.odom_pubs[u].publish(cv.odometry_msg(u, obs[r], t))
-        self.states_pub.publish(cv.states_msg(self.ids, obs, t))
+                self.truth_pubs[u].publish(cv.odometry_msg(u, self.world.states[r], t, self.truth_msgs[u]))
+            self.odom_pubs[u].publish(cv.odometry_msg(u, obs[r], t, self.odom_msgs[u]))
+        self.states_pub.publish(cv.states_msg(self.ids, obs, t, self.states_msg))
         for f in self.world.failed_at(t):
             if f.uav not in self.announced:
                 self.announced.add(f.uav)
@@ -218,7 +227,7 @@ class SimNode(FormationNode):
                 return False
             if stop_requested():
                 raise Stopped
-            executor.spin_once(timeout_sec=0.002)
+            executor.spin_once(timeout_sec=min(WAIT_S, max(0.0, deadline - time.monotonic())))
         return True
 
     def run(self) -> None:
@@ -269,7 +278,7 @@ class SimNode(FormationNode):
                                        f"for {', '.join(slow)}")
             if stop_requested():
                 raise Stopped
-            executor.spin_once(timeout_sec=0.002)
+            executor.spin_once(timeout_sec=WAIT_S)
 
     def run_lockstep(self, executor) -> None:
         for k in range(self.n_steps + 1):
