@@ -25,6 +25,7 @@ def test_the_quick_bench_measures_the_round_trip_the_sim_and_every_layout(tmp_pa
     assert proc.returncode == 0, proc.stdout + proc.stderr
     b = json.loads((out / "bench.json").read_text())
     assert b["nproc"] >= 1 and b["quick"] is True and b["date"]
+    assert len(b["load_average"]["before"]) == 3 and len(b["load_average"]["after"]) == 3
     assert b["ping_pong_rtt_ms"]["round_trips"] == 100 and 0 < b["ping_pong_rtt_ms"]["median_ms"]
     cases = {c["case"]: c for c in b["cases"]}
     flights = {f"fly --layout {layout}, {executor} executor" for layout in ("processes", "pods")

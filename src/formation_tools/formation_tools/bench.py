@@ -162,6 +162,8 @@ def table(result: dict) -> str:
              f"{result['scenario']}{span}",
              f"ping_pong_rtt_ms: median {rtt['median_ms']:.3f}, p95 {rtt['p95_ms']:.3f} "
              f"({rtt['round_trips']} round trips)",
+             *([f"load average (1, 5, 15 min) before {result['load_average']['before']}, after "
+                f"{result['load_average']['after']}"] if "load_average" in result else []),
              "",
              "| case | processes | ms/step median | p95 | x real time | / RTT | CPU s/step | callbacks/step "
              "| peak RSS MB |",
@@ -200,6 +202,7 @@ def run(scenario: str = "paper", layouts: tuple[str, ...] = ("processes", "uav",
     formation = formation_script()
     if "ROS_DOMAIN_ID" not in os.environ:  # the flights below then fly on this domain too, one after another
         domains.isolate_environment(domains.claim(), localhost="ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ)
+    load_before = [round(x, 2) for x in os.getloadavg()]
     progress("bench: ping-pong round trips (two processes) ...")
     rtt = ping_pong(100 if quick else 1000)
     cases = []
@@ -219,7 +222,9 @@ def run(scenario: str = "paper", layouts: tuple[str, ...] = ("processes", "uav",
                                   rtt["median_ms"]))
     result = {"date": datetime.date.today().isoformat(), "nproc": os.cpu_count(), "machine": platform.machine(),
               "python": platform.python_version(), "scenario": scenario, "duration_s": duration, "quick": quick,
-              "ping_pong_rtt_ms": rtt, "cases": cases}
+              "ping_pong_rtt_ms": rtt, "cases": cases,
+              # the 1, 5 and 15 min load averages: a bench on a machine busy with other work is slower
+              "load_average": {"before": load_before, "after": [round(x, 2) for x in os.getloadavg()]}}
     (out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
     result["out"] = str(out)
     return result
