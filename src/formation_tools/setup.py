@@ -21,6 +21,7 @@ setup(
             "probe_node = formation_tools.probe_node:main",
             "bag_recorder = formation_tools.bags.record:record_main",
             "formation_pod = formation_tools.pod:main",
+            "foxglove_bridge = formation_tools.foxglove_bridge:main",
         ],
     },
 )

@@ -118,6 +118,17 @@ def _finish_run(run_dir: Path, record, args: argparse.Namespace, kind: str, figu
     return summary
 
 
+def _foxglove_port(value: str) -> int:
+    """``--foxglove PORT``: a TCP port, or argparse's error naming the value and what is allowed."""
+    try:
+        port = int(value)
+    except ValueError:
+        port = 0
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"got {value!r}; allowed: a TCP port number from 1 to 65535 (default 8765)")
+    return port
+
+
 def cmd_fly(args: argparse.Namespace) -> int:
     import json
     import os
@@ -126,6 +137,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from formation_tools import domains, flight_record, fly, results
 
     base, sc = _load_flight(args)
+    if args.foxglove is not None:  # before anything starts: a taken port is named at once
+        from formation_tools.foxglove_bridge import check_port_free
+
+        check_port_free(args.foxglove)
     mode = "realtime" if args.realtime else "lockstep"
     run_dir = args.out or results.default_run_dir(sc.name, mode, tags=results.run_tags(base, sc))
     # the flight's own ROS domain, so that two flights, or a flight and a test run, never mix
@@ -147,7 +162,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     try:
         flight, wall = fly.fly(sc, mode, run_dir, domain_id=domain, domain_source=source, on_start=on_start,
-                               layout=args.layout)
+                               layout=args.layout, foxglove_port=args.foxglove)
     except fly.FlightError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -163,8 +178,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
         return 1
     record.interrupted, record.domain_id = flight.interrupted, domain
     record.shutdown = flight.shutdown_report()
-    record.resources = {**record.resources, "cpu_s": round(flight.cpu_s, 3), "processes": len(flight.processes) + 1,
-                        "layout": args.layout}
+    record.resources = {**record.resources, "cpu_s": round(flight.cpu_s, 3),
+                        "processes": len(flight.processes) + 1 + (flight.bridge is not None), "layout": args.layout}
     record.completed = not flight.interrupted and names.SIM_NODE not in flight.died \
         and len(record.times) == sc.n_steps + 1
     if flight.interrupted:
@@ -462,6 +477,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the nodes share processes: processes (one per node, the default), uav (a UAV's agent "
                         "and monitor together), pods (the agents and monitors in as many processes as cores); "
                         "every node keeps its own name, namespace, parameters and topics")
+    p.add_argument("--foxglove", nargs="?", const=8765, type=_foxglove_port, metavar="PORT",
+                   help="also serve the live topics (markers, odometry, states, FDI indices and failure reports, "
+                        "diagnostics, clock) to Foxglove on ws://localhost:PORT (default 8765), from a bridge "
+                        "process outside the flight; open docs/foxglove/formation-layout.json in Foxglove. Put "
+                        "the scenario before it (fly paper --foxglove)")
     p.set_defaults(func=cmd_fly)
     p = sub.add_parser("bench", help="what a lockstep step costs per layout, against the raw rclpy round trip")
     p.add_argument("scenario", nargs="?", default=None, help="a scenario name or file (default: paper)")

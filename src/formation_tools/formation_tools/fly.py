@@ -27,13 +27,14 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from formation_core.errors import BadMessage
+from formation_core.errors import BadMessage, ConfigError
 from formation_core.scenario import Scenario
 from formation_msgs.msg import FailureReport, FaultEvent, LockstepAck
 from formation_ros import conversions as cv
 from formation_ros import names, qos
 from formation_ros.node import TEARDOWN_LIMIT_S, TEARDOWN_TIMEOUT_MARK
 from formation_ros.params import parameter_file, write_parameter_file
+from formation_tools.foxglove_bridge import start_bridge
 from formation_tools.processes import RosProcess, find_executable
 
 
@@ -44,6 +45,9 @@ class Flight:
     run_dir: Path
     processes: dict[str, RosProcess] = field(default_factory=dict)
     recorder: Optional[RosProcess] = None
+    #: the Foxglove WebSocket bridge of ``fly --foxglove`` (formation_tools.foxglove_bridge), not a participant
+    bridge: Optional[RosProcess] = None
+    foxglove_port: Optional[int] = None
     died: dict[str, int] = field(default_factory=dict)
     #: nodes that did not stop on SIGINT or SIGTERM after the flight and were killed: a hang in
     #: their teardown, reported as a warning (their flight was over; the recorder, stopped last,
@@ -62,10 +66,15 @@ class Flight:
         """How the nodes stopped: the slowest from SIGINT to exit, and those forced or killed."""
         times = {n: p.exit_after_s for n, p in self.processes.items() if p.exit_after_s is not None}
         slowest = max(times, key=times.get) if times else None
-        return {"processes": len(self.processes), "slowest": slowest,
-                "slowest_s": round(times[slowest], 3) if slowest else None,
-                "over_2s": sorted(n for n, t in times.items() if t > 2.0),
-                "forced": list(self.forced), "killed": list(self.hung)}
+        report = {"processes": len(self.processes), "slowest": slowest,
+                  "slowest_s": round(times[slowest], 3) if slowest else None,
+                  "over_2s": sorted(n for n, t in times.items() if t > 2.0),
+                  "forced": list(self.forced), "killed": list(self.hung)}
+        if self.bridge is not None:
+            report["foxglove_bridge"] = {"port": self.foxglove_port, "exit_code": self.bridge.returncode,
+                                         "exit_after_s": None if self.bridge.exit_after_s is None
+                                         else round(self.bridge.exit_after_s, 3)}
+        return report
 
     def start(self, name: str, argv: list, log_dir: Path) -> RosProcess:
         proc = RosProcess(argv, log_dir / f"{name.replace('/', '_')}.log", stack_dump_on_kill=True).start()
@@ -102,6 +111,10 @@ class Flight:
             time.sleep(0.01)
         for name, proc in self.processes.items():
             codes[name] = proc.stop(sigint_timeout_s=max(0.1, deadline - time.monotonic()))
+        if self.bridge is not None:  # after the nodes, before the recorder, which stays last
+            self.bridge.interrupt()
+            codes["foxglove_bridge"] = self.bridge.stop(sigint_timeout_s=10.0)
+            self.bridge.poll_exit()  # notes its exit_after_s
         if self.recorder is not None:
             codes["bag_recorder"] = self.recorder.stop(sigint_timeout_s=30.0)
         return codes
@@ -151,13 +164,16 @@ def pods(ids: list[int], layout: str, n_cpu: int) -> list[list[tuple[str, int]]]
 
 
 def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id: Optional[int] = None,
-        domain_source: str = "", on_start=None, layout: str = "processes") -> tuple[Flight, float]:
+        domain_source: str = "", on_start=None, layout: str = "processes",
+        foxglove_port: Optional[int] = None) -> tuple[Flight, float]:
     """Fly ``sc`` as separate processes on ROS domain ``domain_id`` (already in ``os.environ``);
     returns the flight and its wall time [s].  ``on_start()`` is called once the nodes are started.
+    ``foxglove_port``: also serve the live topics to Foxglove on that port (formation_tools.foxglove_bridge).
 
     Raises
     ------
-    FlightError : another simulator is on the domain (nothing is started)
+    FlightError : another simulator is on the domain, or the Foxglove bridge did not start (nothing
+        else is started)
     """
     run_dir.mkdir(parents=True, exist_ok=True)
     log_dir = run_dir / "logs"
@@ -185,8 +201,17 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         raise FlightError(f"another flight is on ROS domain {domain_id} ({', '.join(found)}); nothing was "
                           f"started. Give this one its own domain: unset ROS_DOMAIN_ID (fly then claims a free "
                           f"one) or pass --domain N")
-    flight = Flight(run_dir)
+    flight = Flight(run_dir, foxglove_port=foxglove_port)
     cpu0 = _children_cpu_s()
+    if foxglove_port is not None:
+        try:
+            flight.bridge = start_bridge(foxglove_port, log_dir / "foxglove_bridge.log")
+        except ConfigError as exc:
+            node.destroy_node()
+            rclpy.try_shutdown()
+            raise FlightError(f"{exc}; nothing else was started") from None
+        say(f"fly: Foxglove: open a Foxglove WebSocket connection to ws://localhost:{foxglove_port} "
+            f"(layout: docs/foxglove/formation-layout.json)")
     flight.recorder = RosProcess([find_executable("formation_tools", "bag_recorder"), "-a", "-o",
                                   str(run_dir / "bag")], log_dir / "bag_recorder.log").start()
     args = ["--ros-args", "--params-file", str(params)]
@@ -278,6 +303,8 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         finally:
             signal.signal(signal.SIGINT, previous)
     for name, code in codes.items():
+        if name not in flight.processes:  # the recorder and the bridge: below
+            continue
         if code == 1 and name in flight.processes and TEARDOWN_TIMEOUT_MARK in flight.processes[name].log_tail(60):
             flight.forced.append(name)
             say(f"fly: warning: {name} took over {TEARDOWN_LIMIT_S:g} s to tear down and was stopped by its "
@@ -289,6 +316,10 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         elif code not in (0, -2, 130) and name not in flight.died and name != "bag_recorder":
             flight.died[name] = code
             say(f"fly: {name} exited with code {code} at shutdown; log {flight.processes[name].log_path}")
+    if codes.get("foxglove_bridge") not in (0, None):
+        flight.died["foxglove_bridge"] = codes["foxglove_bridge"]
+        say(f"fly: the Foxglove bridge exited with code {codes['foxglove_bridge']}; "
+            f"log {log_dir / 'foxglove_bridge.log'}")
     if codes.get("bag_recorder") not in (0, None):
         flight.died["bag_recorder"] = codes["bag_recorder"]
         say(f"fly: the bag recorder exited with code {codes['bag_recorder']}; log {log_dir / 'bag_recorder.log'}")

@@ -53,10 +53,15 @@ def ensure_type(store: Typestore, msgtype: str) -> bool:
     return msgtype in store.fielddefs
 
 
-
-
 def store_from_bag(conn: Connection) -> Typestore:
     """A typestore built from the message definition embedded in the bag for ``conn``."""
     store = get_typestore(Stores.EMPTY)
     store.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
     return store
+
+
+def message_definition(store: Typestore, msgtype: str) -> str:
+    """The ``ros2msg`` definition of ``msgtype`` with its dependencies (``===...`` / ``MSG: pkg/Name``
+    sections): what the ``rosbags`` writer puts in a bag's MCAP schema for the type (it makes the same
+    call), and what the Foxglove bridge advertises, so a layout made on one works on the other."""
+    return store.generate_msgdef(msgtype, ros_version=2)[0]
