@@ -38,7 +38,8 @@ def test_the_quick_bench_measures_the_round_trip_the_sim_and_every_layout(tmp_pa
     # the positioning broadcast: each of the 6 monitors takes one message a step instead of 6 odometries
     saved = cases[old_graph]["callbacks_per_step"] - cases["skeleton --layout processes, lean executor"][
         "callbacks_per_step"]
-    assert saved == 6 * 5
+    # (counted over the measured steps in every process, whose windows start and end a few callbacks apart)
+    assert abs(saved - 6 * 5) <= 0.5, saved
     for name, c in cases.items():
         assert c["real_time_factor"] > 0, name
         if name.startswith(("fly", "skeleton")):
