@@ -300,8 +300,9 @@ def test_a_flight_cut_short_by_the_simulator_dying_says_so(tmp_path, ros_node):
 def test_two_flights_at_once_each_fly_their_own_domain_and_a_third_on_a_taken_one_is_refused(tmp_path):
     # ROS_DOMAIN_ID unset, as in a user's shell: each flight claims a free domain of its own
     unset = {"ROS_DOMAIN_ID": ""}
-    # the first flight is the longer one: the checks below run while it flies
-    runs = [(tmp_path / "a", ["--fail", "2@5", "--duration", "30"]),
+    # the first flight is the longer one: the checks below run while it flies (120 s of sim time is
+    # some 40 s of wall time at x3, where the checks take about 15 s)
+    runs = [(tmp_path / "a", ["--fail", "2@5", "--duration", "120"]),
             (tmp_path / "b", ["--fail", "5@8", "--duration", "20"])]
     flights = [start_fly(d, *a, env=unset) for d, a in runs]
     a_dir = flights[0][1]
@@ -323,6 +324,7 @@ def test_two_flights_at_once_each_fly_their_own_domain_and_a_third_on_a_taken_on
     assert f"another flight is on ROS domain {taken}" in third.log_text()
     assert not list((third_dir / "logs").glob("*.log"))  # nothing was started
     # a simulator started by hand on the taken domain refuses before its first step
+    assert flights[0][0].running, "the first flight ended before the checks that need it: fly it longer"
     by_hand = [find_executable("sim_world", "sim_world"), "--ros-args", "--params-file", str(a_dir / "params.yaml")]
     sim = RosProcess(by_hand, tmp_path / "sim_by_hand.log", env={"ROS_DOMAIN_ID": str(taken)}).start()
     assert sim.wait(timeout_s=90) == 3, sim.log_tail(20)

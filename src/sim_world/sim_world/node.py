@@ -45,6 +45,10 @@ from formation_ros.params import declare_sim
 
 #: lockstep steps left out of the step-time statistics (start-up, the first deliveries)
 WARM_UP_STEPS = 10
+#: how long the simulator looks for another simulator's /clock before it flies, counted from its
+#: start [s]: an existing flight's transient-local ready messages can arrive before its /clock
+#: writer is discovered, so "every participant is ready" alone does not mean discovery has settled
+DISCOVERY_S = 2.0
 #: the longest wait of one spin [s]: any answer wakes the simulator at once, so this only bounds how
 #: late a lost participant, a stop or a deadline is seen (a spin costs CPU: a 2 ms wait spun some 30
 #: times a step)
@@ -66,6 +70,7 @@ class SimNode(FormationNode):
         self.markers_every = max(1, int(round(s.markers_period_s / self.p.dt_s)))
         self.k = 0
         self.lockstep = self.p.mode == "lockstep"
+        self.started_at = time.monotonic()
 
         self.clock_pub = self.pub(ClockMsg, names.CLOCK, qos.CLOCK)
         self.odom_pubs = {u: self.pub(Odometry, names.odom_topic(u), qos.STREAM) for u in ids}
@@ -238,7 +243,9 @@ class SimNode(FormationNode):
             for name in want:
                 if name not in self.ready:
                     self.declare_lost(name, 0, f"was not ready within {self.start_timeout:g} s")
-        if self.count_publishers(names.CLOCK) > 1:  # discovery has settled while the participants got ready
+        self.spin_until(executor, lambda: self.other_simulator() or time.monotonic() - self.started_at >= DISCOVERY_S,
+                        DISCOVERY_S)
+        if self.other_simulator():
             self.get_logger().fatal(f"another simulator publishes {names.CLOCK} on this ROS domain: not flying "
                                     "(give each flight a domain of its own)")
             raise SystemExit(3)
@@ -257,6 +264,10 @@ class SimNode(FormationNode):
             done += (f"; {1e3 * self.wall_total / (self.n_steps + 1):.1f} ms a step, the slowest "
                      f"{1e3 * self.slowest[0]:.0f} ms at t = {step_time(self.slowest[1], self.p.dt_s):g} s")
         self.get_logger().info(done)
+
+    def other_simulator(self) -> bool:
+        """Another simulator publishes /clock on this domain (this one is the first publisher)."""
+        return self.count_publishers(names.CLOCK) > 1
 
     def step_statistics(self) -> dict:
         """Lockstep: the median and 95th percentile of the step's wall time after the first
