@@ -54,8 +54,9 @@ from formation_msgs.msg import (
 from formation_ros.names import WORLD_FRAME, body_frame
 
 
-def message_class(type_name: str):
-    """The rclpy class of ``pkg/msg/Type`` (or ``pkg/Type``): what ``rosidl_runtime_py.get_message`` does.
+def message_class(type_name: str, kind: str = "msg"):
+    """The rclpy class of ``pkg/msg/Type`` (or ``pkg/Type``): what ``rosidl_runtime_py.get_message`` does;
+    ``kind="srv"`` for a service type ``pkg/srv/Type``.
 
     Raises
     ------
@@ -63,9 +64,9 @@ def message_class(type_name: str):
     """
     parts = type_name.split("/")
     if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if len(parts) != 3 or not all(parts):
-        raise ValueError(f"invalid message type '{type_name}' (expected pkg/msg/Type)")
+        parts = [parts[0], kind, parts[1]]
+    if len(parts) != 3 or not all(parts) or parts[1] != kind:
+        raise ValueError(f"invalid {kind} type '{type_name}' (expected pkg/{kind}/Type)")
     pkg, sub, name = parts
     return getattr(importlib.import_module(f"{pkg}.{sub}"), name)
 

@@ -196,16 +196,13 @@ def fill_message(msg: Any, values: dict, path: str = "", stamp_now: Optional[lis
 
 def interface_class(name: str, kind: str) -> type:
     """The rclpy class of ``pkg/msg/Type`` (``kind`` msg) or ``pkg/srv/Type`` (srv); ``pkg/Type`` too."""
-    import importlib
+    from formation_ros.conversions import message_class
 
-    parts = name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], kind, parts[1]]
     example = "formation_msgs/srv/InjectFailure" if kind == "srv" else "geometry_msgs/msg/TwistStamped"
-    if len(parts) != 3 or not all(parts) or parts[1] != kind:
-        raise ConfigError(f"type {name!r}: allowed: pkg/{kind}/Type, such as {example}")
     try:
-        cls = getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
+        cls = message_class(name, kind)
+    except ValueError:
+        raise ConfigError(f"type {name!r}: allowed: pkg/{kind}/Type, such as {example}") from None
     except (ImportError, AttributeError):
         raise ConfigError(f"type {name!r}: no such {'service' if kind == 'srv' else 'message'} type in the "
                           f"workspace (such as {example})") from None
@@ -623,8 +620,9 @@ def publish(topic: str, msg_type: str, values: str = "{}", once: bool = False, r
             durability: Optional[str] = None) -> int:
     """``ros2 topic pub TOPIC TYPE VALUES [--once | --times N] [--rate HZ]``.
 
-    With ``--once`` or ``--times`` it waits (``timeout_s``) for a subscription that matches, and exits 1
-    naming the topic when none does; otherwise it publishes at ``rate_hz`` until Ctrl-C.  The QoS offered
+    With ``--once`` or ``--times`` it waits (``timeout_s``) until every subscription on the topic
+    has matched (it goes on with those that did, and says so), and exits 1 naming the topic when none
+    does; otherwise it publishes at ``rate_hz`` until Ctrl-C.  The QoS offered
     matches the subscriptions found (:func:`offered_qos`).  Prints ``publisher: beginning loop`` and each
     message (``publishing #1: ...``) as ros2 does."""
     from rclpy.duration import Duration
@@ -658,10 +656,17 @@ def publish(topic: str, msg_type: str, values: str = "{}", once: bool = False, r
                     print(f"topic {topic}: no subscription on ROS domain {_domain()} within {timeout_s:g} s",
                           file=sys.stderr, flush=True)
                     return 1
-                if not _spin_until(session, lambda: pub.get_subscription_count() > 0, timeout_s):
+                # every subscription the graph showed, so that each one gets the messages (a writer that
+                # leaves before a late reader matched takes its transient-local history with it)
+                _spin_until(session, lambda: pub.get_subscription_count() >= len(subs), timeout_s)
+                matched = pub.get_subscription_count()
+                if not matched:
                     print(f"topic {topic}: none of its {len(subs)} subscription(s) matched the QoS offered within "
                           f"{timeout_s:g} s (try --qos-reliability / --qos-durability)", file=sys.stderr, flush=True)
                     return 1
+                if matched < len(subs):
+                    print(f"topic {topic}: {matched} of its {len(subs)} subscriptions matched within {timeout_s:g} s; "
+                          "publishing to those", file=sys.stderr, flush=True)
             print("publisher: beginning loop", flush=True)
             count, period, next_at = 0, 1.0 / rate_hz, time.monotonic()
             while times == 0 or count < times:
