@@ -644,6 +644,10 @@ def publish(topic: str, msg_type: str, values: str = "{}", once: bool = False, r
             g = session.node
             wait = timeout_s if times else min(timeout_s, LIST_WAIT_S)
             _spin_until(session, lambda: bool(g.get_subscriptions_info_by_topic(topic)), wait)
+            # the QoS offered must suit every subscription: the first one seen (the recorder's) may be
+            # discovered before a stricter one (the simulator's liveliness lease), so let discovery settle
+            _settled(session, lambda: [f"{i.node_namespace}/{i.node_name}" for i in
+                                       g.get_subscriptions_info_by_topic(topic)], 0.0)
             subs = g.get_subscriptions_info_by_topic(topic)
             carried = sorted({i.topic_type for i in subs + g.get_publishers_info_by_topic(topic)})
             if carried and want not in carried:
