@@ -47,9 +47,8 @@ from rclpy.utilities import remove_ros_args
 
 from formation_core.errors import ConfigError
 from formation_ros import names
-from formation_ros.conversions import message_class
 from formation_ros.qos import compatible
-from formation_tools.bags.typestore import ensure_type, message_definition, typestore
+from formation_tools.bags.typestore import message_definition, typestore, usable_type
 from formation_tools.processes import RosProcess, find_executable
 
 DEFAULT_PORT = 8765
@@ -136,13 +135,9 @@ class FoxgloveBridge(Node):
             self._advertise(topic, types[0])
 
     def _advertise(self, topic: str, msgtype: str) -> None:
-        try:
-            msg_class = message_class(msgtype)
-        except (ImportError, AttributeError, ValueError) as exc:
-            self._skip(topic, f"type {msgtype} cannot be imported here ({exc})")
-            return
-        if not ensure_type(self.store, msgtype):
-            self._skip(topic, f"no message definition of {msgtype} on the ament index")
+        msg_class, why = usable_type(self.store, msgtype)
+        if msg_class is None:
+            self._skip(topic, why)
             return
         schema = Schema(name=msgtype, encoding="ros2msg", data=message_definition(self.store, msgtype).encode())
         self.bridged[topic] = _Bridged(topic, msgtype, msg_class, Channel(topic, schema=schema, message_encoding="cdr"))

@@ -38,7 +38,7 @@ from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
 from formation_ros.conversions import message_class
 from formation_ros.names import stream_writer
 from formation_tools.bags.qos import SUBSCRIPTION_DEPTH, qos_from_endpoint, subscription_qos
-from formation_tools.bags.typestore import ensure_type, typestore
+from formation_tools.bags.typestore import typestore, usable_type
 
 #: Topics that ``-a`` leaves out unless named explicitly (as ``ros2 bag record`` users do with
 #: ``--exclude``): every node publishes them, and they are noise in a flight bag.
@@ -151,13 +151,9 @@ class BagRecorder(Node):
             self._subscribe(topic, types[0], publishers)
 
     def _subscribe(self, topic: str, msgtype: str, publishers) -> None:
-        try:
-            msg_class = message_class(msgtype)
-        except (ImportError, AttributeError, ValueError) as exc:
-            self._skip(topic, f"type {msgtype} cannot be imported here ({exc})")
-            return
-        if not ensure_type(self.store, msgtype):
-            self._skip(topic, f"no message definition of {msgtype} on the ament index")
+        msg_class, why = usable_type(self.store, msgtype)
+        if msg_class is None:
+            self._skip(topic, why)
             return
         offered = [p.qos_profile for p in publishers]
         have_hash = self.store.hash_rihs01(msgtype)

@@ -40,6 +40,20 @@ def typestore() -> Typestore:
     return store
 
 
+def usable_type(store: Typestore, msgtype: str):
+    """``(rclpy class, "")`` of ``msgtype`` when it can be imported here and ``store`` knows its
+    definition (what a raw subscription and a schema need); else ``(None, why)``."""
+    from formation_ros.conversions import message_class
+
+    try:
+        msg_class = message_class(msgtype)
+    except (ImportError, AttributeError, ValueError) as exc:
+        return None, f"type {msgtype} cannot be imported here ({exc})"
+    if not ensure_type(store, msgtype):
+        return None, f"no message definition of {msgtype} on the ament index"
+    return msg_class, ""
+
+
 def ensure_type(store: Typestore, msgtype: str) -> bool:
     """Make ``msgtype`` (``pkg/msg/Name``) known to ``store``, loading its package's .msg files
     from the ament index if needed. False if that is not possible."""
