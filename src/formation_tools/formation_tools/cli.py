@@ -15,7 +15,10 @@ from typing import Optional, Sequence
 from formation_core import scenario as S
 from formation_core.errors import ConfigError
 from formation_ros import names
-from formation_tools import graph_cli  # its parsers; it loads rclpy only when a command runs
+from formation_tools import (
+    graph_cli,  # its parsers; it loads rclpy only when a command runs
+    scenario_cli,
+)
 
 # Subcommands import what they need when they run: `sim`, `gains` and `calibrate` never load rclpy.
 
@@ -497,6 +500,7 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_arg(p)
     p.add_argument("--out", type=Path, metavar="FILE", help="default: the scenario's fdi.thresholds_file")
     p.set_defaults(func=cmd_calibrate)
+    scenario_cli.add_parsers(sub)  # scenario new
     p = sub.add_parser("gains", help="check the gains on every topology single and double failures lead to")
     _scenario_arg(p)
     p.set_defaults(func=cmd_gains)
