@@ -137,9 +137,27 @@ def cmd_fly(args: argparse.Namespace) -> int:
     import os
     import time
 
-    from formation_tools import domains, flight_record, fly, results
+    from formation_tools import domains, flight_record, fly, netns, results
 
     base, sc = _load_flight(args)
+    cuts = tuple(netns.parse_cut(c, sc.ids) for c in args.cut_link or ())
+    if args.hosts == "netns":
+        if (why := netns.unavailable()) is not None:
+            print(f"error: {why}; nothing was started", file=sys.stderr)
+            return 2
+        if args.layout == "pods":
+            raise ConfigError("--layout pods puts several UAVs in one process, and --hosts netns each UAV on a host "
+                              "of its own; allowed with --hosts netns: --layout processes or uav")
+        if args.foxglove is not None:
+            raise ConfigError("--foxglove serves on 127.0.0.1 of the launcher, which is not on the flight's hosts; "
+                              "it is not available with --hosts netns")
+    elif cuts:
+        raise ConfigError("--cut-link sets a UAV's network link down, so it needs the UAVs on hosts of their own: "
+                          "add --hosts netns")
+    for u, at in cuts:
+        if at > sc.duration_s:
+            raise ConfigError(f"--cut-link {u}@{at:g}: got {at!r}; allowed: a time within the flight, 0 to "
+                              f"{sc.duration_s:g} s")
     if args.foxglove is not None:  # before anything starts: a taken port is named at once
         from formation_tools.foxglove_bridge import check_port_free
 
@@ -153,8 +171,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
         source = "ROS_DOMAIN_ID"
     else:
         domain, source = domains.claim(), "claimed, free"
-    localhost = not args.subnet and "ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ
+    localhost = not args.subnet and "ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ and args.hosts == "local"
     domains.isolate_environment(domain, localhost=localhost)
+    if args.hosts == "netns":
+        os.environ.update(netns.environment())
 
     def on_start() -> None:  # a second terminal's topic and bag commands find the flight through this
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -163,12 +183,18 @@ def cmd_fly(args: argparse.Namespace) -> int:
         if args.out is None:
             results.link_latest(run_dir, "fly")
 
+    hosts = netns.Hosts(sc.ids) if args.hosts == "netns" else None
     try:
+        if hosts is not None:
+            hosts.create()
         flight, wall = fly.fly(sc, mode, run_dir, domain_id=domain, domain_source=source, on_start=on_start,
-                               layout=args.layout, foxglove_port=args.foxglove)
+                               layout=args.layout, foxglove_port=args.foxglove, hosts=hosts, cut_links=cuts)
     except fly.FlightError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    finally:
+        if hosts is not None:  # the nodes are stopped: the namespaces, veths and bridge go now
+            hosts.destroy()
     bag_dir = run_dir / "bag"
     if not (bag_dir / "metadata.yaml").is_file():
         print(f"error: no bag was written to {bag_dir}; see {run_dir / 'logs' / 'bag_recorder.log'}", file=sys.stderr)
@@ -192,6 +218,14 @@ def cmd_fly(args: argparse.Namespace) -> int:
     elif not record.completed:
         record.stop_reason = f"the bag holds {len(record.times)} of the {sc.n_steps + 1} steps"
     _finish_run(run_dir, record, args, "fly")
+    if hosts is not None:
+        summary = json.loads((run_dir / "summary.json").read_text())
+        summary["hosts"] = {"kind": "netns", "tag": hosts.tag, "subnet": hosts.subnet, "bridge": hosts.bridge,
+                            "namespaces": [hosts.namespace(h) for h in (netns.SIM_HOST, *sc.ids)],
+                            "transport": "UDPv4", "cut_links": flight.cuts}
+        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        for c in flight.cuts:
+            print(f"link cut:     UAV {c['uav']} at t = {c['cut_at_s']:.2f} s (asked for {c['time_s']:g} s)")
     print(f"bag:          {bag_dir} (results computed from it in {time.monotonic() - t0:.1f} s)")
     if flight.hung:
         print(f"warning: node(s) hung at shutdown, after the flight, and were killed: "
@@ -480,6 +514,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the nodes share processes: processes (one per node, the default), uav (a UAV's agent "
                         "and monitor together), pods (the agents and monitors in as many processes as cores); "
                         "every node keeps its own name, namespace, parameters and topics")
+    p.add_argument("--hosts", choices=("local", "netns"), default="local",
+                   help="where the nodes run: local (every process on this host, the default) or netns (the "
+                        "simulator and the recorder in one Linux network namespace, each UAV's nodes in one of its "
+                        "own, on a bridge, DDS over UDPv4 only; needs root)")
+    p.add_argument("--cut-link", action="append", metavar="UAV@TIME",
+                   help="with --hosts netns: set that UAV's network link down at that sim time (repeatable): a "
+                        "radio failure, its messages cut both ways")
     p.add_argument("--foxglove", nargs="?", const=8765, type=_foxglove_port, metavar="PORT",
                    help="also serve the live topics (markers, odometry, states, FDI indices and failure reports, "
                         "diagnostics, clock) to Foxglove on ws://localhost:PORT (default 8765), from a bridge "

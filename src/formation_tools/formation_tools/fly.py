@@ -35,6 +35,7 @@ from formation_ros import names, qos
 from formation_ros.node import TEARDOWN_LIMIT_S, TEARDOWN_TIMEOUT_MARK
 from formation_ros.params import parameter_file, write_parameter_file
 from formation_tools.foxglove_bridge import start_bridge
+from formation_tools.netns import SIM_HOST, Hosts
 from formation_tools.processes import RosProcess, find_executable
 
 
@@ -61,6 +62,11 @@ class Flight:
     t_reached_s: float = 0.0
     #: CPU seconds (user + system) of every process of the flight, the recorder included
     cpu_s: float = 0.0
+    #: ``fly --hosts netns``: the namespaces the processes run in (formation_tools.netns), else None
+    hosts: Optional[Hosts] = None
+    #: ``--cut-link``: ``{uav, time_s, cut_at_s}`` for every link cut (``cut_at_s``: the sim time the
+    #: launcher had seen on /clock when it set the link down)
+    cuts: list[dict] = field(default_factory=list)
 
     def shutdown_report(self) -> dict:
         """How the nodes stopped: the slowest from SIGINT to exit, and those forced or killed."""
@@ -76,8 +82,13 @@ class Flight:
                                          else round(self.bridge.exit_after_s, 3)}
         return report
 
-    def start(self, name: str, argv: list, log_dir: Path) -> RosProcess:
-        proc = RosProcess(argv, log_dir / f"{name.replace('/', '_')}.log", stack_dump_on_kill=True).start()
+    def on_host(self, host, argv: list) -> list:
+        """``argv`` run on ``host`` (``sim`` or a UAV id): in its namespace with ``--hosts netns``."""
+        return [*self.hosts.prefix(host), *argv] if self.hosts is not None else list(argv)
+
+    def start(self, name: str, argv: list, log_dir: Path, host=SIM_HOST) -> RosProcess:
+        proc = RosProcess(self.on_host(host, argv), log_dir / f"{name.replace('/', '_')}.log",
+                          stack_dump_on_kill=True).start()
         self.processes[name] = proc
         return proc
 
@@ -165,10 +176,13 @@ def pods(ids: list[int], layout: str, n_cpu: int) -> list[list[tuple[str, int]]]
 
 def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id: Optional[int] = None,
         domain_source: str = "", on_start=None, layout: str = "processes",
-        foxglove_port: Optional[int] = None) -> tuple[Flight, float]:
+        foxglove_port: Optional[int] = None, hosts: Optional[Hosts] = None,
+        cut_links: tuple[tuple[int, float], ...] = ()) -> tuple[Flight, float]:
     """Fly ``sc`` as separate processes on ROS domain ``domain_id`` (already in ``os.environ``);
     returns the flight and its wall time [s].  ``on_start()`` is called once the nodes are started.
     ``foxglove_port``: also serve the live topics to Foxglove on that port (formation_tools.foxglove_bridge).
+    ``hosts``: the namespaces made for ``--hosts netns`` (the simulator and the recorder in ``sim``, each
+    UAV's nodes in its own); ``cut_links``: ``(uav, sim time)`` at which that UAV's link is set down.
 
     Raises
     ------
@@ -201,7 +215,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         raise FlightError(f"another flight is on ROS domain {domain_id} ({', '.join(found)}); nothing was "
                           f"started. Give this one its own domain: unset ROS_DOMAIN_ID (fly then claims a free "
                           f"one) or pass --domain N")
-    flight = Flight(run_dir, foxglove_port=foxglove_port)
+    flight = Flight(run_dir, foxglove_port=foxglove_port, hosts=hosts)
     cpu0 = _children_cpu_s()
     if foxglove_port is not None:
         try:
@@ -212,22 +226,29 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             raise FlightError(f"{exc}; nothing else was started") from None
         say(f"fly: Foxglove: open a Foxglove WebSocket connection to ws://localhost:{foxglove_port} "
             f"(layout: docs/foxglove/formation-layout.json)")
-    flight.recorder = RosProcess([find_executable("formation_tools", "bag_recorder"), "-a", "-o",
-                                  str(run_dir / "bag")], log_dir / "bag_recorder.log").start()
+    flight.recorder = RosProcess(flight.on_host(SIM_HOST, [find_executable("formation_tools", "bag_recorder"), "-a",
+                                                           "-o", str(run_dir / "bag")]),
+                                 log_dir / "bag_recorder.log").start()
     args = ["--ros-args", "--params-file", str(params)]
     flight.start(names.SIM_NODE, [find_executable("sim_world", "sim_world"), *args], log_dir)
     for group in pods(list(sc.ids), layout, os.cpu_count() or 1):
         if len(group) == 1:
             (kind, u), = group
             ns = ["-r", f"__ns:={names.namespace(u)}"]
-            flight.start(f"uav{u}/{kind}", [find_executable(kind, kind), *args, *ns], log_dir)
+            flight.start(f"uav{u}/{kind}", [find_executable(kind, kind), *args, *ns], log_dir, host=u)
         else:  # one process, several nodes, each with its own namespace and parameters
-            name = "pod_" + "_".join(f"uav{u}" for u in sorted({u for _k, u in group}))
+            uavs = sorted({u for _k, u in group})
+            name = "pod_" + "_".join(f"uav{u}" for u in uavs)
             flight.start(name, [find_executable("formation_tools", "formation_pod"), "--params-file", str(params),
-                                *(f"{kind}@{names.namespace(u)}" for kind, u in group)], log_dir)
+                                *(f"{kind}@{names.namespace(u)}" for kind, u in group)], log_dir, host=uavs[0])
     n_nodes = 1 + 2 * len(sc.ids)
     say(f"fly: {sc.name}, {n_nodes} nodes in {len(flight.processes)} processes ({mode}, layout {layout}) on ROS "
         f"domain {domain_id}{f' ({domain_source})' if domain_source else ''}, logs in {log_dir}")
+    if hosts is not None:
+        say(f"fly: --hosts netns: {len(sc.ids) + 1} network namespaces ({hosts.namespace(SIM_HOST)} with sim_world "
+            f"and the recorder at {hosts.address(SIM_HOST)}, {hosts.namespace(sc.ids[0])} ... at "
+            f"{hosts.address(sc.ids[0])} ...) on the bridge {hosts.bridge} ({hosts.subnet}), DDS over UDPv4 only")
+    pending_cuts = sorted(cut_links, key=lambda c: c[1])
     if on_start is not None:
         on_start()
 
@@ -270,6 +291,12 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         sim = flight.processes[names.SIM_NODE]
         while sim.running:
             executor.spin_once(timeout_sec=0.1)
+            while pending_cuts and seen["t"] >= pending_cuts[0][1] and hosts is not None:
+                u, at = pending_cuts.pop(0)
+                hosts.cut(u)
+                flight.cuts.append({"uav": u, "time_s": at, "cut_at_s": round(seen["t"], 3)})
+                events.append(f"UAV {u}'s link cut (ip link set eth0 down in {hosts.namespace(u)}) at "
+                              f"t = {seen['t']:.2f} s")
             flight.check(say)
             while events:
                 say(("\n" if tty else "") + f"fly: {events.pop(0)}")
