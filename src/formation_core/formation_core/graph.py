@@ -135,17 +135,27 @@ def has_spanning_tree(receive_from: ReceiveFrom, ids: Sequence[int]) -> bool:
     for i, nbrs in receive_from.items():
         for j in nbrs:
             sends_to[j].append(i)
-    for root in ids:
-        seen = {root}
+
+    def reach(root: int, seen: set) -> None:
+        seen.add(root)
         stack = [root]
         while stack:
             for nxt in sends_to[stack.pop()]:
                 if nxt not in seen:
                     seen.add(nxt)
                     stack.append(nxt)
-        if len(seen) == len(ids):
-            return True
-    return False
+
+    # The root of the last search started from a UAV not yet reached is the only candidate: a UAV that
+    # reaches all is reached by no earlier search root (the mother-vertex argument), so O(N + E) in all.
+    seen: set = set()
+    root = ids[0]
+    for u in ids:
+        if u not in seen:
+            root = u
+            reach(u, seen)
+    everyone: set = set()
+    reach(root, everyone)
+    return len(everyone) == len(ids)
 
 
 def remove_uav(receive_from: ReceiveFrom, failed: int) -> dict[int, list[int]]:

@@ -12,7 +12,7 @@ does not depend on the order in which UAVs decide (paper-notes section 7).
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -25,15 +25,20 @@ def default_degrees(receive_from: ReceiveFrom) -> dict[int, int]:
 
 
 def reconnect_row(uav: int, before: ReceiveFrom, failed: int, k_def: Mapping[int, int],
-                  positions: Mapping[int, np.ndarray], range_m: float) -> list[int]:
+                  positions: Mapping[int, np.ndarray], range_m: float,
+                  after: Optional[Mapping[int, Sequence[int]]] = None) -> list[int]:
     """UAV ``uav``'s receive-from set after ``failed`` is isolated (Eq. 32).
 
-    ``positions`` are the (x, y) positions [m] that ``uav`` observes.
+    ``positions`` are the (x, y) positions [m] that ``uav`` observes; ``after`` is
+    ``remove_uav(before, failed)`` when the caller has it already (:func:`reconnect`, for every row).
     """
-    after = remove_uav(before, failed)
+    if uav == failed:
+        raise KeyError(uav)
+    if failed not in before[uav]:  # this row lost nothing
+        return sorted(before[uav])
+    if after is None:
+        after = remove_uav(before, failed)
     row = list(after[uav])
-    if failed not in before.get(uav, ()):
-        return sorted(row)
     k_after = {j: len(nbrs) for j, nbrs in after.items()}
     here = np.asarray(positions[uav], dtype=float)[:2]
     candidates = []
@@ -51,7 +56,8 @@ def reconnect_row(uav: int, before: ReceiveFrom, failed: int, k_def: Mapping[int
 def reconnect(before: ReceiveFrom, failed: int, k_def: Mapping[int, int],
               positions: Mapping[int, np.ndarray], range_m: float) -> dict[int, list[int]]:
     """Every survivor's new receive-from set after ``failed`` is isolated (Eq. 32)."""
-    return {a: reconnect_row(a, before, failed, k_def, positions, range_m)
+    after = remove_uav(before, failed)
+    return {a: reconnect_row(a, before, failed, k_def, positions, range_m, after)
             for a in sorted(before) if a != failed}
 
 
