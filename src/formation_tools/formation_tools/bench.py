@@ -181,6 +181,83 @@ def table(result: dict) -> str:
 
 
 EXECUTORS = ("single", "lean")
+#: the flight of each ``bench --uavs`` case [s] (``--quick``: 2 s)
+SCALE_DURATION_S = 10.0
+
+
+def scale_scenario(n: int, folder: Path) -> Path:
+    """A generated scenario of ``n`` UAVs (``scenario new``'s defaults, no failure) with a floor-only
+    threshold table (:func:`formation_tools.calibrate.floor_table`), written into ``folder``."""
+    import yaml
+
+    from formation_core import generate
+    from formation_core import scenario as S
+    from formation_tools.calibrate import floor_table
+
+    folder.mkdir(parents=True, exist_ok=True)
+    name = f"bench{n}"
+    path = folder / f"{name}.yaml"
+    path.write_text(generate.generate(name, n, failures=(), command=f"scripts/formation bench --uavs {n}").text)
+    sc = S.load(str(path), require_thresholds=False)
+    (folder / f"{name}.thresholds.yaml").write_text(yaml.safe_dump(floor_table(sc), sort_keys=False))
+    return path
+
+
+def scale_case(formation: Path, n: int, duration: float, out: Path, progress=print) -> dict:
+    """``n`` UAVs: the in-process sim and the lockstep ``fly`` (one process per node, the recorder on) of
+    a generated scenario: ms a step, real-time factor, CPU a step and resident memory per UAV."""
+    path = scale_scenario(n, out / "scenarios")
+    progress(f"bench: {n} UAVs: the in-process sim ...")
+    sim = in_process(str(path), duration)
+    progress(f"bench: {n} UAVs: fly ({2 * n + 1} node processes) ...")
+    fly = fly_case(formation, str(path), "processes", "lean", duration, out / f"fly-{n}uavs", 1.0)
+    s = json.loads((out / f"fly-{n}uavs" / "summary.json").read_text())
+    rss = s.get("memory", {}).get("rss_mb", {})
+    per_uav = [sum(rss[f"uav{u}/{k}"][-1] for k in ("uav_agent", "fdi_monitor")) for u in range(1, n + 1)
+               if all(f"uav{u}/{k}" in rss for k in ("uav_agent", "fdi_monitor"))]
+    return {"uavs": n, "processes": fly["processes"], "duration_s": duration,
+            "sim_ms_per_step": sim["ms_per_step"], "sim_real_time_factor": sim["real_time_factor"],
+            "fly_ms_per_step": fly["ms_per_step"], "fly_real_time_factor": fly["real_time_factor"],
+            "fly_cpu_s_per_step": fly["cpu_s_per_step"], "callbacks_per_step": fly["callbacks_per_step"],
+            "rss_mb_per_uav": round(sum(per_uav) / len(per_uav), 1) if per_uav else None,
+            "rss_mb_sim_world": rss.get("sim_world", [None])[-1], "flight_wall_s": fly["flight_wall_s"],
+            "run_dir": fly["run_dir"]}
+
+
+def scale_table(result: dict) -> str:
+    """``bench --uavs``: one row per formation size."""
+    lines = [f"bench --uavs {result['date']} on {result['machine']} (nproc {result['nproc']}), generated scenarios "
+             f"(wedge, 2 neighbours), {result['duration_s']:g} s flights; load average before "
+             f"{result['load_average']['before']}, after {result['load_average']['after']}", "",
+             "| UAVs | processes | sim ms/step | sim x real time | fly ms/step median | p95 | fly x real time "
+             "| CPU s/step | callbacks/step | RSS MB per UAV (agent + monitor) | RSS MB sim_world |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in result["scale"]:
+        lines.append(f"| {c['uavs']} | {c['processes']} | {c['sim_ms_per_step']:.2f} | {c['sim_real_time_factor']:g} | "
+                     f"{c['fly_ms_per_step']['median']:.1f} | {c['fly_ms_per_step']['p95']:.1f} | "
+                     f"{c['fly_real_time_factor']:.2f} | {c['fly_cpu_s_per_step']:.3f} | "
+                     f"{c['callbacks_per_step']:.0f} | {c['rss_mb_per_uav']} | {c['rss_mb_sim_world']} |")
+    return "\n".join(lines)
+
+
+def run_scale(uavs: tuple[int, ...], quick: bool = False, out: Optional[Path] = None, progress=print) -> dict:
+    """``bench --uavs N ...``: :func:`scale_case` for each ``N``, one after another."""
+    from formation_tools import domains, results
+    from formation_tools.processes import formation_script
+
+    out = out or results.default_run_dir("scale", "bench")
+    out.mkdir(parents=True, exist_ok=True)
+    if "ROS_DOMAIN_ID" not in os.environ:
+        domains.isolate_environment(domains.claim(), localhost="ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ)
+    duration = 2.0 if quick else SCALE_DURATION_S
+    load_before = [round(x, 2) for x in os.getloadavg()]
+    cases = [scale_case(formation_script(), n, duration, out, progress) for n in uavs]
+    result = {"date": datetime.date.today().isoformat(), "nproc": os.cpu_count(), "machine": platform.machine(),
+              "python": platform.python_version(), "duration_s": duration, "quick": quick, "scale": cases,
+              "load_average": {"before": load_before, "after": [round(x, 2) for x in os.getloadavg()]}}
+    (out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+    result["out"] = str(out)
+    return result
 
 
 #: lockstep steps of a skeleton case (the full bench; ``--quick`` flies a tenth of a full one)

@@ -112,3 +112,14 @@ def _envelope(turn: list[tuple[float, float]]) -> list[list[float]]:
 
 def _round(x: float) -> float:
     return float(f"{x:.6g}")
+
+
+def floor_table(sc: Scenario, command: str = "") -> dict:
+    """A thresholds file with the residual method at the floor everywhere: what :func:`calibrate` gives the
+    residual index of a noise-free flight (the twin predicts the turns), for the speed bench's generated
+    scenarios, which measure a step's cost and not detection, without flying 2 (N + 1) calibration flights."""
+    return {"scenario": sc.name, "generated_by": command or "formation_tools.calibrate.floor_table",
+            "floor_m": FLOOR_M, "margin": MARGIN, "settle_s": sc.fdi.thresholds.settle_s,
+            "residual": {"scheduled": {u: {"straight_m": FLOOR_M, "turn": []} for u in sc.ids},
+                         "paper": {u: {"variable": "heading", "t_min": 0.0, "t_max": FLOOR_M,
+                                       "x_min": -math.pi, "x_max": math.pi} for u in sc.ids}}}

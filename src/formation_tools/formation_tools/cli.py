@@ -275,6 +275,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from formation_tools import bench
 
     layouts = tuple(args.layouts or LAYOUTS)
+    if args.uavs:
+        for n in args.uavs:
+            if not 2 <= n <= 255:
+                raise ConfigError(f"--uavs: got {n}; allowed: integers from 2 to 255")
+        try:
+            result = bench.run_scale(tuple(args.uavs), quick=args.quick, out=args.out,
+                                     progress=lambda m: print(m, file=sys.stderr, flush=True))
+        except RuntimeError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+        print(bench.scale_table(result))
+        print(f"\nbench.json: {Path(result['out']) / 'bench.json'}")
+        return 0
     try:
         result = bench.run(args.scenario or "paper", layouts, tuple(args.executors or bench.EXECUTORS),
                            quick=args.quick, out=args.out,
@@ -532,6 +545,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="2 s flights and 100 round trips (about a minute)")
     p.add_argument("--layouts", nargs="+", choices=LAYOUTS, metavar="LAYOUT",
                    help=f"the layouts to fly (default: all of {', '.join(LAYOUTS)})")
+    p.add_argument("--uavs", nargs="+", type=int, metavar="N",
+                   help="instead: generated scenarios of N UAVs each (scenario new's defaults, no failure), the "
+                        "in-process sim and a 10 s lockstep fly of each: ms a step, real-time factor, memory per UAV")
     p.add_argument("--executors", nargs="+", choices=("single", "lean", "events"), metavar="EXECUTOR",
                    help="the executors the nodes spin in (default: single lean; FORMATION_EXECUTOR)")
     p.add_argument("--out", type=Path, metavar="DIR",

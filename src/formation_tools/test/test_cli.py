@@ -94,3 +94,41 @@ def test_a_shortened_flight_leaves_out_the_failures_it_never_reaches(tmp_path, c
 def test_an_explicit_failure_after_the_end_is_still_an_error(capsys):
     assert cli.main(["sim", "--fail", "3@50", "--duration", "20"]) == 2
     assert "failures[0].time_s" in capsys.readouterr().err
+
+
+def test_scenario_new_writes_a_scenario_that_flies_and_refuses_to_overwrite(tmp_path, capsys):
+    argv = ["scenario", "new", "gen5", "--uavs", "5", "--shape", "grid", "--neighbours", "2", "--turns", "10:45",
+            "--fail", "2@12", "--duration", "20", "--dir", str(tmp_path)]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "stable on all 6 single-failure topologies" in out and "calibrate: wrote" in out
+    assert cli.main(["sim", str(tmp_path / "gen5.yaml"), "--no-figures", "--out", str(tmp_path / "run")]) == 0
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert [d["uav"] for d in s["detections"]] == [2] and s["false_alarms"] == []
+    assert cli.main(argv) == 2  # exists: nothing is overwritten without --force
+    assert "exists; nothing was written. Give --force" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("option, value, words", [
+    ("--shape", "star", "--shape: got 'star'; allowed: one of ['wedge', 'grid', 'ring']"),
+    ("--neighbours", "9", "--neighbours: got 9; allowed: an integer from 1 to 5"),
+    ("--uavs", "1", "--uavs: got 1; allowed: an integer from 2 to 255"),
+    ("--seed", "-3", "--seed: got -3; allowed: an integer from 0 to"),
+    ("--gains", "2,1", "--gains: got '2,1'; allowed: ALPHA,BETA,GAMMA"),
+])
+def test_scenario_new_names_a_bad_value(option, value, words, tmp_path, capsys):
+    argv = ["scenario", "new", "bad", "--uavs", "6", "--dir", str(tmp_path), "--no-calibrate"]
+    argv[argv.index("--uavs"):argv.index("--uavs") + 2] = ["--uavs", value] if option == "--uavs" else ["--uavs", "6"]
+    if option != "--uavs":
+        argv += [option, value]
+    assert cli.main(argv) == 2
+    assert words in capsys.readouterr().err
+    assert not (tmp_path / "bad.yaml").exists()
+
+
+def test_the_scale_benchs_scenarios_load_with_their_floor_table(tmp_path):
+    from formation_tools import bench
+
+    sc = S.load(str(bench.scale_scenario(12, tmp_path)))
+    assert len(sc.ids) == 12 and sc.failures == ()
+    assert {t.straight_m for t in sc.fdi.thresholds.scheduled.values()} == {0.3}
