@@ -275,27 +275,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from formation_tools import bench
 
     layouts = tuple(args.layouts or LAYOUTS)
-    if args.uavs:
-        for n in args.uavs:
-            if not 2 <= n <= 255:
-                raise ConfigError(f"--uavs: got {n}; allowed: integers from 2 to 255")
-        try:
-            result = bench.run_scale(tuple(args.uavs), quick=args.quick, out=args.out,
-                                     progress=lambda m: print(m, file=sys.stderr, flush=True))
-        except RuntimeError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 1
-        print(bench.scale_table(result))
-        print(f"\nbench.json: {Path(result['out']) / 'bench.json'}")
-        return 0
+    progress = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    for n in args.uavs or ():
+        if not 2 <= n <= 255:
+            raise ConfigError(f"--uavs: got {n}; allowed: integers from 2 to 255")
     try:
-        result = bench.run(args.scenario or "paper", layouts, tuple(args.executors or bench.EXECUTORS),
-                           quick=args.quick, out=args.out,
-                           progress=lambda m: print(m, file=sys.stderr, flush=True))
+        if args.uavs:
+            result = bench.run_scale(tuple(args.uavs), quick=args.quick, out=args.out, progress=progress)
+        else:
+            result = bench.run(args.scenario or "paper", layouts, tuple(args.executors or bench.EXECUTORS),
+                               quick=args.quick, out=args.out, progress=progress)
     except RuntimeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    print(bench.table(result))
+    print(bench.scale_table(result) if args.uavs else bench.table(result))
     print(f"\nbench.json: {Path(result['out']) / 'bench.json'}")
     return 0
 

@@ -25,6 +25,18 @@ LOCK_PATH = "/tmp/formation-ros-domain-{}.lock"
 _held: dict[int, IO] = {}  # domain -> the open lock file (closing it releases the lock)
 
 
+def try_lock(path: str) -> Optional[IO]:
+    """The open file ``path`` with an exclusive ``flock`` on it, or None when another process holds it
+    (closing the file, or the process ending, releases it)."""
+    f = open(path, "a+")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        return None
+    return f
+
+
 def claim(domain_ids: range = DOMAIN_IDS) -> int:
     """Take the first domain no other flight or test run holds; the lock lasts as long as this process.
 
@@ -35,11 +47,8 @@ def claim(domain_ids: range = DOMAIN_IDS) -> int:
     for domain_id in domain_ids:
         if domain_id in _held:
             continue
-        f = open(LOCK_PATH.format(domain_id), "a+")
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            f.close()
+        f = try_lock(LOCK_PATH.format(domain_id))
+        if f is None:
             continue
         f.seek(0)
         f.truncate()

@@ -20,7 +20,6 @@ transport, so the "hosts" share nothing but the UDP network, as separate machine
 
 from __future__ import annotations
 
-import fcntl
 import os
 import shutil
 import subprocess
@@ -28,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import IO, Optional, Sequence
 
 from formation_core.errors import ConfigError
+from formation_tools.domains import try_lock
 
 TAGS = range(10, 251)
 LOCK_PATH = "/tmp/formation-netns-{}.lock"
@@ -98,11 +98,8 @@ class Hosts:
 
     def _claim(self) -> None:
         for tag in TAGS:
-            f = open(LOCK_PATH.format(tag), "a+")
-            try:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                f.close()
+            f = try_lock(LOCK_PATH.format(tag))
+            if f is None:
                 continue
             if _ip("-4", "-o", "addr", "show", "to", f"10.{tag}.0.0/16").stdout.strip() and \
                     not _ip("link", "show", f"fmh{tag}", check=False).returncode == 0:
