@@ -401,7 +401,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from formation_tools import evaluate
 
     sc = S.load(args.scenario)
-    times = args.times or [30.0, 50.0, 52.0, 54.0, 56.0, 58.0, 85.0, 111.0, 114.0, 117.0, 140.0, 171.0, 175.0]
+    times = args.times or evaluate.default_times(sc)
     rows = {}
     for config in args.configs:
         method, _, model = config.partition("/")

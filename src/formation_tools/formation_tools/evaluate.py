@@ -22,6 +22,28 @@ SLACK_S = DETECTION_SLACK_S  #: allowed delay past buffer_s [s]
 TAIL_S = 12.0     #: seconds flown after buffer_s + SLACK_S, to catch a late wrong isolation
 
 
+#: the README's grid on the paper scenario: the start, middle and end of each turn, and straight flight
+PAPER_TIMES = (30.0, 50.0, 52.0, 54.0, 56.0, 58.0, 85.0, 111.0, 114.0, 117.0, 140.0, 171.0, 175.0)
+PAPER_TURNS = ((50.0, 7.5), (110.0, 7.5), (170.0, 7.5))  #: (start, length) [s] of the paper's turns
+
+
+def default_times(sc: Scenario) -> list[float]:
+    """The failure times of the grid: the paper's on the paper's turns; on other turns the start, middle
+    and end of each turn and the middle of each straight stretch; all with ``buffer_s + SLACK_S`` of
+    flight left after them (a later failure could not be scored)."""
+    last = sc.duration_s - sc.fdi.buffer_s - SLACK_S
+    turns = [(t.start_s, abs(t.angle_rad) / t.rate_rad_s) for t in sc.turns]
+    if all(abs(a - b) < 1e-9 for pair in zip(turns, PAPER_TURNS) for a, b in zip(*pair)) and \
+            len(turns) == len(PAPER_TURNS):
+        return [t for t in PAPER_TIMES if t <= last]
+    times, free_from = [], 0.0
+    for start, length in sorted(turns):
+        times += [(free_from + start) / 2, start, start + length / 2, start + length]
+        free_from = start + length
+    times.append((free_from + last) / 2)
+    return sorted({round(t, 2) for t in times if 0.0 < t <= last})
+
+
 @dataclass(frozen=True)
 class Case:
     uav: Optional[int]   #: None: the failure-free flight

@@ -132,3 +132,17 @@ def test_the_scale_benchs_scenarios_load_with_their_floor_table(tmp_path):
     sc = S.load(str(bench.scale_scenario(12, tmp_path)))
     assert len(sc.ids) == 12 and sc.failures == ()
     assert {t.straight_m for t in sc.fdi.thresholds.scheduled.values()} == {0.3}
+
+
+def test_evaluate_grids_fit_the_flight_paper_times_on_the_paper_turns(tmp_path):
+    from formation_core import generate as G
+    from formation_tools import evaluate
+
+    paper = S.load("paper")
+    assert evaluate.default_times(paper) == list(evaluate.PAPER_TIMES)
+    path = tmp_path / "g.yaml"
+    path.write_text(G.generate("g", 7, turns=(G.parse_turn("30:90"), G.parse_turn("70:-45:9")), duration_s=90.0).text)
+    sc = S.load(str(path), require_thresholds=False)
+    times = evaluate.default_times(sc)
+    assert {30.0, 37.5, 70.0, 75.0} <= set(times)  # the start and end of each turn
+    assert max(times) <= sc.duration_s - sc.fdi.buffer_s - evaluate.SLACK_S and min(times) > 0
