@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
+import threading
 from dataclasses import dataclass, field
 from typing import IO, Optional, Sequence
 
@@ -161,15 +163,22 @@ class Hosts:
         self.cut_uavs.append(uav)
 
     def destroy(self) -> None:
-        """Remove every namespace (their veths go with them), the launcher's link and the bridge."""
-        for ns in reversed(self.made):
-            _ip("netns", "del", ns, check=False)
-        for link in reversed(self.links):
-            _ip("link", "del", link, check=False)
-        self.made, self.links = [], []
-        if self._lock is not None:
-            self._lock.close()
-            self._lock = None
+        """Remove every namespace (their veths go with them), the launcher's link and the bridge; a Ctrl-C
+        meanwhile is ignored, so that nothing is left half removed."""
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            for ns in reversed(self.made):
+                _ip("netns", "del", ns, check=False)
+            for link in reversed(self.links):
+                _ip("link", "del", link, check=False)
+            self.made, self.links = [], []
+            if self._lock is not None:
+                self._lock.close()
+                self._lock = None
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, previous)
 
     def leftovers(self) -> list[str]:
         """The namespaces and links of this tag still there (none after :meth:`destroy`)."""
