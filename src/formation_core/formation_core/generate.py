@@ -40,7 +40,20 @@ MAX_UAVS = 255  #: the UAV ids are 1 to 255 (formation_core.validation.uav_id)
 #: tried in order; alpha = beta + 1 with gamma = 1 factors Eq. 22 as (s + 1)(s + beta + mu_k): stable on any graph
 GAIN_CANDIDATES = (Gains(2.0, 1.0, 1.0), Gains(3.0, 2.0, 1.0), Gains(1.5, 0.5, 1.0), Gains(3.0, 1.0, 2.0))
 MIN_MARGIN = 0.05  #: the margin asked of every topology [1/s]: max Re eig(Gamma) <= -MIN_MARGIN
-DEFAULT_TURNS = (Turn(start_s=40.0, angle_rad=math.radians(90.0), rate_rad_s=math.radians(12.0)),)
+#: a turn whose rate is this (NaN) gets :func:`turn_rate_deg_s` of the formation (``START:ANGLE`` without ``:RATE``)
+AUTO_RATE = float("nan")
+DEFAULT_TURNS = (Turn(start_s=40.0, angle_rad=math.radians(90.0), rate_rad_s=AUTO_RATE),)
+PAPER_RATE_DEG_S = 12.0  #: the paper's turn rate, pi/15 rad/s: the fastest a generated turn takes
+
+
+def turn_rate_deg_s(slots_m: Mapping[int, Sequence[float]], speed_m_s: float = 2.0, v_max_m_s: float = 5.0) -> float:
+    """The turn rate [deg/s] that keeps every slot's speed, ``speed + omega |r|`` (the slots turn about the
+    formation centre), under ``speed + 0.9 (v_max - speed)`` (4.7 m/s with the defaults): a wider formation
+    turns more slowly, since an outer UAV saturated at the command limit falls behind and loops (at most
+    the paper's 12 deg/s, at least 0.5 deg/s; rounded down to 0.5 deg/s)."""
+    r_max = max(math.hypot(x, y) for x, y in slots_m.values())
+    omega = 0.9 * (v_max_m_s - speed_m_s) / r_max if r_max > 0 else math.inf
+    return max(0.5, min(PAPER_RATE_DEG_S, math.floor(2 * math.degrees(omega)) / 2))
 DEFAULT_DURATION_S = 120.0
 DEFAULT_FAIL_TIME_S = 75.0
 RANGE_PER_SPACING = 1.5  #: detect_range_m = this x spacing (the paper: 20 m at 14 m)
@@ -175,21 +188,23 @@ def find_gains(rf: Mapping[int, Sequence[int]], positions: Mapping[int, Sequence
 
 
 def parse_turn(text: str) -> Turn:
-    """``START:ANGLE[:RATE]`` (s, deg positive clockwise, deg/s; default rate 12 deg/s, the paper's)."""
+    """``START:ANGLE[:RATE]`` (s, deg positive clockwise, deg/s); without ``RATE`` the rate is
+    :data:`AUTO_RATE`, which :func:`generate` replaces by :func:`turn_rate_deg_s` of the formation."""
     parts = text.split(":")
     try:
         if len(parts) not in (2, 3):
             raise ValueError
         start, angle = float(parts[0]), float(parts[1])
-        rate = float(parts[2]) if len(parts) == 3 else 12.0
+        rate = float(parts[2]) if len(parts) == 3 else 1.0
         if not (math.isfinite(start) and start >= 0 and math.isfinite(angle) and angle != 0
                 and math.isfinite(rate) and rate > 0):
             raise ValueError
     except ValueError:
         raise GenerateError(f"--turns {text}: got {text!r}; allowed: START:ANGLE[:RATE], a start >= 0 s, a non-zero "
-                            "angle in degrees (positive clockwise) and a rate > 0 deg/s (default 12), "
+                            "angle in degrees (positive clockwise) and a rate > 0 deg/s (default: the formation's), "
                             "for example 40:90 or 100:-60:10") from None
-    return Turn(start_s=start, angle_rad=math.radians(angle), rate_rad_s=math.radians(rate))
+    return Turn(start_s=start, angle_rad=math.radians(angle),
+                rate_rad_s=math.radians(rate) if len(parts) == 3 else AUTO_RATE)
 
 
 @dataclass(frozen=True)
@@ -219,6 +234,8 @@ def generate(name: str, n: int, shape: str = "wedge", neighbours: int = 2, spaci
     if not name or not all(c.isalnum() or c in "-_" for c in name):
         raise GenerateError(f"NAME: got {name!r}; allowed: letters, digits, '-' and '_'")
     pts = slots(n, shape, spacing_m)
+    auto = math.radians(turn_rate_deg_s(pts))
+    turns = tuple(Turn(t.start_s, t.angle_rad, auto) if math.isnan(t.rate_rad_s) else t for t in turns)
     rf = receive_from(pts, neighbours)
     assert has_spanning_tree(rf, sorted(rf))
     range_m = _clean(RANGE_PER_SPACING * spacing_m)

@@ -72,7 +72,7 @@ def test_six_in_a_wedge_at_14_m_are_the_papers_slots():
 
 
 def test_the_written_file_is_a_valid_scenario_with_what_was_asked(tmp_path):
-    turns = (G.parse_turn("30:90"), G.parse_turn("60:-45:10"))
+    turns = (G.parse_turn("30:90:11"), G.parse_turn("60:-45:10"))
     gen = G.generate("gen12", 12, "ring", 3, 10.0, turns, seed=4, duration_s=100.0)
     path = tmp_path / "gen12.yaml"
     path.write_text(gen.text)
@@ -117,3 +117,16 @@ def test_the_failed_uav_is_drawn_from_the_seed():
     assert G.default_failure(ids, 3) == G.default_failure(ids, 3)
     assert len({G.default_failure(ids, s).uav for s in range(10)}) > 1
     assert math.isfinite(G.default_failure(ids, 3).time_s)
+
+
+@settings(max_examples=30, deadline=None)
+@given(layouts())
+def test_a_turn_without_a_rate_keeps_every_slot_within_the_command_limit(case):
+    n, shape, _k, spacing = case
+    pts = G.slots(n, shape, spacing)
+    rate = math.radians(G.turn_rate_deg_s(pts))
+    r_max = max(math.hypot(x, y) for x, y in pts.values())
+    assert rate <= math.radians(G.PAPER_RATE_DEG_S)
+    assert 2.0 + rate * r_max <= 5.0 - 0.1 * 3.0 + 1e-9 or G.turn_rate_deg_s(pts) == 0.5
+    gen = G.generate("t", n, shape, 1, spacing, (G.parse_turn("10:90"),), failures=())
+    assert yaml.safe_load(gen.text)["formation"]["turns"][0]["rate_deg_s"] == G.turn_rate_deg_s(pts)
