@@ -35,9 +35,14 @@ from formation_ros.names import AGENT_NODE, MONITOR_NODE, SIM_NODE, namespace, p
 #: wall seconds a lockstep participant may stay silent before the simulator gives up on it
 LOCKSTEP_TIMEOUT_S = 20.0
 MODES = ("lockstep", "realtime")
+#: how long sim_world waits for every participant to be ready [s]: this, or this per node process when
+#: that is longer (the parameter file written for a flight says which)
+START_TIMEOUT_S = 60.0
+START_TIMEOUT_PER_NODE_S = 3.0
 
 
 # -- the text forms ---------------------------------------------------------------------------
+
 def parse_id_list(text: str, name: str, ids: Optional[Sequence[int]] = None) -> list[int]:
     """``'2,3'`` or ``'2 3'`` -> ``[2, 3]`` (empty text -> ``[]``); raises :class:`ParameterError`."""
     try:
@@ -143,6 +148,8 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
         "noise": {"position_sigma_m": float(sc.noise_sigma_m), "seed": int(sc.seed)},
         "duration_s": float(sc.duration_s),
         "wait_for_recorder": True,  # /clock and /formation/markers are volatile: the bag must have them all
+        # 51 node processes (25 UAVs) took more than 60 s to start on 2 shared cores (2026-12-15)
+        "start_timeout_s": max(START_TIMEOUT_S, START_TIMEOUT_PER_NODE_S * (1 + 2 * len(sc.ids))),
     }}}
     for u in sc.ids:
         out[parameter_section(f"{namespace(u)}/{AGENT_NODE}")] = {"ros__parameters": {
@@ -370,7 +377,7 @@ def declare_sim(node: Any) -> SimParams:
                                              "UAVs whose monitor takes part"), "monitors", ids)),
         wait_for_recorder=declare(node, "wait_for_recorder", False,
                                   "wait, before the first step, until a recorder subscribes to every topic"),
-        start_timeout_s=declare(node, "start_timeout_s", 60.0,
+        start_timeout_s=declare(node, "start_timeout_s", START_TIMEOUT_S,
                                 "wall time to wait for every participant to be ready [s]", lo=0.1, hi=3600.0),
         markers_period_s=declare(node, "markers_period_s", 0.2, "sim-time period of /formation/markers [s]",
                                  lo=0.0, hi=3600.0))

@@ -141,7 +141,8 @@ def test_evaluate_grids_fit_the_flight_paper_times_on_the_paper_turns(tmp_path):
     paper = S.load("paper")
     assert evaluate.default_times(paper) == list(evaluate.PAPER_TIMES)
     path = tmp_path / "g.yaml"
-    path.write_text(G.generate("g", 7, turns=(G.parse_turn("30:90:12"), G.parse_turn("70:-45:9")), duration_s=90.0).text)
+    turns = (G.parse_turn("30:90:12"), G.parse_turn("70:-45:9"))
+    path.write_text(G.generate("g", 7, turns=turns, duration_s=90.0).text)
     sc = S.load(str(path), require_thresholds=False)
     times = evaluate.default_times(sc)
     assert {30.0, 37.5, 70.0, 75.0} <= set(times)  # the start and end of each turn
