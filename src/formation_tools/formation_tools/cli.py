@@ -172,6 +172,12 @@ def cmd_fly(args: argparse.Namespace) -> int:
     else:
         domain, source = domains.claim(), "claimed, free"
     localhost = not args.subnet and "ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ and args.hosts == "local"
+    participants = len(fly.pods(list(sc.ids), args.layout, os.cpu_count() or 1)) + 3 + (args.foxglove is not None)
+    if localhost and participants > domains.LOCALHOST_MAX_PARTICIPANTS:
+        localhost = False
+        print(f"fly: {participants} DDS participants (the nodes' processes, the recorder, this launcher): more than "
+              f"localhost discovery reaches here ({domains.LOCALHOST_MAX_PARTICIPANTS}); discovering over the subnet "
+              f"on ROS domain {domain} (or give --layout uav or pods: fewer processes)", file=sys.stderr)
     domains.isolate_environment(domain, localhost=localhost)
     if args.hosts == "netns":
         os.environ.update(netns.environment())

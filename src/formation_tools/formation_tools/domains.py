@@ -87,6 +87,12 @@ def check_domain(value, key: str) -> int:
     return d
 
 
+#: DDS participants (processes) that localhost discovery found each other among here: with 53 (25 UAVs, one
+#: process per node) the monitors of UAVs 15 to 25 never discovered every peer (2026-12-15; with subnet
+#: discovery all did); ``fly`` discovers over the subnet above this many
+LOCALHOST_MAX_PARTICIPANTS = 30
+
+
 def isolate_environment(domain_id: int, localhost: bool = True) -> None:
     """Put ``domain_id`` (and, with ``localhost``, localhost-only discovery) into ``os.environ``, which
     every node process inherits; call before rclpy is initialised."""
