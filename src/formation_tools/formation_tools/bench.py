@@ -247,8 +247,8 @@ def run_scale(uavs: tuple[int, ...], quick: bool = False, out: Optional[Path] = 
 
     out = out or results.default_run_dir("scale", "bench")
     out.mkdir(parents=True, exist_ok=True)
-    if "ROS_DOMAIN_ID" not in os.environ:
-        domains.isolate_environment(domains.claim(), localhost="ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ)
+    if "ROS_DOMAIN_ID" not in os.environ:  # the discovery range is left to fly: subnet for a large formation
+        domains.isolate_environment(domains.claim(), localhost=False)
     duration = 2.0 if quick else SCALE_DURATION_S
     load_before = [round(x, 2) for x in os.getloadavg()]
     cases = [scale_case(formation_script(), n, duration, out, progress) for n in uavs]
