@@ -13,8 +13,10 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/FdiIndex.msg"
   "msg/FdiIndexArray.msg"
   "msg/FormationStates.msg"
+  "msg/LeaveNotice.msg"
   "msg/LockstepAck.msg"
   "srv/InjectFailure.srv"
+  "srv/LeaveFormation.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )
 

@@ -12,10 +12,18 @@ the in-process run calls; the lockstep rule is :class:`formation_core.lockstep.M
 ``k`` is processed once the states of step ``k`` of every UAV and the index arrays of step
 ``k - 1`` of every live monitor are in, and its index array of step ``k`` is its answer to the
 simulator.
+
+Communication faults: a UAV absent from the broadcast of step ``k`` (its radio is lost) is silent from
+``k`` on; the rule then waits neither for its state nor for its monitor's indices of ``k`` on, the
+core holds its last state and isolates it after ``fdi.silence_s``.  A monitor whose own UAV is
+absent computes nothing more.  A graceful leave (``leave_s``, or the service ``leave``,
+``formation_msgs/srv/LeaveFormation``) is announced in its index array (``leaving``) and on
+``/formation/leave`` (``formation_msgs/LeaveNotice``); every monitor removes the UAV at the next step.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Optional
 
 from formation_core.errors import BadMessage
@@ -23,7 +31,8 @@ from formation_core.fdi.indices import IndexArray
 from formation_core.fdi.monitor import STALE_AFTER_S, Isolation, MonitorCore
 from formation_core.lockstep import MonitorSteps
 from formation_core.reference import step_time
-from formation_msgs.msg import Adjacency, FailureReport, FdiIndexArray, FormationStates, LockstepAck
+from formation_msgs.msg import Adjacency, FailureReport, FdiIndexArray, FormationStates, LeaveNotice, LockstepAck
+from formation_msgs.srv import LeaveFormation
 from formation_ros import conversions as cv
 from formation_ros import names, qos
 from formation_ros.node import FormationNode, run_node
@@ -38,12 +47,15 @@ class MonitorNode(FormationNode):
         ids = self.p.ids
         self.core = MonitorCore(self.uav, m.graph, self.p.reference, m.fdi, self.p.vehicle, self.p.gains,
                                 self.p.dt_s, self.p.substeps)
-        self.steps = MonitorSteps(ids, ids, self.health)
+        self.core.leave_s = m.leave_s
+        self.steps = MonitorSteps(ids, ids, self.health, own=self.uav)
         self.lockstep = self.p.mode == "lockstep"
 
         self.index_pub = self.pub(FdiIndexArray, names.FDI_INDEX, qos.STREAM)
         self.adj_pub = self.pub(Adjacency, names.ADJACENCY, qos.LATCHED)
         self.fail_pub = self.pub(FailureReport, names.FDI_FAILURE, qos.EVENTS)
+        self.leave_pub = self.pub(LeaveNotice, names.LEAVE_NOTICES, qos.EVENTS)
+        self.create_service(LeaveFormation, names.LEAVE, self.on_leave_request)
         inputs = [self.sub(FormationStates, names.STATES, self.on_states, qos.STREAM)]
         inputs += [self.sub(FdiIndexArray, names.fdi_index_topic(u), lambda m, u=u: self.on_index(u, m), qos.STREAM)
                    for u in ids if u != self.uav]
@@ -78,6 +90,9 @@ class MonitorNode(FormationNode):
         except BadMessage as exc:
             self.drop("states", exc, names.STATES)
             return
+        for u in self.p.ids:
+            if u not in states:  # absent from the broadcast: its radio is lost
+                self.steps.mark_absent(u, k)
         new = [self.steps.add_odometry(u, k, state) for u, state in states.items()]
         if any(new):
             self.try_steps()
@@ -95,8 +110,23 @@ class MonitorNode(FormationNode):
         except BadMessage as exc:
             self.drop("fdi_index", exc)
             return
-        if self.steps.add_shared(owner, k, (arr.epoch, arr.entries)):
+        if self.steps.add_shared(owner, k, (arr.epoch, arr.entries, arr.leaving)):
             self.try_steps()
+
+    def on_leave_request(self, req, resp):
+        """``/uavN/leave``: announce the leave at the first step at or after ``time_s`` (the next step
+        for a time already past); refused for a time that is not finite or a UAV out already."""
+        now = step_time(self.steps.k, self.p.dt_s)
+        t = float(req.time_s)
+        if not math.isfinite(t):
+            resp.accepted, resp.message = False, f"time_s {t!r}: allowed: a finite time [s]"
+        elif self.core.announced or self.uav in self.core.removed:
+            resp.accepted, resp.message = False, f"UAV {self.uav} is out of the formation already"
+        else:
+            self.core.leave_s = max(t, now)
+            resp.accepted, resp.message = True, f"UAV {self.uav} leaves at {self.core.leave_s:.3f} s"
+            self.get_logger().info(resp.message)
+        return resp
 
     def on_peer_failure(self, owner: int, msg: FailureReport) -> None:
         try:
@@ -146,11 +176,19 @@ class MonitorNode(FormationNode):
 
     def process(self, k: int, states: dict, shared: dict, stale: tuple = ()) -> None:
         t = step_time(k, self.p.dt_s)
-        step = self.core.step(t, states, shared, stale)
+        leaving = [owner for owner, value in shared.items() if len(value) > 2 and value[2]]
+        shared = {owner: value[:2] for owner, value in shared.items()}
+        step = self.core.step(t, states, shared, stale, leaving)
+        if step.leaving:
+            self.leave_pub.publish(cv.leave_notice_msg(self.uav, t))
+            self.get_logger().info(f"t={t:.2f} s: UAV {self.uav} leaves the formation")
         self.index_pub.publish(cv.index_array_msg(IndexArray(self.uav, step.epoch, self.core.config.method, t,
-                                                             step.entries)))
-        self.steps.add_shared(self.uav, k, (step.epoch, step.entries))
-        if step.isolation is not None:
+                                                             step.entries, step.leaving)))
+        self.steps.add_shared(self.uav, k, (step.epoch, step.entries, step.leaving))
+        if step.left:
+            self.get_logger().info(f"t={t:.2f} s: UAV(s) {list(step.left)} left the formation; now receive from "
+                                   f"{self.core.neighbours}")
+        if step.isolation is not None or step.left:
             self.publish_adjacency(t, step.isolation)
         self.health.count("steps")
 

@@ -15,6 +15,12 @@ step k, at ``t_k = k dt``:
    step ``k+1``;
 4. the simulator applies the commands (failures override them) over
    ``[t_k, t_k+1]``.
+
+Communication faults (formation_core.links): an agent's neighbour states of step ``k`` are the
+samples its :class:`~formation_core.links.LinkReceiver` picks (delay, loss, hold); a UAV whose radio
+is lost is absent from the broadcast from its onset step, its agent and monitor no longer run, and
+the others hold its last state.  A leave (formation_core.leave) is announced in the leaving
+monitor's entries of step ``L`` and removes the UAV at ``L + 1``.
 """
 
 from __future__ import annotations
@@ -31,6 +37,8 @@ from formation_core.fdi.indices import IndexEntry
 from formation_core.fdi.monitor import Isolation, MonitorCore
 from formation_core.fdi.twin import TwinPool
 from formation_core.graph import StabilityReport, copy_receive_from, stability
+from formation_core.leave import Leave
+from formation_core.links import RADIO_LOSS, LinkReceiver
 from formation_core.reference import step_time
 from formation_core.scenario import Scenario
 
@@ -66,6 +74,8 @@ class RunRecord:
     integrity: dict = field(default_factory=dict)  #: foreign writers and dropped samples (a distributed flight)
     memory: dict = field(default_factory=dict)     #: each node's resident memory, first and last report
     resources: dict = field(default_factory=dict)  #: CPU seconds, callbacks, step times (a distributed flight)
+    leaves: list[Leave] = field(default_factory=list)  #: announced leaves (the step each was announced at)
+    links: dict = field(default_factory=dict)  #: receiving agent -> its link counts (formation_core.links)
 
 
 def make_agents(sc: Scenario) -> dict[int, AgentCore]:
@@ -78,8 +88,11 @@ def make_monitors(sc: Scenario) -> dict[int, MonitorCore]:
     """Every UAV's :class:`MonitorCore`, sharing one :class:`TwinPool` (the twins are the same)."""
     ref = sc.reference()
     pool = TwinPool(ref, sc.gains, sc.vehicle, sc.dt_s, sc.substeps)
-    return {i: MonitorCore(i, sc.receive_from, ref, sc.fdi, sc.vehicle, sc.gains, sc.dt_s, sc.substeps, pool)
-            for i in sc.ids}
+    monitors = {i: MonitorCore(i, sc.receive_from, ref, sc.fdi, sc.vehicle, sc.gains, sc.dt_s, sc.substeps, pool)
+                for i in sc.ids}
+    for lv in sc.leaves:
+        monitors[lv.uav].leave_s = lv.time_s
+    return monitors
 
 
 def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None) -> RunRecord:
@@ -99,33 +112,68 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
                        isolations=[], topology=[TopologyChange(0.0, rows, stability(rows, ids, sc.gains.alpha,
                                                                                    sc.gains.beta, sc.gains.gamma))])
     shared: dict[int, tuple[int, tuple[IndexEntry, ...]]] = {}
+    leaving: list[int] = []
+    links = {u: LinkReceiver(u, sc.links) for u in ids}
+    silent_from: dict[int, int] = {}  # UAV -> the first step its radio is lost
+    history: list[dict[int, np.ndarray]] = []  # every step's broadcast states (the links pick from them)
     every = max(1, n_steps // 20)
     for k in range(n_steps + 1):
         t = float(times[k])
         states[k] = world.states
+        for f in world.failed_at(t):
+            if f.kind == RADIO_LOSS:
+                silent_from.setdefault(f.uav, k)
         obs = observe(world.states, rng, sc.noise_sigma_m)
-        obs_map = {u: obs[r] for r, u in enumerate(ids)}
+        history.append({u: obs[r] for r, u in enumerate(ids)})
+        obs_map = {u: obs[r] for r, u in enumerate(ids) if u not in silent_from}
         for r, u in enumerate(ids):
-            commands[k, r] = agents[u].command(t, obs_map)
+            if u in silent_from:
+                commands[k, r] = np.nan  # its agent hears nothing, not even its own position: it sends nothing
+                continue
+            needed = agents[u].needed()
+            picks = links[u].steps(k, needed, silent_from)
+            links[u].count(k, needed, silent_from)
+            commands[k, r] = agents[u].command(t, {j: history[m][j] for j, m in picks.items()})
         new_shared = {}
         decisions = {}
+        announced = []
         for u in ids:
-            step = monitors[u].step(t, obs_map, shared)
+            if u in silent_from:
+                continue
+            step = monitors[u].step(t, obs_map, shared, leaving=leaving)
             new_shared[u] = (step.epoch, step.entries)
             record.fdi.extend((t, step.epoch, e) for e in step.entries)
             if step.isolation is not None:
                 decisions[u] = step.isolation
+            if step.leaving:
+                announced.append(u)
+            if step.left and u == min(obs_map):
+                _record_leave(record, monitors[u], t)
         if decisions:
             _record_decisions(record, decisions, t)
         for u in ids:
-            agents[u].set_neighbours(monitors[u].neighbours, monitors[u].epoch)
-        shared = new_shared
+            if u in silent_from:
+                continue
+            if u in announced:
+                agents[u].leave()  # its monitor announced at k: it flies away from k + 1 on
+            elif not agents[u].departing:
+                agents[u].set_neighbours(monitors[u].neighbours, monitors[u].epoch)
+        record.leaves += [Leave(u, t) for u in announced]
+        shared, leaving = new_shared, announced
         if k < n_steps:
             world.step(t, commands[k], sc.dt_s, sc.substeps)
         if progress is not None and k % every == 0:
             progress(t, sc.duration_s)
     record.wall_time_s = time.perf_counter() - wall0
+    if sc.links.active:
+        record.links = {u: links[u].counts.as_dict() for u in ids}
     return record
+
+
+def _record_leave(record: RunRecord, monitor: MonitorCore, t: float) -> None:
+    """The graph after a leave (no isolation: the summary counts no alarm)."""
+    rows = copy_receive_from(monitor.rows)
+    record.topology.append(TopologyChange(t, rows, monitor.stability()))
 
 
 def _record_decisions(record: RunRecord, decisions: dict[int, Isolation], t: float) -> None:

@@ -23,6 +23,7 @@ import numpy as np
 
 from formation_core.dynamics import VehicleParams
 from formation_core.graph import laplacian_row
+from formation_core.leave import departure_command
 from formation_core.linearisation import linearising_command, output_point
 from formation_core.reference import FormationReference, ReferenceSample
 
@@ -103,7 +104,13 @@ class AgentCore:
         self.vehicle = vehicle
         self.neighbours: tuple[int, ...] = ()
         self.epoch = -1
+        self.departing = False  #: it left the formation (formation_core.leave) and flies away
         self.set_neighbours(neighbours, epoch=0)
+
+    def leave(self) -> None:
+        """From now on fly away (:func:`formation_core.leave.departure_command`), hearing no neighbour."""
+        self.departing = True
+        self.set_neighbours((), self.epoch)
 
     def set_neighbours(self, neighbours: Sequence[int], epoch: int) -> bool:
         """Adopt a new receive-from row (an adjacency update); returns True when it changed."""
@@ -128,5 +135,7 @@ class AgentCore:
         missing = [u for u in order if u not in states]
         if missing:
             raise KeyError(f"agent {self.uav} has no state for UAV(s) {missing} at t={t_s:.3f} s")
+        if self.departing:
+            return departure_command(states[self.uav], self.reference.sample(t_s).centre, self.vehicle)
         stack = np.array([states[u] for u in order], dtype=float)
         return formation_commands(t_s, order, stack, self._row, self.reference, self.gains, self.vehicle)[0]

@@ -10,7 +10,10 @@ command the vehicle actually applies from its onset on:
 
 - ``stop``: commands forced to zero; the vehicle decelerates with its autopilot
   lag and stops, and stays observable (paper-notes section 8);
-- ``freeze``: the actuators stick at the command applied just before the onset.
+- ``freeze``: the actuators stick at the command applied just before the onset;
+- ``radio_loss`` (formation_core.links): the UAV neither sends nor receives from its onset; with no
+  positioning fix and no neighbour its autopilot holds the command applied just before (as
+  ``freeze``), and the simulator stops publishing its odometry.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+
+from formation_core.links import RADIO_LOSS
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,10 @@ def saturate(command: np.ndarray, params: VehicleParams) -> np.ndarray:
 
 
 FAILURE_KINDS = ("stop", "freeze")
+# --- communication faults (h12c): a separate entry, for the merge with the redesigned table ---
+FAILURE_KINDS += (RADIO_LOSS,)
+#: kinds whose actuators hold the command applied just before the onset
+HOLDING_KINDS = ("freeze", RADIO_LOSS)
 
 
 @dataclass(frozen=True)
@@ -124,7 +133,7 @@ class World:
             k = self.ids.index(f.uav)
             if f.kind == "stop":
                 u[k] = 0.0
-            elif f.kind == "freeze":
+            elif f.kind in HOLDING_KINDS:
                 u[k] = self.frozen.setdefault(f.uav, self.last_applied[k].copy())
         return u
 

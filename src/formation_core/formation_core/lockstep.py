@@ -23,6 +23,7 @@ import time
 from typing import Callable, Generic, Hashable, Iterator, Optional, Sequence, TypeVar
 
 from formation_core.health import Health
+from formation_core.links import LinkModel, LinkReceiver
 
 #: how long a participant's writer must stay not alive before it is declared lost [s] (wall clock)
 GONE_GRACE_S = 3.0
@@ -91,6 +92,11 @@ class StepInbox(Generic[T]):
         for key in [key for key in self.by_step if key[1] < next_step]:
             del self.by_step[key]
 
+    def prune_sources(self, floors: dict, default: int) -> None:
+        """Forget each source's steps before its floor (``default`` for a source without one)."""
+        for key in [key for key in self.by_step if key[1] < floors.get(key[0], default)]:
+            del self.by_step[key]
+
     def _count(self, what: str) -> None:
         if self.health is not None:
             self.health.count(f"{self.label}_{what}")
@@ -115,22 +121,56 @@ class AgentSteps:
     """
 
     def __init__(self, uav: int, needed: Callable[[], Sequence[int]], epoch: Callable[[], int],
-                 adopt: Callable[[int, Sequence[int]], None], health: Optional[Health] = None):
+                 adopt: Callable[[int, Sequence[int]], None], health: Optional[Health] = None,
+                 link: Optional[LinkReceiver] = None, sources: Optional[Callable[[], Sequence[int]]] = None,
+                 leave: Optional[Callable[[], None]] = None):
         self.uav, self.needed, self.epoch, self.adopt = uav, needed, epoch, adopt
         self.k = 0
         self.odometry: StepInbox = StepInbox(health, "odom")
         self.monitor_epochs: dict[int, int] = {}  # step -> the epoch of the monitor's index array
+        self.monitor_leaving: set[int] = set()    # steps whose index array of the monitor announced the leave
         self.rows: dict[int, list[int]] = {}      # epoch -> receive-from row
         self.monitor_lost = False
+        # communication faults (formation_core.links): which sample of each neighbour step k uses,
+        # the UAVs known silent (radio lost) and from which step, each source's oldest step still needed
+        self.link = link or LinkReceiver(uav, LinkModel())
+        self.sources = sources or needed
+        self.leave, self.departing = leave, False
+        self.silent_from: dict[int, int] = {}
+        self.floor: dict[int, int] = {}
+
+    def add_silence(self, uav: int, k: int) -> None:
+        """UAV ``uav`` sends nothing from step ``k`` on (its radio is lost: the simulator's notice)."""
+        self.silent_from[uav] = min(k, self.silent_from.get(uav, k))
 
     def add_odometry(self, uav: int, k: int, state) -> bool:
-        """Keep UAV ``uav``'s state of step ``k``; False when it is history or a duplicate."""
-        return self.odometry.add(uav, k, state, self.k) == KEPT
+        """Keep UAV ``uav``'s state of step ``k``; False when it is history (older than any step a
+        link still needs) or a duplicate."""
+        return self.odometry.add(uav, k, state, self.floor.get(uav, self.k)) == KEPT
 
-    def add_monitor_epoch(self, k: int, epoch: int) -> None:
-        """The topology epoch of the monitor's index array of step ``k``."""
+    def add_monitor_epoch(self, k: int, epoch: int, leaving: bool = False) -> None:
+        """The topology epoch of the monitor's index array of step ``k``, and whether it announced
+        this UAV's leave (formation_core.leave)."""
         if k >= self.k - 1:
             self.monitor_epochs[k] = epoch
+            if leaving:
+                self.monitor_leaving.add(k)
+
+    def _floors(self, k: int) -> dict[int, int]:
+        """Each source's oldest step a link may still need from step ``k`` on: its pick at ``k`` were it
+        silent right after its newest sample received (a silence notice can come after that sample)."""
+        out = {}
+        for src in self.sources():
+            if src == self.uav:
+                out[src] = k
+                continue
+            newest = self.odometry.latest.get(src, (k - 1,))[0]
+            until = min(self.silent_from.get(src, newest + 1), newest + 1)
+            out[src] = self.link.model.source_step(src, self.uav, k, until)
+        return out
+
+    def _silent(self, uav: int, k: int) -> bool:
+        return uav in self.silent_from and self.silent_from[uav] <= k
 
     def add_row(self, epoch: int, row: Sequence[int]) -> None:
         """The receive-from row of ``epoch`` (the monitor's latched adjacency)."""
@@ -141,27 +181,41 @@ class AgentSteps:
         done when the caller takes the next one (or the iteration ends)."""
         while True:
             k = self.k
-            if k > 0 and not self.monitor_lost:
+            if self._silent(self.uav, k):
+                return  # its radio is lost: no positioning fix, no neighbour; its autopilot holds
+            if k > 0 and not self.monitor_lost and not self.departing:
                 epoch = self.monitor_epochs.get(k - 1)
                 if epoch is None:
                     return
-                if epoch > self.epoch():
+                if k - 1 in self.monitor_leaving:
+                    self.departing = True
+                    if self.leave is not None:
+                        self.leave()
+                elif epoch > self.epoch():
                     if epoch not in self.rows:
                         return
                     self.adopt(epoch, self.rows[epoch])
-            states = self.odometry.step(self.needed(), k)
-            if states is None:
-                return
+            needed = self.needed()
+            picks = self.link.steps(k, needed, self.silent_from)
+            states = {}
+            for u, m in picks.items():
+                value = self.odometry.get(u, m)
+                if value is None:
+                    return
+                states[u] = value
             yield k, states
+            self.link.count(k, needed, self.silent_from)
             self.k = k + 1
-            self.odometry.prune(self.k)
+            self.floor = self._floors(self.k)
+            self.odometry.prune_sources(self.floor, self.k)
             self.monitor_epochs.pop(k - 1, None)
 
     def waiting_for(self) -> list[tuple[str, int]]:
         """The inputs step ``k`` lacks, as ``(kind, uav)``: kinds ``odom``, ``fdi_index``, ``adjacency``."""
         k = self.k
-        out = [("odom", u) for u in self.odometry.missing(self.needed(), k)]
-        if k > 0 and not self.monitor_lost:
+        picks = self.link.steps(k, self.needed(), self.silent_from)
+        out = [("odom", u) for u, m in picks.items() if self.odometry.get(u, m) is None]
+        if k > 0 and not self.monitor_lost and not self.departing:
             epoch = self.monitor_epochs.get(k - 1)
             if epoch is None:
                 out.append(("fdi_index", self.uav))
@@ -182,11 +236,27 @@ class MonitorSteps:
     health : counters of the node
     """
 
-    def __init__(self, observed: Sequence[int], monitors: Sequence[int], health: Optional[Health] = None):
-        self.observed, self.monitors = tuple(observed), tuple(monitors)
+    def __init__(self, observed: Sequence[int], monitors: Sequence[int], health: Optional[Health] = None,
+                 own: Optional[int] = None):
+        self.observed, self.monitors, self.own = tuple(observed), tuple(monitors), own
         self.k = 0
         self.odometry: StepInbox = StepInbox(health, "odom")
         self.shared: StepInbox = StepInbox(health, "index")
+        self.silent_from: dict[int, int] = {}  # UAV -> the first step it was absent from the broadcast
+
+    def mark_absent(self, uav: int, k: int) -> None:
+        """UAV ``uav`` is absent from the broadcast of step ``k`` (its radio is lost: it stays silent)."""
+        self.silent_from[uav] = min(k, self.silent_from.get(uav, k))
+
+    def silent(self, uav: int, k: int) -> bool:
+        """Is ``uav`` silent at step ``k`` (absent from the broadcast of step ``k`` or before)?"""
+        return uav in self.silent_from and self.silent_from[uav] <= k
+
+    def _present(self, k: int) -> list:
+        return [u for u in self.observed if not self.silent(u, k)]
+
+    def _sharing(self, k: int) -> list:
+        return [u for u in self.monitors if not self.silent(u, k)]
 
     def add_odometry(self, uav: int, k: int, state) -> bool:
         """Keep UAV ``uav``'s state of step ``k``; False when it is history or a duplicate."""
@@ -208,12 +278,14 @@ class MonitorSteps:
         owner -> the value of step ``k - 1``, empty at ``k = 0``)."""
         while True:
             k = self.k
-            states = self.odometry.step(self.observed, k)
+            if self.own is not None and self.silent(self.own, k):
+                return  # its own radio is lost: it hears nothing and shares nothing
+            states = self.odometry.step(self._present(k), k)
             if states is None:
                 return
             shared = {}
             if k > 0:
-                shared = self.shared.step(self.monitors, k - 1)
+                shared = self.shared.step(self._sharing(k - 1), k - 1)
                 if shared is None:
                     return
             yield k, states, shared
@@ -238,9 +310,9 @@ class MonitorSteps:
     def waiting_for(self) -> list[tuple[str, int]]:
         """The inputs step ``k`` lacks, as ``(kind, uav)``: kinds ``odom`` and ``fdi_index``."""
         k = self.k
-        out = [("odom", u) for u in self.odometry.missing(self.observed, k)]
+        out = [("odom", u) for u in self.odometry.missing(self._present(k), k)]
         if k > 0:
-            out += [("fdi_index", u) for u in self.shared.missing(self.monitors, k - 1)]
+            out += [("fdi_index", u) for u in self.shared.missing(self._sharing(k - 1), k - 1)]
         return out
 
 
@@ -268,6 +340,7 @@ class Barrier:
         self.participants = tuple(participants)
         self.timeout_s, self.grace_s, self.clock, self.health = timeout_s, grace_s, clock, health
         self.answers = StepInbox(health, "answer")
+        self.excused: set[str] = set()  # participants not waited for: their UAV's radio is lost
         self.gone: dict[str, float] = {}  # participant -> since when its writer is not alive
         self.k = 0
         self.started = clock()
@@ -292,8 +365,14 @@ class Barrier:
         self.answers.prune(k)
 
     def owing(self, k: Optional[int] = None) -> list[str]:
-        """The participants not lost that have not answered step ``k`` (default: the current one)."""
-        return self.answers.missing(self.participants, self.k if k is None else k)
+        """The participants not lost or excused that have not answered step ``k`` (default: the current one)."""
+        return [p for p in self.answers.missing(self.participants, self.k if k is None else k)
+                if p not in self.excused]
+
+    def excuse(self, name: str) -> None:
+        """Wait no more for ``name``: its UAV's radio is lost (it hears no input, so it cannot answer),
+        a fact of the simulation, known at the step it starts, not a participant that went silent."""
+        self.excused.add(name)
 
     def writer_gone(self, name: str) -> None:
         """The liveliness of ``name``'s writer lapsed (or its last writer went away)."""

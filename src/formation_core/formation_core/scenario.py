@@ -24,6 +24,8 @@ from formation_core.fdi.indices import METHODS
 from formation_core.fdi.monitor import FdiConfig
 from formation_core.fdi.thresholds import MODELS, VARIABLES, ThresholdTable, load_table
 from formation_core.graph import has_spanning_tree, validate_receive_from
+from formation_core.leave import Leave
+from formation_core.links import MAX_DELAY_STEPS, MAX_LOSS, RADIO_LOSS, LinkModel
 from formation_core.reference import FormationReference, Turn
 from formation_core.validation import fail, integer, mapping, number, uav_id, value
 
@@ -33,6 +35,7 @@ DEFAULT_SCENARIO = "paper"
 DURATION = dict(check=lambda x: 0 < x <= 36000, allowed="a duration > 0 and at most 36000 s")
 NOISE = dict(check=lambda x: 0 <= x <= 10, allowed="a standard deviation from 0 to 10 m")
 SEED_MAX = 2**31 - 1  #: the noise seed is an integer from 0 to this (what sim_world's parameter takes)
+LOSS = dict(check=lambda x: 0 <= x <= MAX_LOSS, allowed=f"a probability from 0 to {MAX_LOSS}")
 
 
 def scenarios_dir() -> Path:
@@ -95,6 +98,10 @@ class Scenario:
     paper_variables: Mapping[int, str] = field(default_factory=dict)
     #: the scenario's failures that a shortened flight (``--duration``) never reaches
     left_out: tuple[Failure, ...] = ()
+    #: delay and loss on the agents' neighbour links (formation_core.links), seeded by ``seed``
+    links: LinkModel = field(default_factory=LinkModel)
+    #: graceful leaves (formation_core.leave)
+    leaves: tuple[Leave, ...] = ()
 
     @property
     def n_steps(self) -> int:
@@ -119,7 +126,8 @@ class Scenario:
     def with_overrides(self, *, fdi: Optional[bool] = None, failures: Optional[Sequence[Failure]] = None,
                        duration_s: Optional[float] = None, seed: Optional[int] = None,
                        noise_sigma_m: Optional[float] = None, method: Optional[str] = None,
-                       threshold_model: Optional[str] = None) -> "Scenario":
+                       threshold_model: Optional[str] = None, delay_steps: Optional[int] = None,
+                       loss: Optional[float] = None, leaves: Optional[Sequence[Leave]] = None) -> "Scenario":
         """The scenario with command-line overrides, each checked by the rule of the key it overrides.
 
         A ``duration_s`` that ends the flight before some of the scenario's own failures leaves
@@ -147,6 +155,14 @@ class Scenario:
                 sc = replace(sc, failures=kept, left_out=sc.left_out + tuple(f for f in sc.failures if f not in kept))
         if seed is not None:
             sc = replace(sc, seed=integer(seed, "--seed (noise.seed)", 0, SEED_MAX))
+            sc = replace(sc, links=replace(sc.links, seed=sc.seed))
+        if delay_steps is not None:
+            sc = replace(sc, links=replace(sc.links, delay_steps=integer(delay_steps, "--delay (links.delay_steps)",
+                                                                         0, MAX_DELAY_STEPS)))
+        if loss is not None:
+            sc = replace(sc, links=replace(sc.links, loss=value(loss, "--loss (links.loss)", **LOSS)))
+        if leaves is not None:
+            sc = replace(sc, leaves=tuple(leaves))
         if noise_sigma_m is not None:
             sc = replace(sc, noise_sigma_m=value(noise_sigma_m, "--noise (noise.position_sigma_m)", **NOISE))
         _check_run(sc)
@@ -161,6 +177,27 @@ def parse_failure(item: Any, key: str, ids: Sequence[int]) -> Failure:
         raise fail(f"{key}.kind", kind, f"one of {list(FAILURE_KINDS)}")
     return Failure(uav=uav_id(d["uav"], f"{key}.uav", ids),
                    time_s=number(d, "time_s", key, check=lambda x: x >= 0, allowed="a time >= 0 [s]"), kind=kind)
+
+
+def parse_leave(item: Any, key: str, ids: Sequence[int]) -> Leave:
+    """One ``{uav, time_s}`` entry of a scenario's ``leave``; raises :class:`ConfigError` naming ``key``."""
+    d = mapping(item, key, ("uav", "time_s"), ("uav", "time_s"))
+    return Leave(uav=uav_id(d["uav"], f"{key}.uav", ids),
+                 time_s=number(d, "time_s", key, check=lambda x: x >= 0, allowed="a time >= 0 [s]"))
+
+
+def parse_leave_option(text: str, ids: Sequence[int]) -> Leave:
+    """``UAV@TIME`` (``--leave 4@30``); raises :class:`ConfigError`."""
+    key = f"--leave {text}"
+    try:
+        uav_s, sep, time_s = text.partition("@")
+        if not sep:
+            raise ValueError
+        return parse_leave({"uav": int(uav_s), "time_s": float(time_s)}, key, ids)
+    except ValueError as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"{key}: got {text!r}; allowed: UAV@TIME, for example 4@30") from None
 
 
 def parse_fail_option(text: str, ids: Sequence[int], key: Optional[str] = None) -> Failure:
@@ -194,7 +231,7 @@ def load(name_or_path: Optional[str] = None, *, require_thresholds: bool = True)
 
 
 TOP_KEYS = ("name", "description", "uavs", "graph", "gains", "vehicle", "timing", "formation", "initial",
-            "failures", "fdi", "noise", "duration_s")
+            "failures", "fdi", "noise", "duration_s", "links", "leave")
 
 
 def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool = True) -> Scenario:
@@ -294,8 +331,16 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
 
     duration = number(top, "duration_s", "scenario", 220.0, **DURATION)
 
+    lk = mapping(top.get("links", {}) or {}, "links", ("delay_steps", "loss"))
+    links = LinkModel(delay_steps=integer(lk.get("delay_steps", 0), "links.delay_steps", 0, MAX_DELAY_STEPS),
+                      loss=number(lk, "loss", "links", 0.0, **LOSS), seed=seed)
+    lv = top.get("leave", []) or []
+    if not isinstance(lv, list):
+        raise fail("leave", lv, "a list of {uav, time_s}")
+    leaves = tuple(parse_leave(item, f"leave[{k}]", ids_t) for k, item in enumerate(lv))
+
     fd = mapping(top.get("fdi", {}), "fdi", ("enabled", "method", "buffer_s", "detect_range_m", "threshold_model",
-                                               "settle_s", "thresholds_file", "paper_variable"))
+                                               "settle_s", "thresholds_file", "paper_variable", "silence_s"))
     enabled = fd.get("enabled", True)
     if not isinstance(enabled, bool):
         raise fail("fdi.enabled", enabled, "true or false")
@@ -325,8 +370,10 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
                       detect_range_m=number(fd, "detect_range_m", "fdi", 20.0, **pos),
                       thresholds=ThresholdTable(model=model, settle_s=number(fd, "settle_s", "fdi", 10.0,
                                                                               check=lambda x: x >= 0,
-                                                                              allowed="a time >= 0 [s]"))),
-        noise_sigma_m=sigma, seed=seed, duration_s=duration, thresholds_path=thr_path, paper_variables=paper_var)
+                                                                              allowed="a time >= 0 [s]")),
+                      silence_s=number(fd, "silence_s", "fdi", 1.0, **pos)),
+        links=links, leaves=leaves, noise_sigma_m=sigma, seed=seed, duration_s=duration, thresholds_path=thr_path,
+        paper_variables=paper_var)
     if require_thresholds:
         if thr_path is None:
             raise ConfigError(f"fdi.thresholds_file: missing; run `scripts/formation calibrate {path or name}` "
@@ -345,6 +392,22 @@ def _check_run(sc: Scenario) -> None:
         raise ConfigError(f"failures: a UAV fails at most once, got {[f.uav for f in sc.failures]}")
     if len(sc.failures) >= len(sc.ids):
         raise ConfigError(f"failures: {len(sc.failures)} failures for {len(sc.ids)} UAVs; at least one must survive")
+    for k, f in enumerate(sc.failures):
+        if f.kind == RADIO_LOSS and f.time_s < sc.dt_s:
+            raise ConfigError(f"failures[{k}].time_s: got {f.time_s!r} for a {RADIO_LOSS}; allowed: a time from one "
+                              f"control period ({sc.dt_s} s) on (the others need one sample of it to hold)")
+    for k, lv in enumerate(sc.leaves):
+        if lv.time_s > sc.duration_s:
+            raise ConfigError(f"leave[{k}].time_s: got {lv.time_s!r}; allowed: a time within the flight, "
+                              f"0 to duration_s = {sc.duration_s} s")
+        if lv.uav in {f.uav for f in sc.failures}:
+            raise ConfigError(f"leave[{k}].uav: got {lv.uav}; allowed: a UAV that does not also fail")
+    if len({lv.uav for lv in sc.leaves}) != len(sc.leaves):
+        raise ConfigError(f"leave: a UAV leaves at most once, got {[lv.uav for lv in sc.leaves]}")
+    if len(sc.failures) + len(sc.leaves) >= len(sc.ids) - 1:
+        if sc.leaves:
+            raise ConfigError(f"leave: {len(sc.leaves)} leaves and {len(sc.failures)} failures for {len(sc.ids)} "
+                              "UAVs; at least two must stay in the formation")
     if sc.duration_s / sc.dt_s > 10_000_000:
         raise ConfigError("duration_s / control_period_s: more than 1e7 steps")
 

@@ -13,3 +13,7 @@ uint32 epoch
 string method
 
 FdiIndex[] indices
+
+# True on the step this monitor's UAV announces that it leaves the formation (a graceful leave):
+# every monitor removes it at the next step, without a failure report (docs/design.md).
+bool leaving

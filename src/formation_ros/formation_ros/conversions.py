@@ -41,6 +41,7 @@ from formation_core.fdi.indices import IndexArray, IndexEntry
 from formation_core.fdi.monitor import AdjacencyRow, FailureNotice
 from formation_core.graph import StabilityReport
 from formation_core.health import Health
+from formation_core.leave import Leave
 from formation_core.reference import step_index, step_time
 from formation_msgs.msg import (
     Adjacency,
@@ -49,6 +50,7 @@ from formation_msgs.msg import (
     FdiIndex,
     FdiIndexArray,
     FormationStates,
+    LeaveNotice,
     LockstepAck,
 )
 from formation_ros.names import WORLD_FRAME, body_frame
@@ -239,6 +241,7 @@ def index_array_msg(arr: IndexArray) -> FdiIndexArray:
     set_stamp(msg.header.stamp, arr.time_s)
     msg.header.frame_id = WORLD_FRAME
     msg.owner_id, msg.epoch, msg.method = arr.owner, arr.epoch, arr.method
+    msg.leaving = bool(arr.leaving)
     out = []
     for e in arr.entries:
         m = FdiIndex()
@@ -262,7 +265,7 @@ def index_array_of(msg: Any) -> IndexArray:
                                   threshold_m=float(m.threshold_m), over=bool(m.over_threshold),
                                   seconds_over_s=float(m.seconds_over_s)))
     return IndexArray(owner=int(msg.owner_id), epoch=int(msg.epoch), method=str(msg.method),
-                      time_s=stamp_s(msg.header.stamp), entries=tuple(entries))
+                      time_s=stamp_s(msg.header.stamp), entries=tuple(entries), leaving=bool(msg.leaving))
 
 
 # -- failure reports and fault events ----------------------------------------------------------------
@@ -325,6 +328,20 @@ def failure_of_request(request: Any, now_s: float) -> Failure:
 
 
 # -- lockstep, clock, diagnostics -------------------------------------------------------------------
+def leave_notice_msg(uav: int, t_s: float) -> LeaveNotice:
+    """``formation_msgs/LeaveNotice``: UAV ``uav`` leaves the formation at ``t_s``."""
+    msg = LeaveNotice()
+    set_stamp(msg.header.stamp, t_s)
+    msg.header.frame_id = WORLD_FRAME
+    msg.uav_id = int(uav)
+    return msg
+
+
+def leave_notice_of(msg: Any) -> Leave:
+    """The :class:`~formation_core.leave.Leave` of a ``LeaveNotice``."""
+    return Leave(uav=int(msg.uav_id), time_s=stamp_s(msg.header.stamp))
+
+
 def ack_msg(participant: str, step: int) -> LockstepAck:
     return LockstepAck(participant=participant, step=int(step))
 

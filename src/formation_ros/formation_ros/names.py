@@ -20,6 +20,10 @@ LOCKSTEP_DEAD = "/lockstep/dead"
 MARKERS = "/formation/markers"
 STATES = "/formation/states"  #: the positioning broadcast (formation_msgs/FormationStates)
 DIAGNOSTICS = "/diagnostics"
+#: lockstep: the simulator's notice that a UAV's radio is lost from a step on (formation_msgs/LockstepAck:
+#: participant = the UAV id, step = the onset step): the agents then hold its last sample
+RADIO_SILENT = "/lockstep/radio_silent"
+LEAVE_NOTICES = "/formation/leave"  #: formation_msgs/LeaveNotice: a UAV leaves the formation
 
 # -- one UAV's topics, relative to its namespace /uavN ------------------------------------------
 ODOM = "odom"
@@ -28,6 +32,7 @@ CMD_VEL = "cmd_vel"
 ADJACENCY = "adjacency"
 FDI_INDEX = "fdi/index"
 FDI_FAILURE = "fdi/failure"
+LEAVE = "leave"  #: the monitor's service formation_msgs/srv/LeaveFormation (/uavN/leave)
 
 # -- node names ------------------------------------------------------------------------------------
 SIM_NODE = "sim_world"

@@ -28,6 +28,7 @@ from formation_core.errors import ConfigError, ParameterError
 from formation_core.fdi.indices import METHODS
 from formation_core.fdi.monitor import FdiConfig
 from formation_core.fdi.thresholds import MODELS, load_table
+from formation_core.links import MAX_DELAY_STEPS, MAX_LOSS, LinkModel
 from formation_core.reference import FormationReference, Turn
 from formation_core.scenario import Scenario, format_fail_option, parse_fail_option
 from formation_ros.names import AGENT_NODE, MONITOR_NODE, SIM_NODE, namespace, parameter_section, uav_of_namespace
@@ -146,12 +147,17 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
     }}}
     for u in sc.ids:
         out[parameter_section(f"{namespace(u)}/{AGENT_NODE}")] = {"ros__parameters": {
-            **common, "uav_id": u, "receive_from": format_id_list(sc.receive_from[u])}}
+            **common, "uav_id": u, "receive_from": format_id_list(sc.receive_from[u]),
+            "links": {"delay_steps": int(sc.links.delay_steps), "loss": float(sc.links.loss),
+                      "seed": int(sc.links.seed)}}}
+        leave = [lv.time_s for lv in sc.leaves if lv.uav == u]
         out[parameter_section(f"{namespace(u)}/{MONITOR_NODE}")] = {"ros__parameters": {
             **common, "uav_id": u, "graph": format_graph(sc.receive_from),
             "fdi": {"enabled": sc.fdi.enabled, "method": sc.fdi.method, "buffer_s": sc.fdi.buffer_s,
                     "detect_range_m": sc.fdi.detect_range_m, "threshold_model": sc.fdi.thresholds.model,
-                    "settle_s": sc.fdi.thresholds.settle_s, "thresholds_file": str(thresholds_file)}}}
+                    "settle_s": sc.fdi.thresholds.settle_s, "thresholds_file": str(thresholds_file),
+                    "silence_s": float(sc.fdi.silence_s)},
+            "leave_s": float(leave[0]) if leave else -1.0}}
     return out
 
 
@@ -286,6 +292,7 @@ class AgentParams:
     formation: FormationParams
     uav: int
     receive_from: tuple[int, ...]  #: the initial receive-from set N_i
+    links: LinkModel = LinkModel()  #: delay and loss on its neighbour links
 
 
 def declare_agent(node: Any) -> AgentParams:
@@ -295,7 +302,13 @@ def declare_agent(node: Any) -> AgentParams:
     row = parse_id_list(declare(node, "receive_from", Parameter.Type.STRING,
                                 "initial receive-from set N_i, ids separated by commas"), "receive_from",
                         [u for u in p.ids if u != uav])
-    return AgentParams(formation=p, uav=uav, receive_from=tuple(row))
+    links = LinkModel(
+        delay_steps=declare(node, "links.delay_steps", 0, "neighbour information this many control steps old",
+                            lo=0, hi=MAX_DELAY_STEPS),
+        loss=declare(node, "links.loss", 0.0, "probability that a neighbour's sample is lost (the last one is "
+                     "held)", lo=0.0, hi=MAX_LOSS),
+        seed=declare(node, "links.seed", 1, "seed of the losses (the scenario's seed)", lo=0, hi=2**31 - 1))
+    return AgentParams(formation=p, uav=uav, receive_from=tuple(row), links=links)
 
 
 @dataclass(frozen=True)
@@ -304,6 +317,7 @@ class MonitorParams:
     uav: int
     graph: dict              #: the initial receive-from sets of all UAVs
     fdi: FdiConfig
+    leave_s: Optional[float] = None  #: when its UAV leaves the formation (None: it stays)
 
 
 def declare_monitor(node: Any) -> MonitorParams:
@@ -328,8 +342,12 @@ def declare_monitor(node: Any) -> MonitorParams:
                     buffer_s=declare(node, "fdi.buffer_s", 5.0, "T_buffer [s]", lo=1e-3, hi=1e4),
                     detect_range_m=declare(node, "fdi.detect_range_m", 20.0, "detection range R of Eq. 32 [m]",
                                            lo=1e-3, hi=1e6),
-                    thresholds=table)
-    return MonitorParams(formation=p, uav=uav, graph=rows, fdi=fdi)
+                    thresholds=table,
+                    silence_s=declare(node, "fdi.silence_s", 1.0, "a UAV absent from the positioning broadcast "
+                                      "this long is isolated as silent [s]", lo=1e-3, hi=1e4))
+    leave = declare(node, "leave_s", -1.0, "when this monitor's UAV leaves the formation [s] (< 0: never)",
+                    lo=-1.0, hi=36000.0)
+    return MonitorParams(formation=p, uav=uav, graph=rows, fdi=fdi, leave_s=leave if leave >= 0 else None)
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,15 @@ def _flight_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, metavar="N", help="noise seed (default: the scenario's)")
     p.add_argument("--noise", type=float, metavar="SIGMA_M",
                    help="standard deviation of the noise on every observed position [m] (default: the scenario's)")
+    p.add_argument("--delay", type=int, metavar="STEPS",
+                   help="neighbour information this many control steps old (links.delay_steps; default: the "
+                        "scenario's)")
+    p.add_argument("--loss", type=float, metavar="P",
+                   help="each neighbour sample lost with probability P, seeded per link (links.loss; default: the "
+                        "scenario's)")
+    p.add_argument("--leave", action="append", metavar="UAV@TIME",
+                   help="replace the scenario's leaves (repeatable): the UAV leaves the formation gracefully at TIME; "
+                        "--leave none for none")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="run folder (default: runs/<timestamp>-<scenario>-<mode>-<fdi|nofdi>[-<what else differs>])")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -53,9 +62,15 @@ def _load_flight(args: argparse.Namespace):
             if "none" in args.fail:
                 raise ConfigError("--fail none cannot be combined with other --fail values")
             failures = [S.parse_fail_option(f, sc.ids) for f in args.fail]
+    leaves = None
+    if args.leave:
+        if "none" in args.leave and args.leave != ["none"]:
+            raise ConfigError("--leave none cannot be combined with other --leave values")
+        leaves = [] if args.leave == ["none"] else [S.parse_leave_option(v, sc.ids) for v in args.leave]
     sc = sc.with_overrides(fdi=False if args.no_fdi else None, failures=failures, duration_s=args.duration,
                            seed=args.seed, noise_sigma_m=args.noise, method=args.method,
-                           threshold_model=args.threshold_model)
+                           threshold_model=args.threshold_model, delay_steps=args.delay, loss=args.loss,
+                           leaves=leaves)
     for f in sc.left_out:
         print(f"note: the scenario's failure of UAV {f.uav} at {f.time_s:g} s is after the end of this "
               f"{sc.duration_s:g} s flight: left out", file=sys.stderr)

@@ -17,9 +17,11 @@ import numpy as np
 from formation_core.batch import RunRecord, TopologyChange
 from formation_core.dynamics import Failure
 from formation_core.errors import BadMessage
-from formation_core.fdi.agreement import Decision, outcome, settle
+from formation_core.fdi.agreement import Decision, freeze_graph, outcome, rank
 from formation_core.fdi.monitor import AdjacencyRow, Isolation
 from formation_core.graph import StabilityReport, stability
+from formation_core.leave import Leave
+from formation_core.links import separate_ground_truth
 from formation_core.scenario import Scenario
 from formation_ros import conversions as cv
 from formation_ros import names
@@ -30,15 +32,16 @@ from formation_tools.bags.record import FOREIGN_PREFIX
 def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -> RunRecord:
     """The run recorded in ``bag_dir`` of scenario ``sc`` (its failures replaced by the bag's fault events)."""
     ids = sc.ids
-    # the true states: /uavN/ground_truth when the flight had noise, else the odometry itself
-    truth_topic = names.ground_truth_topic if sc.noise_sigma_m > 0 else names.odom_topic
+    # the true states: /uavN/ground_truth when the flight had noise or a radio loss, else the odometry itself
+    truth_topic = (names.ground_truth_topic if separate_ground_truth(sc.noise_sigma_m, [f.kind for f in sc.failures])
+                   else names.odom_topic)
     by_topic = {truth_topic(u): ("truth", u) for u in ids}
     by_topic.update({names.cmd_topic(u): ("cmd", u) for u in ids})
     by_topic.update({names.fdi_index_topic(u): ("fdi", u) for u in ids})
     by_topic.update({names.adjacency_topic(u): ("adj", u) for u in ids})
     by_topic.update({names.failure_topic(u): ("fail", u) for u in ids})
     by_topic.update({names.FAULT_EVENTS: ("fault", 0), names.LOCKSTEP_DEAD: ("dead", 0),
-                     names.DIAGNOSTICS: ("diag", 0)})
+                     names.DIAGNOSTICS: ("diag", 0), names.LEAVE_NOTICES: ("leave", 0)})
     # every one-writer stream's foreign samples, whatever the run folder reads of the stream itself
     streams = [t for t in [*by_topic, *map(names.odom_topic, ids), *map(names.ground_truth_topic, ids), names.STATES,
                            names.CLOCK] if names.stream_writer(t) is not None]
@@ -53,6 +56,7 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     adjacency: dict[int, dict[int, AdjacencyRow]] = {}  # epoch -> uav -> row
     notices: dict[Decision, list[int]] = {}             # every announced decision -> the monitors that took it
     faults: dict[int, Failure] = {}
+    leaves: dict[int, Leave] = {}
     notes = []
     dropped: Counter = Counter()  # topic -> samples not taken: malformed, or a second one of a step
     for topic, _type, _t_ns, msg in read_messages(bag_dir, topics=list(by_topic)):
@@ -92,6 +96,9 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
         elif kind == "fault":
             f = cv.fault_event_of(msg)
             faults.setdefault(f.uav, f)
+        elif kind == "leave":
+            lv = cv.leave_notice_of(msg)
+            leaves.setdefault(lv.uav, lv)
         elif kind == "dead":
             participant, step = cv.ack_of(msg)
             notes.append(f"{participant} lost at step {step} (did not answer in time)")
@@ -119,8 +126,9 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     times = np.array([round(k * sc.dt_s, 9) for k in steps])
     fdi.sort(key=lambda r: (r[0], r[2].owner))
 
-    # every monitor's decisions, settled by the rule the monitors follow (formation_core.fdi.agreement)
-    history = settle(notices)
+    # every monitor's decisions, settled by the rule the monitors follow (formation_core.fdi.agreement),
+    # the leaves (no failure report: their graph is the monitors' adjacency of the epoch) in between
+    history = _with_leaves(notices, leaves, adjacency, sc.dt_s)
     agreed = {outcome(h) for h in history}
     for d, by in sorted(notices.items(), key=lambda kv: (kv[0].epoch, kv[0].time_s)):
         if outcome(d) not in agreed:  # not the same isolation and graph decided a little later
@@ -137,6 +145,9 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     isolations = []
     for epoch, d in enumerate(history, start=1):
         rows = {u: list(row) for u, row in d.graph}
+        if d.left:
+            topology.append(TopologyChange(d.time_s, rows, report(rows)))
+            continue
         reporters = sorted({r for other in notices if (other.before, other.failed) == (d.before, d.failed)
                             for r in other.reporters})
         rep = report(rows)
@@ -144,7 +155,13 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
                                     receive_from=rows, report=rep, before=d.before, stale=d.stale))
         topology.append(TopologyChange(d.time_s, rows, rep))
     sc = replace(sc, failures=tuple(sorted(faults.values(), key=lambda f: (f.time_s, f.uav))))
+    links = {}
+    if sc.links.active:
+        for u in ids:
+            v = health.get(f"{names.namespace(u).strip('/')}/{names.AGENT_NODE}", {})
+            links[u] = {key: int(v.get(f"link_{key}", "0")) for key in ("lost", "delivered", "silent")}
     return RunRecord(scenario=sc, mode=mode, times=times, states=states, commands=commands, fdi=fdi,
+                     leaves=sorted(leaves.values(), key=lambda lv: (lv.time_s, lv.uav)), links=links,
                      isolations=isolations, topology=topology, wall_time_s=wall_time_s, notes=notes,
                      integrity=integrity(health, foreign_samples), memory=memory_growth(memory),
                      resources={"callbacks": sum(int(v.get("callbacks", "0")) for v in health.values()
@@ -153,6 +170,30 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
                                 # (start-up imports before the first one left out; the recorder is not in it)
                                 "node_cpu_s": round(sum(b - a for a, b in cpu_by_pid.values()), 3),
                                 **_step_times(health.get(names.SIM_NODE, {}))})
+
+
+def _with_leaves(notices: dict, leaves: dict, adjacency: dict, dt_s: float) -> list[Decision]:
+    """The settled history of the isolations announced and the leaves: a leave announced at ``t``
+    is removed at ``t + dt`` (formation_core.leave), its graph the monitors' rows of its epoch."""
+    by_before: dict[tuple, list[Decision]] = {}
+    for d in notices:
+        by_before.setdefault(d.before, []).append(d)
+    pending = sorted(leaves.values(), key=lambda lv: (lv.time_s, lv.uav))
+    history: list[Decision] = []
+    ids: tuple = ()
+    while True:
+        best = min(by_before[ids], key=rank) if ids in by_before else None
+        lv = pending[0] if pending else None
+        if lv is not None and (best is None or round(lv.time_s + dt_s, 9) < round(best.time_s, 9) + 1e-9):
+            pending.pop(0)
+            rows = {u: list(r.receive_from) for u, r in adjacency.get(len(history) + 1, {}).items()
+                    if u != lv.uav and u not in ids}
+            best = Decision(failed=lv.uav, time_s=round(lv.time_s + dt_s, 9), before=ids, graph=freeze_graph(rows),
+                            left=True)
+        if best is None:
+            return history
+        history.append(best)
+        ids = best.history
 
 
 def _step_times(sim: dict[str, str]) -> dict:

@@ -174,6 +174,11 @@ def summarise(record: RunRecord) -> dict:
         "failures_left_out": [{"uav": f.uav, "time_s": f.time_s, "kind": f.kind} for f in sc.left_out],
         "detections": detections,
         "false_alarms": false_alarms,
+        # graceful leaves (formation_core.leave): removed from the graph, never an alarm
+        "leaves": [{"uav": lv.uav, "time_s": _r(lv.time_s)} for lv in record.leaves],
+        **({"links": {"delay_steps": sc.links.delay_steps, "loss": sc.links.loss,
+                      "counts": {str(u): c for u, c in sorted(record.links.items())}}}
+           if sc.links.active or record.links else {}),
         "missed": missed,
         "undecided": undecided,
         "index_sets": [{"time_s": _r(tc.time_s),

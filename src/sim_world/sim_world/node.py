@@ -18,6 +18,12 @@ gone: the liveliness of its stream writer lapsed for
 :data:`~formation_core.lockstep.GONE_GRACE_S`; or, for a live but hung process, no answer within
 ``lockstep_timeout_s``).  A lost agent's UAV is held at zero command from then on, as for a total
 breakdown.  Real time: a wall-clock timer steps the world with the latest commands.
+
+A ``radio_loss`` failure (formation_core.links): from its onset step the UAV's odometry is no longer
+published and it is absent from the positioning broadcast; the simulator says so once on
+``/lockstep/radio_silent`` (the agents hold its last sample instead of waiting for the next) and
+waits no more for its agent and monitor (they hear nothing, so cannot answer; the barrier excuses
+them, which is not a loss).  Its true state stays on ``/uavN/ground_truth``.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from visualization_msgs.msg import MarkerArray
 
 from formation_core.dynamics import Failure, World, observe
 from formation_core.errors import BadMessage
+from formation_core.links import RADIO_LOSS, separate_ground_truth
 from formation_core.lockstep import KEPT, Barrier, StepInbox
 from formation_core.reference import step_time
 from formation_msgs.msg import Adjacency, FaultEvent, FdiIndexArray, FormationStates, LockstepAck
@@ -81,10 +88,12 @@ class SimNode(FormationNode):
         self.states_msg = FormationStates()
         # Without noise the odometry is the ground truth: /uavN/ground_truth only exists with noise.
         self.truth_pubs = ({u: self.pub(Odometry, names.ground_truth_topic(u), qos.STREAM) for u in ids}
-                           if self.sigma > 0 else {})
+                           if separate_ground_truth(self.sigma, [f.kind for f in s.failures]) else {})
+        self.silent: set[int] = set()  # UAVs whose radio is lost
         self.states_pub = self.pub(FormationStates, names.STATES, qos.STREAM)
         self.fault_pub = self.pub(FaultEvent, names.FAULT_EVENTS, qos.EVENTS)
         self.dead_pub = self.pub(LockstepAck, names.LOCKSTEP_DEAD, qos.EVENTS)
+        self.silent_pub = self.pub(LockstepAck, names.RADIO_SILENT, qos.EVENTS)
         self.marker_pub = self.pub(MarkerArray, names.MARKERS, qos.STATUS)
         # what the picture shows of the graph: every monitor's latched adjacency
         self.initial_rows: dict[int, list[int]] = {}
@@ -185,6 +194,9 @@ class SimNode(FormationNode):
                 raise ValueError(f"unknown UAV {f.uav}; UAVs are {list(self.ids)}")
             if f.uav in self.world.failures:
                 raise ValueError(f"UAV {f.uav} already fails at {self.world.failures[f.uav].time_s} s")
+            if f.kind == RADIO_LOSS and not self.truth_pubs:
+                raise ValueError(f"kind {RADIO_LOSS} must be scheduled before the flight (--fail "
+                                 f"UAV@TIME:{RADIO_LOSS}): the flight record needs the ground-truth topics it starts")
         except ValueError as exc:
             resp.accepted, resp.message = False, str(exc)
             return resp
@@ -198,11 +210,19 @@ class SimNode(FormationNode):
         t = step_time(k, self.p.dt_s)
         self.clock_pub.publish(cv.clock_msg(t))
         obs = observe(self.world.states, self.rng, self.sigma)
+        for f in self.world.failed_at(t):
+            if f.kind == RADIO_LOSS and f.uav not in self.silent:
+                self.silent.add(f.uav)
+                self.silent_pub.publish(cv.ack_msg(str(f.uav), k))
+                self.barrier.excuse(names.agent_name(f.uav))
+                self.barrier.excuse(names.monitor_name(f.uav))
         for r, u in enumerate(self.ids):
             if self.truth_pubs:
                 self.truth_pubs[u].publish(cv.odometry_msg(u, self.world.states[r], t, self.truth_msgs[u]))
-            self.odom_pubs[u].publish(cv.odometry_msg(u, obs[r], t, self.odom_msgs[u]))
-        self.states_pub.publish(cv.states_msg(self.ids, obs, t, self.states_msg))
+            if u not in self.silent:
+                self.odom_pubs[u].publish(cv.odometry_msg(u, obs[r], t, self.odom_msgs[u]))
+        rows = [r for r, u in enumerate(self.ids) if u not in self.silent]
+        self.states_pub.publish(cv.states_msg([self.ids[r] for r in rows], obs[rows], t, self.states_msg))
         for f in self.world.failed_at(t):
             if f.uav not in self.announced:
                 self.announced.add(f.uav)

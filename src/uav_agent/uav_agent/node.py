@@ -10,6 +10,14 @@ adjacency or any ground truth.
 The command is :meth:`formation_core.consensus.AgentCore.command`, what the in-process run calls;
 the lockstep rule (when step ``k`` is due) is :class:`formation_core.lockstep.AgentSteps`.  Real
 time: a timer on the ROS clock uses the latest data (zero-order hold).
+
+Communication faults (formation_core.links, lockstep): the agent emulates its links at the receiver.
+DDS delivers every sample reliably; the agent's :class:`~formation_core.links.LinkReceiver` picks which
+sample of each neighbour a step uses (delay, loss, the last one held), as ``sim`` does.  With delay or
+loss on it subscribes to every UAV's odometry (a link may need an older sample than a new
+subscription would replay).  ``/lockstep/radio_silent`` says from which step a UAV's radio is lost:
+its samples never come, and the agent holds its last one; its own radio lost, it computes nothing.
+Its ``/diagnostics`` count ``link_lost``, ``link_delivered`` and ``link_silent``.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from nav_msgs.msg import Odometry
 
 from formation_core.consensus import AgentCore
 from formation_core.errors import BadMessage
+from formation_core.links import LinkReceiver
 from formation_core.lockstep import AgentSteps
 from formation_core.reference import step_time
 from formation_msgs.msg import Adjacency, FdiIndexArray, LockstepAck
@@ -36,27 +45,39 @@ class AgentNode(FormationNode):
         a = declare_agent(self)
         self.p, self.uav = a.formation, a.uav
         self.core = AgentCore(self.uav, a.receive_from, self.p.reference, self.p.gains, self.p.vehicle)
-        self.steps = AgentSteps(self.uav, self.core.needed, lambda: self.core.epoch, self.adopt, self.health)
+        self.link = LinkReceiver(self.uav, a.links)
+        self.hears_all = a.links.active and self.p.mode == "lockstep"
+        self.steps = AgentSteps(self.uav, self.core.needed, lambda: self.core.epoch, self.adopt, self.health,
+                                link=self.link, sources=self.subscribed, leave=self.on_leave)
         self.lockstep = self.p.mode == "lockstep"
 
         self.cmd_pub = self.pub(TwistStamped, names.CMD_VEL, qos.STREAM)
         self.sub(Adjacency, names.ADJACENCY, self.on_adjacency, qos.LATCHED)
         self.sub(FdiIndexArray, names.FDI_INDEX, self.on_monitor, qos.STREAM)
         self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS)
+        self.sub(LockstepAck, names.RADIO_SILENT, self.on_radio_silent, qos.EVENTS)
         self.odom_subs: dict[int, object] = {}
         self.resubscribe()
         self.announce_ready_when(lambda: list(self.odom_subs.values()), names.agent_name(self.uav),
                                  f"receive from {list(self.core.neighbours)}, mode {self.p.mode}")
         self.start_health(lambda: {"step": self.steps.k, "epoch": self.core.epoch,
-                                   "neighbours": ",".join(map(str, self.core.neighbours))},
+                                   "neighbours": ",".join(map(str, self.core.neighbours)),
+                                   "link_lost": self.link.counts.lost, "link_delivered": self.link.counts.delivered,
+                                   "link_silent": self.link.counts.silent,
+                                   "departing": str(self.core.departing).lower()},
                           self.steps.waiting_for if self.lockstep else None, lambda: self.steps.k)
         if not self.lockstep:
             self.create_timer(self.p.dt_s, self.realtime_tick)
 
     # -- subscriptions ----------------------------------------------------------------------
+    def subscribed(self) -> tuple[int, ...]:
+        """The UAVs whose odometry it reads: every UAV with delay or loss on, else itself and its neighbours."""
+        return self.p.ids if self.hears_all else self.core.needed()
+
     def resubscribe(self) -> None:
-        """Subscribe to the odometry of itself and its current neighbours, and only those."""
-        need = set(self.core.needed())
+        """Subscribe to the odometry of itself and its current neighbours, and only those (of every UAV
+        with delay or loss on)."""
+        need = set(self.subscribed())
         for u in list(self.odom_subs):
             if u not in need:
                 self.destroy_subscription(self.odom_subs.pop(u))
@@ -93,7 +114,7 @@ class AgentNode(FormationNode):
             self.drop("fdi_index", exc, names.fdi_index_topic(self.uav))
             return
         if self.lockstep:  # real time adopts each adjacency as it comes
-            self.steps.add_monitor_epoch(k, int(msg.epoch))
+            self.steps.add_monitor_epoch(k, int(msg.epoch), bool(msg.leaving))
             self.try_steps()
 
     def on_dead(self, msg: LockstepAck) -> None:
@@ -103,7 +124,28 @@ class AgentNode(FormationNode):
             self.get_logger().warn(f"monitor {participant} lost at step {step}: keeping the current graph")
             self.try_steps()
 
+    def on_radio_silent(self, msg: LockstepAck) -> None:
+        participant, step = cv.ack_of(msg)
+        try:
+            uav = int(participant)
+            if uav not in self.p.ids:
+                raise ValueError
+        except ValueError:
+            self.drop("radio_silent", BadMessage(f"participant {participant!r} is not a UAV id"), names.RADIO_SILENT)
+            return
+        self.steps.add_silence(uav, step)
+        what = "this UAV computes nothing more" if uav == self.uav else "holding its last sample"
+        self.get_logger().info(f"UAV {uav}'s radio is lost from step {step}: {what}")
+        self.try_steps()
+
+    def on_leave(self) -> None:
+        self.core.leave()
+        self.get_logger().info(f"leaving the formation at step {self.steps.k}: flying away")
+        self.resubscribe()
+
     def adopt(self, epoch: int, row: Sequence[int]) -> None:
+        if self.core.departing:
+            return
         if self.core.set_neighbours(row, epoch):
             self.get_logger().info(f"adjacency epoch {epoch}: receive from {list(self.core.neighbours)}")
             self.resubscribe()

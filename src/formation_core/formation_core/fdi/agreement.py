@@ -42,6 +42,7 @@ class Decision:
     graph: Graph                               #: every survivor's receive-from row after it (Eq. 32)
     reporters: tuple[int, ...] = ()            #: owners of the indices that convicted it
     stale: tuple[int, ...] = field(default=())  #: peers whose entries were stale or missing
+    left: bool = False                         #: a graceful leave of ``failed``, not an isolation
 
     @property
     def epoch(self) -> int:

@@ -52,6 +52,7 @@ class IndexArray:
     method: str                      #: one of :data:`METHODS`
     time_s: float                    #: the step's time [s]
     entries: tuple[IndexEntry, ...]
+    leaving: bool = False            #: the monitor's UAV announces its leave (formation_core.leave)
 
 
 def index_members(uav: int, receive_from: ReceiveFrom) -> tuple[int, ...]:

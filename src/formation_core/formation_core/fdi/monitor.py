@@ -25,7 +25,7 @@ from formation_core.fdi.reconnect import default_degrees, reconnect
 from formation_core.fdi.thresholds import ThresholdTable
 from formation_core.fdi.twin import FormationTwin, TwinPool
 from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, stability
-from formation_core.reference import FormationReference
+from formation_core.reference import FormationReference, step_index
 
 #: real time: a peer's shared entries older than this (behind the step before the one decided) are
 #: left out of a decision, and the decision says it was taken without them [s]
@@ -41,8 +41,12 @@ class FdiConfig:
     buffer_s: float = 5.0        #: T_buffer [s]
     detect_range_m: float = 20.0  #: detection range R of Eq. 32 [m]
     thresholds: ThresholdTable = field(default_factory=lambda: ThresholdTable(model="scheduled"))
+    #: a UAV absent from the positioning broadcast this long is isolated as silent (radio loss) [s]
+    silence_s: float = 1.0
 
     def __post_init__(self) -> None:
+        if not self.silence_s > 0:
+            raise ValueError(f"fdi.silence_s must be > 0, got {self.silence_s!r}")
         if self.method not in METHODS:
             raise ValueError(f"fdi.method must be one of {list(METHODS)}, got {self.method!r}")
         if not self.buffer_s > 0:
@@ -63,6 +67,7 @@ class Isolation:
     report: StabilityReport             #: Sec. 4 check of the gains on the new graph
     before: tuple[int, ...] = ()        #: the UAVs isolated before it, in order
     stale: tuple[int, ...] = ()         #: real time: peers whose entries were stale or missing
+    cause: str = "indices"              #: "indices" (Sec. 5's rule) or "silence" (absent past fdi.silence_s)
 
     @property
     def notice(self) -> "FailureNotice":
@@ -109,6 +114,8 @@ class MonitorStep:
     entries: tuple[IndexEntry, ...]
     epoch: int
     isolation: Optional[Isolation]
+    leaving: bool = False            #: this monitor's UAV announces its leave at this step
+    left: tuple[int, ...] = ()       #: the UAVs removed at this step after announcing their leave
 
 
 class MonitorCore:
@@ -142,9 +149,16 @@ class MonitorCore:
         self._restart_twin = False
         self.slots0 = {u: reference.slots0[k] for k, u in enumerate(reference.ids)}
         self.epoch = 0
-        self.isolated: list[int] = []
+        self.isolated: list[int] = []   #: isolated as failed, in order
+        self.left: list[int] = []       #: removed after a graceful leave, in order
+        self.removed: list[int] = []    #: both, in order (the history)
         self.persistence = Persistence()
         self.agreement = Agreement()
+        self.dt_s = dt_s
+        self.held: dict[int, np.ndarray] = {}  #: every UAV's last state seen in the broadcast (zero-order hold)
+        self.seen_k: dict[int, int] = {}       #: the step it was last seen at
+        self.leave_s: Optional[float] = None   #: when this monitor's UAV leaves (formation_core.leave)
+        self.announced = False
 
     @property
     def neighbours(self) -> list[int]:
@@ -171,21 +185,40 @@ class MonitorCore:
         ``stale``: the peers left out of ``shared`` as stale or missing (real time)."""
         if not self.config.enabled:
             return None
-        live = [e for owner, (epoch, entries) in sorted(shared.items())
-                if epoch == self.epoch and owner not in self.isolated for e in entries]
-        failed = isolate(live, self.config.buffer_s, self.isolated)
-        if failed is None:
-            return None
-        reporters = tuple(sorted({e.owner for e in live if failed in e.members and e.over}))
-        positions = {u: np.asarray(s[:2]) for u, s in states.items() if u not in self.isolated}
-        rows = reconnect(self.rows, failed, self.k_def, positions, self.config.detect_range_m)
-        decision = Decision(failed=failed, time_s=now_s, before=tuple(self.isolated), graph=freeze_graph(rows),
-                            reporters=reporters, stale=tuple(sorted(stale)))
-        self.agreement.offer([decision])  # always taken: it extends the history held
-        self._follow()
+        cause = "indices"
+        silent = self.silent(now_s)
+        if silent:
+            failed, reporters, cause = silent[0], (), "silence"
+        else:
+            live = [e for owner, (epoch, entries) in sorted(shared.items())
+                    if epoch == self.epoch and owner not in self.removed for e in entries]
+            failed = isolate(live, self.config.buffer_s, self.removed)
+            if failed is None:
+                return None
+            reporters = tuple(sorted({e.owner for e in live if failed in e.members and e.over}))
+        decision = self._remove(failed, now_s, states, reporters=reporters, stale=tuple(sorted(stale)))
         return Isolation(failed=failed, time_s=now_s, epoch=self.epoch, reporters=reporters,
                          receive_from=copy_receive_from(self.rows), report=self.stability(),
-                         before=decision.before, stale=decision.stale)
+                         before=decision.before, stale=decision.stale, cause=cause)
+
+    def silent(self, now_s: float) -> list[int]:
+        """The UAVs of the graph absent from the broadcast for ``fdi.silence_s`` or more (a deadline on
+        each UAV's stream, counted in control steps), lowest id first."""
+        k = step_index(now_s, self.dt_s)
+        limit = max(1, round(self.config.silence_s / self.dt_s))
+        return [u for u in sorted(self.rows) if u not in self.removed and u in self.seen_k
+                and k - self.seen_k[u] >= limit]
+
+    def _remove(self, uav: int, now_s: float, states: Mapping[int, np.ndarray], reporters: tuple = (),
+                stale: tuple = (), left: bool = False) -> Decision:
+        """Take ``uav`` out of the graph (Eq. 32 rewires it) as one decision of the history."""
+        positions = {u: np.asarray(s[:2]) for u, s in states.items() if u not in self.removed}
+        rows = reconnect(self.rows, uav, self.k_def, positions, self.config.detect_range_m)
+        decision = Decision(failed=uav, time_s=now_s, before=tuple(self.removed), graph=freeze_graph(rows),
+                            reporters=reporters, stale=stale, left=left)
+        self.agreement.offer([decision])  # always taken: it extends the history held
+        self._follow()
+        return decision
 
     def hear(self, notices: Sequence[FailureNotice]) -> bool:
         """Real time: the peers' announced isolations (formation_core.fdi.agreement); True when the
@@ -199,14 +232,16 @@ class MonitorCore:
     def _follow(self) -> None:
         """Take the settled history: its ids, its last graph, its epoch; every timer restarts."""
         history = self.agreement.history
-        self.isolated = [d.failed for d in history]
+        self.isolated = [d.failed for d in history if not d.left]
+        self.left = [d.failed for d in history if d.left]
+        self.removed = [d.failed for d in history]
         self.rows = {u: list(row) for u, row in history[-1].graph} if history else copy_receive_from(self.rows0)
         self.epoch = len(history)
         self.persistence.reset()
 
     def entries(self, now_s: float, states: Mapping[int, np.ndarray]) -> tuple[IndexEntry, ...]:
         """This monitor's indices at ``now_s`` on the topology in force."""
-        if self.uav in self.isolated:
+        if self.uav in self.removed:
             return ()
         members = index_members(self.uav, self.rows)
         table = self.config.thresholds
@@ -230,9 +265,22 @@ class MonitorCore:
         return tuple(out)
 
     def step(self, now_s: float, states: Mapping[int, np.ndarray],
-             shared: Mapping[int, tuple[int, Sequence[IndexEntry]]], stale: Sequence[int] = ()) -> MonitorStep:
-        """One control period: decide from last period's shared entries, then compute this period's."""
-        isolation = self.decide(now_s, shared, states, stale)
+             shared: Mapping[int, tuple[int, Sequence[IndexEntry]]], stale: Sequence[int] = (),
+             leaving: Sequence[int] = ()) -> MonitorStep:
+        """One control period: remove the UAVs whose monitors announced a leave at the last period
+        (``leaving``), else decide from last period's shared entries; then compute this period's.
+
+        ``states`` are the UAVs in this period's broadcast; a UAV absent from it (a silent one) is
+        held at its last state seen, and isolated once absent for ``fdi.silence_s``."""
+        k = step_index(now_s, self.dt_s)
+        for u, s in states.items():
+            self.held[u] = np.asarray(s, dtype=float)
+            self.seen_k[u] = k
+        states = dict(self.held)
+        left = tuple(u for u in sorted(set(leaving)) if u not in self.removed)
+        for u in left:
+            self._remove(u, now_s, states, left=True)
+        isolation = None if left else self.decide(now_s, shared, states, stale)
         if self.config.method == "residual":
             # The agents adopt a new graph one step after the decision (docs/design.md, information
             # timing), so the prediction restarts on it one step later too, from that step's odometry.
@@ -241,5 +289,9 @@ class MonitorCore:
                 self._restart_twin = False
             else:
                 self.twin.advance_to(now_s)
-            self._restart_twin = isolation is not None
-        return MonitorStep(entries=self.entries(now_s, states), epoch=self.epoch, isolation=isolation)
+            self._restart_twin = isolation is not None or bool(left)
+        leaving_now = (self.leave_s is not None and not self.announced and now_s >= self.leave_s
+                       and self.uav not in self.removed)
+        self.announced = self.announced or leaving_now
+        return MonitorStep(entries=self.entries(now_s, states), epoch=self.epoch, isolation=isolation,
+                           leaving=leaving_now, left=left)
