@@ -159,14 +159,16 @@ class MonitorNode(FormationNode):
         if len(latest) < len(self.p.ids):
             self.health.count("waiting_for_odometry")
             return
-        k = min(latest[u][0] for u in self.p.ids)
-        if k < self.steps.k:
+        # one broadcast carries every present UAV, so they share the newest step; a UAV absent from it
+        # (its radio is lost) is left out, and the core holds its last state
+        k = max(latest[u][0] for u in self.p.ids)
+        if k < self.steps.k or self.uav not in latest or latest[self.uav][0] < k:
             return
-        states = {u: latest[u][1] for u in self.p.ids}
+        states = {u: latest[u][1] for u in self.p.ids if latest[u][0] == k}
         # the latest entries of each live monitor, within the staleness bound; a decision taken with
         # some left out says so (FailureReport.stale_ids)
         shared, stale = self.steps.latest_shared(k, self.stale_steps)
-        stale = tuple(u for u in stale if u not in self.core.isolated)
+        stale = tuple(u for u in stale if u not in self.core.removed)
         if stale:
             self.health.count("steps_with_stale_peers")
         self.process(k, states, shared, stale)

@@ -131,9 +131,13 @@ def test_an_agent_whose_monitor_is_lost_keeps_its_graph_and_goes_on():
 def test_history_replayed_to_an_agent_is_ignored_and_counted():
     a, s = agent_steps()
     feed_odometry(s, (1, 2, 4), 0)
-    list(s.due())
-    assert not s.add_odometry(1, 0, np.zeros(5))
-    assert s.odometry.health.counters["odom_history"] == 1
+    feed_odometry(s, (1, 2, 4), 1)
+    s.add_monitor_epoch(0, 0)
+    assert [k for k, _ in s.due()] == [0, 1]
+    # a neighbour's newest sample is kept a step longer (a radio-silence notice may still come:
+    # formation_core.links); older ones are history
+    assert not s.add_odometry(1, 0, np.zeros(5)) and not s.add_odometry(2, 0, np.zeros(5))
+    assert s.odometry.health.counters["odom_history"] == 2
 
 
 # -- MonitorSteps -------------------------------------------------------------------------------

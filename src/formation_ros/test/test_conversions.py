@@ -14,6 +14,7 @@ from formation_core.fdi.indices import IndexArray, IndexEntry
 from formation_core.fdi.monitor import AdjacencyRow, FailureNotice
 from formation_core.graph import StabilityReport
 from formation_core.health import Health
+from formation_core.leave import Leave
 from formation_core.reference import step_time
 from formation_ros import conversions as cv
 
@@ -128,9 +129,11 @@ entries = st.builds(IndexEntry, owner=uav_ids, members=st.lists(uav_ids, min_siz
 
 
 @given(owner=uav_ids, epoch=st.integers(min_value=0, max_value=2**32 - 1), k=steps,
-       items=st.lists(entries, max_size=4).map(tuple), method=st.sampled_from(["residual", "paper"]))
-def test_index_array_round_trip(owner, epoch, k, items, method):
-    arr = IndexArray(owner=owner, epoch=epoch, method=method, time_s=step_time(k, 0.05), entries=items)
+       items=st.lists(entries, max_size=4).map(tuple), method=st.sampled_from(["residual", "paper"]),
+       leaving=st.booleans())
+def test_index_array_round_trip(owner, epoch, k, items, method, leaving):
+    arr = IndexArray(owner=owner, epoch=epoch, method=method, time_s=step_time(k, 0.05), entries=items,
+                     leaving=leaving)
     assert cv.index_array_of(cv.index_array_msg(arr)) == arr
 
 
@@ -175,6 +178,12 @@ def test_an_inject_request_round_trip_and_its_time_rules():
     assert cv.failure_of_request(req, now_s=40.0).time_s == 40.0   # a past time means now
     req.time_s = 0.0
     assert cv.failure_of_request(req, now_s=12.5) == Failure(4, 12.5, "freeze")
+
+
+@given(uav=uav_ids, k=steps)
+def test_leave_notice_round_trip(uav, k):
+    lv = Leave(uav, step_time(k, 0.05))
+    assert cv.leave_notice_of(cv.leave_notice_msg(lv.uav, lv.time_s)) == lv
 
 
 def test_ack_and_clock_round_trips():

@@ -111,10 +111,12 @@ def counterpart(run_dir: Path) -> Optional[Path]:
 
 
 def formation_errors(record: RunRecord) -> np.ndarray:
-    """``|e_i|`` (Eq. 18) of every UAV at every step, NaN for a UAV once it has failed (K, n)."""
+    """``|e_i|`` (Eq. 18) of every UAV at every step, NaN for a UAV once it has failed or left (K, n)."""
     sc = record.scenario
     ref = sc.reference()
     onset = {f.uav: f.time_s for f in sc.failures}
+    for lv in record.leaves:
+        onset.setdefault(lv.uav, lv.time_s)
     out = np.full((len(record.times), len(sc.ids)), np.nan)
     for k, t in enumerate(record.times):
         sample = ref.sample(float(t))
