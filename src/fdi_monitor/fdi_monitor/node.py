@@ -181,7 +181,7 @@ class MonitorNode(FormationNode):
         leaving = [owner for owner, value in shared.items() if len(value) > 2 and value[2]]
         shared = {owner: value[:2] for owner, value in shared.items()}
         step = self.core.step(t, states, shared, stale, leaving)
-        if step.leaving:
+        if step.announces:
             self.leave_pub.publish(cv.leave_notice_msg(self.uav, t))
             self.get_logger().info(f"t={t:.2f} s: UAV {self.uav} leaves the formation")
         self.index_pub.publish(cv.index_array_msg(IndexArray(self.uav, step.epoch, self.core.config.method, t,

@@ -147,6 +147,8 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
                 decisions[u] = step.isolation
             if step.leaving:
                 announced.append(u)
+            if step.announces:
+                record.leaves.append(Leave(u, t))
             if step.left and u == min(obs_map):
                 _record_leave(record, monitors[u], t)
         if decisions:
@@ -154,11 +156,10 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
         for u in ids:
             if u in silent_from:
                 continue
-            if u in announced:
+            if u in announced and not agents[u].departing:
                 agents[u].leave()  # its monitor announced at k: it flies away from k + 1 on
             elif not agents[u].departing:
                 agents[u].set_neighbours(monitors[u].neighbours, monitors[u].epoch)
-        record.leaves += [Leave(u, t) for u in announced]
         shared, leaving = new_shared, announced
         if k < n_steps:
             world.step(t, commands[k], sc.dt_s, sc.substeps)

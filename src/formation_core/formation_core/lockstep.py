@@ -153,7 +153,7 @@ class AgentSteps:
         this UAV's leave (formation_core.leave)."""
         if k >= self.k - 1:
             self.monitor_epochs[k] = epoch
-            if leaving:
+            if leaving and not self.departing:
                 self.monitor_leaving.add(k)
 
     def _floors(self, k: int) -> dict[int, int]:

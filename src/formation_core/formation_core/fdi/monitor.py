@@ -114,7 +114,8 @@ class MonitorStep:
     entries: tuple[IndexEntry, ...]
     epoch: int
     isolation: Optional[Isolation]
-    leaving: bool = False            #: this monitor's UAV announces its leave at this step
+    leaving: bool = False            #: this monitor's UAV has announced its leave (from that step on)
+    announces: bool = False          #: ... at this very step (its LeaveNotice is sent now)
     left: tuple[int, ...] = ()       #: the UAVs removed at this step after announcing their leave
 
 
@@ -290,8 +291,9 @@ class MonitorCore:
             else:
                 self.twin.advance_to(now_s)
             self._restart_twin = isolation is not None or bool(left)
-        leaving_now = (self.leave_s is not None and not self.announced and now_s >= self.leave_s
-                       and self.uav not in self.removed)
-        self.announced = self.announced or leaving_now
+        announces = (self.leave_s is not None and not self.announced and now_s >= self.leave_s
+                     and self.uav not in self.removed)
+        self.announced = self.announced or announces
+        # the flag stays on in every later index array: a real-time peer that missed one still sees it
         return MonitorStep(entries=self.entries(now_s, states), epoch=self.epoch, isolation=isolation,
-                           leaving=leaving_now, left=left)
+                           leaving=self.announced, announces=announces, left=left)
