@@ -133,7 +133,8 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
             needed = agents[u].needed()
             picks = links[u].steps(k, needed, silent_from)
             links[u].count(k, needed, silent_from)
-            commands[k, r] = agents[u].command(t, {j: history[m][j] for j, m in picks.items()})
+            commands[k, r] = agents[u].command(t, {j: history[m][j] for j, m in picks.items()},
+                                               {j: float(times[m]) for j, m in picks.items()})
         new_shared = {}
         decisions = {}
         announced = []

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -129,8 +129,14 @@ class AgentCore:
         """The UAVs whose state this agent needs: itself and its neighbours."""
         return (self.uav,) + self.neighbours
 
-    def command(self, t_s: float, states: Mapping[int, np.ndarray]) -> np.ndarray:
-        """``(v_c, omega_c)`` at time ``t_s`` from the states of :meth:`needed` (Eq. 5, 6, 13)."""
+    def command(self, t_s: float, states: Mapping[int, np.ndarray],
+                sample_times: Optional[Mapping[int, float]] = None) -> np.ndarray:
+        """``(v_c, omega_c)`` at time ``t_s`` from the states of :meth:`needed` (Eq. 5, 6, 13).
+
+        ``sample_times``: when a neighbour's state is older than ``t_s`` (a delayed or held sample,
+        formation_core.links), the time it was sampled at [s].  Its errors ``e_j, e_j'`` (Eq. 18) are
+        then taken against the reference of that time: a delayed error, not the old position against
+        today's slot (which would pull the UAV back by the distance the formation flew meanwhile)."""
         order = self.needed()
         missing = [u for u in order if u not in states]
         if missing:
@@ -138,4 +144,14 @@ class AgentCore:
         if self.departing:
             return departure_command(states[self.uav], self.reference.sample(t_s).centre, self.vehicle)
         stack = np.array([states[u] for u in order], dtype=float)
-        return formation_commands(t_s, order, stack, self._row, self.reference, self.gains, self.vehicle)[0]
+        old = {u: ts for u, ts in (sample_times or {}).items() if u != self.uav and u in order and ts != t_s}
+        if not old:
+            return formation_commands(t_s, order, stack, self._row, self.reference, self.gains, self.vehicle)[0]
+        d = self.vehicle.d_m
+        e, ed, acc = tracking_errors(order, stack, self.reference.sample(t_s), d)
+        for r, u in enumerate(order):
+            if u in old:
+                e_u, ed_u, _ = tracking_errors((u,), stack[r:r + 1], self.reference.sample(old[u]), d)
+                e[r], ed[r] = e_u[0], ed_u[0]
+        mu = consensus_mu(e, ed, acc, self._row, self.gains)
+        return linearising_command(stack[:1], mu, self.vehicle)[0]

@@ -138,6 +138,7 @@ class AgentSteps:
         self.leave, self.departing = leave, False
         self.silent_from: dict[int, int] = {}
         self.floor: dict[int, int] = {}
+        self.picks: dict[int, int] = {}
 
     def add_silence(self, uav: int, k: int) -> None:
         """UAV ``uav`` sends nothing from step ``k`` on (its radio is lost: the simulator's notice)."""
@@ -197,6 +198,7 @@ class AgentSteps:
                     self.adopt(epoch, self.rows[epoch])
             needed = self.needed()
             picks = self.link.steps(k, needed, self.silent_from)
+            self.picks = picks  # the step of each sample step k uses (its age: formation_core.links)
             states = {}
             for u, m in picks.items():
                 value = self.odometry.get(u, m)

@@ -230,3 +230,25 @@ def test_a_departure_heads_away_from_the_centre_at_full_speed(paper):
     assert u[0] == v.v_c_max_m_s and u[1] == 0.0
     u = departure_command(np.array([0.0, 10.0, 0.0, 2.0, 0.0]), np.zeros(2), v)
     assert u[1] > 0  # turns left, towards +y
+
+
+def test_a_neighbours_old_sample_is_judged_against_the_reference_of_its_time(paper):
+    """On its slot, a neighbour seen 0.1 s late is still on its slot then: no pull backwards."""
+    from formation_core.consensus import AgentCore
+    from formation_core.dynamics import initial_states
+
+    ref = paper.reference()
+
+    def on_slots(t):
+        s = ref.sample(t)
+        pts = np.array([s.centre + s.slots[k] for k in range(len(paper.ids))])
+        return {u: row for u, row in zip(paper.ids, initial_states(paper.ids, pts, paper.initial_heading_rad,
+                                                                   paper.speed_m_s, paper.vehicle.d_m))}
+
+    agent = AgentCore(1, paper.receive_from[1], ref, paper.gains, paper.vehicle)
+    t, old = 20.0, 19.9  # straight flight: the slots move at the formation's speed
+    now, before = on_slots(t), on_slots(old)
+    late = {1: now[1], **{j: before[j] for j in agent.neighbours}}
+    exact = agent.command(t, now)
+    assert np.allclose(agent.command(t, late, {j: old for j in agent.neighbours}), exact, atol=1e-12)
+    assert not np.allclose(agent.command(t, late), exact, atol=1e-6)  # today's slot would pull it back

@@ -155,7 +155,8 @@ class AgentNode(FormationNode):
         """Lockstep: publish the command of every step whose inputs are complete, in order."""
         if self.lockstep:
             for k, states in self.steps.due():
-                self.publish_command(step_time(k, self.p.dt_s), states)
+                times = {u: step_time(m, self.p.dt_s) for u, m in self.steps.picks.items()}
+                self.publish_command(step_time(k, self.p.dt_s), states, times)
 
     def realtime_tick(self) -> None:
         latest = self.steps.odometry.latest
@@ -172,8 +173,8 @@ class AgentNode(FormationNode):
         self.steps.k = k + 1
         self.publish_command(step_time(k, self.p.dt_s), states)
 
-    def publish_command(self, t_s: float, states: dict) -> None:
-        self.cmd_pub.publish(cv.command_msg(self.uav, self.core.command(t_s, states), t_s))
+    def publish_command(self, t_s: float, states: dict, sample_times: Optional[dict] = None) -> None:
+        self.cmd_pub.publish(cv.command_msg(self.uav, self.core.command(t_s, states, sample_times), t_s))
         self.health.count("commands")
 
 
