@@ -32,7 +32,8 @@ def run_tags(scenario, flown) -> list[str]:
 
     ``fdi`` or ``nofdi`` always (a run without detection never looks like one with it), then, only
     where ``flown`` differs from ``scenario``: ``method-<m>``, ``thresholds-<model>``,
-    ``fail-<uav>@<t>[:<kind>]+...`` (or ``fail-none``), ``<duration>s``, ``noise<sigma>``, ``seed<n>``.
+    ``fail-<uav>@<t>[:<kind>]+...`` (or ``fail-none``), ``<duration>s``, ``noise<sigma>``, ``seed<n>``,
+    ``delay<steps>``, ``loss<p>``, ``leave-<uav>@<t>+...`` (or ``leave-none``).
     """
     tags = ["fdi" if flown.fdi.enabled else "nofdi"]
     if flown.fdi.method != scenario.fdi.method:
@@ -48,6 +49,12 @@ def run_tags(scenario, flown) -> list[str]:
         tags.append(f"noise{flown.noise_sigma_m:g}")
     if flown.seed != scenario.seed:
         tags.append(f"seed{flown.seed}")
+    if flown.links.delay_steps != scenario.links.delay_steps:
+        tags.append(f"delay{flown.links.delay_steps}")
+    if flown.links.loss != scenario.links.loss:
+        tags.append(f"loss{flown.links.loss:g}")
+    if tuple(flown.leaves) != tuple(scenario.leaves):
+        tags.append("leave-" + ("+".join(f"{lv.uav}@{lv.time_s:g}" for lv in flown.leaves) or "none"))
     return tags
 
 
@@ -83,7 +90,10 @@ def link_latest(run_dir: Path, kind: Optional[str] = None) -> None:
 
 
 def _same_flight(a: dict, b: dict) -> bool:
-    keys = ("scenario", "planned_duration_s", "noise_sigma_m", "seed")
+    keys = ("scenario", "planned_duration_s", "noise_sigma_m", "seed", "leaves")
+    links = [(s.get("links") or {}).get(k, d) for s in (a, b) for k, d in (("delay_steps", 0), ("loss", 0.0))]
+    if links[:2] != links[2:]:
+        return False
     fails = [(f["uav"], f["time_s"], f["kind"]) for f in a.get("failures", [])]
     return all(a.get(k) == b.get(k) for k in keys) and fails == [
         (f["uav"], f["time_s"], f["kind"]) for f in b.get("failures", [])]
