@@ -130,6 +130,9 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
             if u in silent_from:
                 commands[k, r] = np.nan  # its agent hears nothing, not even its own position: it sends nothing
                 continue
+            if not sc.links.active and not silent_from:
+                commands[k, r] = agents[u].command(t, obs_map)  # every sample is the step's own
+                continue
             needed = agents[u].needed()
             picks = links[u].steps(k, needed, silent_from)
             links[u].count(k, needed, silent_from)

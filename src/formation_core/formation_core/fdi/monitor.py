@@ -274,10 +274,10 @@ class MonitorCore:
         ``states`` are the UAVs in this period's broadcast; a UAV absent from it (a silent one) is
         held at its last state seen, and isolated once absent for ``fdi.silence_s``."""
         k = step_index(now_s, self.dt_s)
-        for u, s in states.items():
-            self.held[u] = np.asarray(s, dtype=float)
-            self.seen_k[u] = k
-        states = dict(self.held)
+        self.held.update(states)
+        self.seen_k.update(dict.fromkeys(states, k))
+        if len(states) < len(self.held):
+            states = dict(self.held)
         left = tuple(u for u in sorted(set(leaving)) if u not in self.removed)
         for u in left:
             self._remove(u, now_s, states, left=True)
