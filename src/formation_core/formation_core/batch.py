@@ -14,7 +14,7 @@ step k, at ``t_k = k dt``:
    ``k``, and publishes its (possibly new) adjacency, which the agents use from
    step ``k+1``;
 4. the simulator applies the commands (failures override them) over
-   ``[t_k, t_k+1]``.
+   ``[t_k, t_k+1]``, in the wind of step ``k`` (:mod:`formation_core.wind`).
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from formation_core.fdi.twin import TwinPool
 from formation_core.graph import StabilityReport, copy_receive_from, stability
 from formation_core.reference import step_time
 from formation_core.scenario import Scenario
+from formation_core.wind import field as wind_field
 
 
 @dataclass
@@ -86,7 +87,9 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
     """Fly ``sc`` in-process; ``progress(t_s, duration_s)`` is called now and then."""
     wall0 = time.perf_counter()
     ids = sc.ids
-    world = World(ids, sc.initial_states(), sc.vehicle, sc.failures)
+    # a process fault (crash, hang) is the stop it becomes: its UAV gets no more commands (README, "Failure kinds")
+    world = World(ids, sc.initial_states(), sc.vehicle, [f.modelled() for f in sc.failures],
+                  wind=wind_field(sc.wind, sc.wind_seed, sc.dt_s))
     agents = make_agents(sc)
     monitors = make_monitors(sc)
     rng = np.random.default_rng(sc.seed) if sc.noise_sigma_m > 0 else None

@@ -6,20 +6,33 @@ simulator holds each command constant over a control period (zero-order hold)
 and takes ``substeps`` RK4 steps inside it.
 
 A failure (paper Sec. 5: "one of vehicles totally broke down") changes the
-command the vehicle actually applies from its onset on:
+command the vehicle actually applies from its onset on.  Every kind, its value
+(default, unit, allowed range) and what it does is one row of :data:`FAILURES`,
+which the validation, the command-line help, the ``InjectFailure`` service and
+the README table read:
 
 - ``stop``: commands forced to zero; the vehicle decelerates with its autopilot
   lag and stops, and stays observable (paper-notes section 8);
-- ``freeze``: the actuators stick at the command applied just before the onset.
+- ``freeze``: the actuators stick at the command applied just before the onset;
+- ``drift``: a heading-rate bias growing at VALUE [rad/s^2] from the onset;
+- ``degraded``: both commands scaled by VALUE in (0, 1) (lost control authority);
+- ``crash`` / ``hang``: process faults, the agent's process killed (SIGKILL) or
+  stopped (SIGSTOP) by ``fly``; its UAV then receives no command and is held at
+  zero, so the in-process run models them as ``stop`` (:meth:`Failure.modelled`).
+
+Wind (:mod:`formation_core.wind`) adds the air's velocity to the ground velocity
+of Eq. 1 (docs/design.md, "Wind").
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
+
+from formation_core.reference import step_index
 
 
 @dataclass(frozen=True)
@@ -46,40 +59,159 @@ def saturate(command: np.ndarray, params: VehicleParams) -> np.ndarray:
     return np.clip(command, -lim, lim)
 
 
-FAILURE_KINDS = ("stop", "freeze")
+@dataclass(frozen=True)
+class FailureKind:
+    """One row of the failure table: what the kind does and the VALUE it takes.
+
+    ``command(failure, t_s, u, last)`` returns the command row ``(v_c, omega_c)`` the failed
+    vehicle applies at ``t_s`` given the saturated command ``u`` its agent sent and the command
+    ``last`` it applied at the onset step (``None`` for kinds that do not act on the commands:
+    process faults, or faults of the radio or the sensors, which other parts of the system model).
+    """
+
+    name: str
+    physical: str                  #: what happens physically (README table)
+    seen: str                      #: what the monitors see (README table)
+    unit: str = ""                 #: the VALUE's unit; "" for a kind that takes no value
+    default: Optional[float] = None
+    lo: Optional[float] = None     #: VALUE's range: lo < VALUE (lo_open) or lo <= VALUE
+    hi: Optional[float] = None
+    lo_open: bool = False
+    hi_open: bool = False
+    value_means: str = ""          #: what VALUE is (CLI help)
+    process: bool = False          #: a process fault: ``fly`` acts on the agent's process
+    command: Optional[Callable] = None
+    #: a detection is due within ``[T_buffer, T_buffer + slack]`` of the onset [s]; ``None``: the
+    #: detector's own slack (formation_core.fdi.isolation.DETECTION_SLACK_S)
+    detect_slack_s: Optional[float] = None
+
+    @property
+    def takes_value(self) -> bool:
+        return self.default is not None
+
+    def allowed(self) -> str:
+        """The allowed VALUE as text (for messages and help)."""
+        if not self.takes_value:
+            return "no value (this kind takes none)"
+        lo = "" if self.lo is None else f"{self.lo:g} {'<' if self.lo_open else '<='} "
+        hi = "" if self.hi is None else f" {'<' if self.hi_open else '<='} {self.hi:g}"
+        return f"a number {lo}VALUE{hi} [{self.unit}] (default {self.default:g})"
+
+    def check(self, value: Optional[float], key: str) -> Optional[float]:
+        """``value`` (``None``, or NaN: the default) checked against the range; ``ValueError`` names ``key``."""
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            return self.default
+        ok = (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+              and self.takes_value)
+        if ok and self.lo is not None:
+            ok = value > self.lo if self.lo_open else value >= self.lo
+        if ok and self.hi is not None:
+            ok = value < self.hi if self.hi_open else value <= self.hi
+        if not ok:
+            raise ValueError(f"{key}: got {value!r}; allowed for kind {self.name!r}: {self.allowed()}")
+        return float(value)
+
+
+def _stop(f: "Failure", t_s: float, u: np.ndarray, last: np.ndarray) -> np.ndarray:
+    return np.zeros(2)
+
+
+def _freeze(f: "Failure", t_s: float, u: np.ndarray, last: np.ndarray) -> np.ndarray:
+    return last
+
+
+def _drift(f: "Failure", t_s: float, u: np.ndarray, last: np.ndarray) -> np.ndarray:
+    return np.array([u[0], u[1] + f.value * (t_s - f.time_s)])
+
+
+def _degraded(f: "Failure", t_s: float, u: np.ndarray, last: np.ndarray) -> np.ndarray:
+    return f.value * u
+
+
+#: The failure table: every kind the system knows, in one place.  Other parts add their kinds here
+#: (a kind with ``command=None`` leaves the commands alone: the part that models it acts elsewhere).
+FAILURES: dict[str, FailureKind] = {k.name: k for k in (
+    FailureKind("stop", physical="total breakdown: both commands forced to zero; the vehicle decelerates with "
+                "its autopilot lag and hovers where it stopped",
+                seen="its residual grows at once (about 1 m/s times the time since the onset)", command=_stop),
+    FailureKind("freeze", physical="stuck actuators: the vehicle keeps the command applied just before the onset",
+                seen="its residual grows once the formation's commands change (a turn, a correction); in straight "
+                "flight it can stay small", command=_freeze),
+    FailureKind("drift", unit="rad/s^2", default=0.02, lo=0.0, hi=1.0, lo_open=True,
+                value_means="how fast the heading-rate bias grows",
+                physical="a yaw-rate bias growing from the onset (a drifting gyro or a weakening rotor): the vehicle "
+                "turns at its commanded rate plus VALUE x (t - onset); its own feedback counters it until the "
+                "command saturates", seen="its residual grows slowly, about d x VALUE x (t - onset)^2 / 2 "
+                "before the agent's correction, then linearly: the slow failure", command=_drift),
+    FailureKind("degraded", unit="1", default=0.5, lo=0.0, hi=1.0, lo_open=True, hi_open=True,
+                value_means="the share of control authority left",
+                physical="loss of control authority (a weak motor, a sagging battery): both commands scaled by VALUE, "
+                "so the vehicle falls behind its reference until its feedback makes up for it",
+                seen="its residual grows at once, by about (1 - VALUE) x the formation speed", command=_degraded),
+    FailureKind("crash", process=True,
+                physical="the agent's process dies (fly: SIGKILL at the onset); its UAV receives no commands and is "
+                "held at zero, as for stop, from the step the simulator loses the agent",
+                seen="as stop, from the step the agent is declared lost"),
+    FailureKind("hang", process=True,
+                physical="the agent's process hangs (fly: SIGSTOP at the onset; SIGCONT at teardown); its UAV "
+                "receives no commands and is held at zero, as for stop",
+                seen="as stop, from the step the agent is declared lost"),
+)}
+FAILURE_KINDS = tuple(FAILURES)
+PROCESS_KINDS = tuple(k for k, spec in FAILURES.items() if spec.process)
 
 
 @dataclass(frozen=True)
 class Failure:
-    """UAV ``uav`` fails with ``kind`` at ``time_s`` (sim time)."""
+    """UAV ``uav`` fails with ``kind`` at ``time_s`` (sim time); ``value`` is the kind's VALUE
+    (:data:`FAILURES`; ``None`` or NaN: the kind's default; ``None`` for a kind that takes none)."""
 
     uav: int
     time_s: float
     kind: str = "stop"
+    value: Optional[float] = None
 
     def __post_init__(self) -> None:
-        if self.kind not in FAILURE_KINDS:
+        if self.kind not in FAILURES:
             raise ValueError(f"failure kind {self.kind!r} is not one of {list(FAILURE_KINDS)}")
+        object.__setattr__(self, "value", FAILURES[self.kind].check(self.value, f"failure value of {self.kind}"))
+
+    @property
+    def spec(self) -> FailureKind:
+        return FAILURES[self.kind]
+
+    def modelled(self) -> "Failure":
+        """The failure as the vehicle model sees it: a process fault is the ``stop`` it becomes."""
+        return Failure(self.uav, self.time_s, "stop") if self.spec.process else self
 
 
-def derivative(states: np.ndarray, commands: np.ndarray, params: VehicleParams) -> np.ndarray:
-    """Eq. 1 for every row of ``states`` (n, 5) under ``commands`` (n, 2)."""
+def derivative(states: np.ndarray, commands: np.ndarray, params: VehicleParams,
+               wind: Optional[np.ndarray] = None) -> np.ndarray:
+    """Eq. 1 for every row of ``states`` (n, 5) under ``commands`` (n, 2).
+
+    ``v`` is the speed through the air along the heading; ``wind`` (2,) [m/s], the air's velocity
+    over the ground, adds to the ground velocity (``None``: still air, Eq. 1 as the paper writes it).
+    """
     psi, v, w = states[:, 2], states[:, 3], states[:, 4]
     out = np.empty_like(states)
     out[:, 0] = v * np.cos(psi)
     out[:, 1] = v * np.sin(psi)
+    if wind is not None:
+        out[:, 0] += wind[0]
+        out[:, 1] += wind[1]
     out[:, 2] = w
     out[:, 3] = (commands[:, 0] - v) / params.alpha_v_s
     out[:, 4] = (commands[:, 1] - w) / params.alpha_w_s
     return out
 
 
-def rk4_step(states: np.ndarray, commands: np.ndarray, dt_s: float, params: VehicleParams) -> np.ndarray:
-    """One classical Runge-Kutta step of Eq. 1 with the command held constant."""
-    k1 = derivative(states, commands, params)
-    k2 = derivative(states + 0.5 * dt_s * k1, commands, params)
-    k3 = derivative(states + 0.5 * dt_s * k2, commands, params)
-    k4 = derivative(states + dt_s * k3, commands, params)
+def rk4_step(states: np.ndarray, commands: np.ndarray, dt_s: float, params: VehicleParams,
+             wind: Optional[np.ndarray] = None) -> np.ndarray:
+    """One classical Runge-Kutta step of Eq. 1 with the command (and the wind) held constant."""
+    k1 = derivative(states, commands, params, wind)
+    k2 = derivative(states + 0.5 * dt_s * k1, commands, params, wind)
+    k3 = derivative(states + 0.5 * dt_s * k2, commands, params, wind)
+    k4 = derivative(states + dt_s * k3, commands, params, wind)
     return states + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
@@ -91,12 +223,16 @@ class World:
     ids : 1-based UAV ids, in row order
     initial_states : (n, 5) initial states
     vehicle : Eq. 1 / Table 1 parameters
-    failures : scheduled failures (more can be injected with :meth:`inject`)
+    failures : scheduled failures (more can be injected with :meth:`inject`); a process fault
+        (``crash``, ``hang``) leaves the commands alone here: give its :meth:`Failure.modelled`
+        form to model it, as the in-process run does
+    wind : the wind field (:class:`formation_core.wind.WindField`), ``None`` for still air
     """
 
     def __init__(self, ids: Sequence[int], initial_states: np.ndarray, vehicle: VehicleParams,
-                 failures: Sequence[Failure] = ()):
+                 failures: Sequence[Failure] = (), wind=None):
         self.ids = tuple(int(i) for i in ids)
+        self.wind = wind
         self.states = np.array(initial_states, dtype=float).reshape(len(self.ids), 5)
         self.vehicle = vehicle
         self.failures: dict[int, Failure] = {}
@@ -120,20 +256,20 @@ class World:
     def applied(self, t_s: float, commands: np.ndarray) -> np.ndarray:
         """The commands the vehicles really apply at ``t_s``: saturated, and overridden by failures."""
         u = saturate(np.asarray(commands, dtype=float).reshape(len(self.ids), 2), self.vehicle)
-        for f in self.failed_at(t_s):
+        failed = [f for f in self.failed_at(t_s) if f.spec.command is not None]
+        for f in failed:
             k = self.ids.index(f.uav)
-            if f.kind == "stop":
-                u[k] = 0.0
-            elif f.kind == "freeze":
-                u[k] = self.frozen.setdefault(f.uav, self.last_applied[k].copy())
-        return u
+            last = self.frozen.setdefault(f.uav, self.last_applied[k].copy())
+            u[k] = f.spec.command(f, t_s, u[k], last)
+        return saturate(u, self.vehicle) if failed else u
 
     def step(self, t_s: float, commands: np.ndarray, dt_s: float, substeps: int) -> np.ndarray:
         """Advance from ``t_s`` by ``dt_s`` with ``commands`` held; returns the new states."""
         u = self.applied(t_s, commands)
+        wind = None if self.wind is None else self.wind.at(step_index(t_s, self.wind.dt_s))
         h = dt_s / substeps
         for _ in range(substeps):
-            self.states = rk4_step(self.states, u, h, self.vehicle)
+            self.states = rk4_step(self.states, u, h, self.vehicle, wind)
         self.last_applied = u
         return self.states
 

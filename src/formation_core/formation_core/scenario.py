@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 
 from formation_core.consensus import Gains
-from formation_core.dynamics import FAILURE_KINDS, Failure, VehicleParams, initial_states
+from formation_core.dynamics import FAILURE_KINDS, FAILURES, Failure, VehicleParams, initial_states
 from formation_core.errors import ConfigError, GraphError
 from formation_core.fdi.indices import METHODS
 from formation_core.fdi.monitor import FdiConfig
@@ -26,6 +26,8 @@ from formation_core.fdi.thresholds import MODELS, VARIABLES, ThresholdTable, loa
 from formation_core.graph import has_spanning_tree, validate_receive_from
 from formation_core.reference import FormationReference, Turn
 from formation_core.validation import fail, integer, mapping, number, uav_id, value
+from formation_core.wind import STILL, WindConfig
+from formation_core.wind import check as check_wind
 
 DEFAULT_SCENARIO = "paper"
 
@@ -95,6 +97,12 @@ class Scenario:
     paper_variables: Mapping[int, str] = field(default_factory=dict)
     #: the scenario's failures that a shortened flight (``--duration``) never reaches
     left_out: tuple[Failure, ...] = ()
+    wind: WindConfig = STILL
+
+    @property
+    def wind_seed(self) -> int:
+        """The wind's seed: ``wind.seed``, else the noise seed (the wind draws from a stream of its own)."""
+        return self.seed if self.wind.seed is None else self.wind.seed
 
     @property
     def n_steps(self) -> int:
@@ -119,7 +127,7 @@ class Scenario:
     def with_overrides(self, *, fdi: Optional[bool] = None, failures: Optional[Sequence[Failure]] = None,
                        duration_s: Optional[float] = None, seed: Optional[int] = None,
                        noise_sigma_m: Optional[float] = None, method: Optional[str] = None,
-                       threshold_model: Optional[str] = None) -> "Scenario":
+                       threshold_model: Optional[str] = None, wind: Optional[WindConfig] = None) -> "Scenario":
         """The scenario with command-line overrides, each checked by the rule of the key it overrides.
 
         A ``duration_s`` that ends the flight before some of the scenario's own failures leaves
@@ -149,38 +157,69 @@ class Scenario:
             sc = replace(sc, seed=integer(seed, "--seed (noise.seed)", 0, SEED_MAX))
         if noise_sigma_m is not None:
             sc = replace(sc, noise_sigma_m=value(noise_sigma_m, "--noise (noise.position_sigma_m)", **NOISE))
+        if wind is not None:
+            sc = replace(sc, wind=check_wind(replace(wind, seed=sc.wind.seed), "--wind (wind)"))
         _check_run(sc)
         return sc
 
 
 def parse_failure(item: Any, key: str, ids: Sequence[int]) -> Failure:
-    """One ``{uav, time_s, kind}`` entry of a scenario's ``failures``; raises :class:`ConfigError` naming ``key``."""
-    d = mapping(item, key, ("uav", "time_s", "kind"), ("uav", "time_s"))
+    """One ``{uav, time_s, kind, value}`` entry of a scenario's ``failures``; raises :class:`ConfigError`
+    naming ``key`` (``value``: the kind's VALUE of :data:`~formation_core.dynamics.FAILURES`, its
+    default when left out)."""
+    d = mapping(item, key, ("uav", "time_s", "kind", "value"), ("uav", "time_s"))
     kind = d.get("kind", "stop")
     if kind not in FAILURE_KINDS:
         raise fail(f"{key}.kind", kind, f"one of {list(FAILURE_KINDS)}")
+    try:
+        v = FAILURES[kind].check(d.get("value"), f"{key}.value")
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     return Failure(uav=uav_id(d["uav"], f"{key}.uav", ids),
-                   time_s=number(d, "time_s", key, check=lambda x: x >= 0, allowed="a time >= 0 [s]"), kind=kind)
+                   time_s=number(d, "time_s", key, check=lambda x: x >= 0, allowed="a time >= 0 [s]"), kind=kind,
+                   value=v)
+
+
+def kinds_help() -> str:
+    """Every failure kind with its VALUE (default, unit, range): the ``--fail`` help, from the one table."""
+    return "; ".join(f"{k}" + (f" (VALUE {s.value_means}: {s.allowed()})" if s.takes_value else "")
+                     for k, s in FAILURES.items())
 
 
 def parse_fail_option(text: str, ids: Sequence[int], key: Optional[str] = None) -> Failure:
-    """``UAV@TIME[:KIND]`` (``--fail 3@62.5:stop``, and each entry of ``sim_world``'s ``failures``
-    parameter); raises :class:`ConfigError` naming ``key`` (default ``--fail TEXT``)."""
+    """``UAV@TIME[:KIND[:VALUE]]`` (``--fail 3@62.5:stop``, ``--fail 2@60:drift:0.05``, and each entry of
+    ``sim_world``'s ``failures`` parameter); raises :class:`ConfigError` naming ``key`` (default ``--fail TEXT``)."""
     key = key or f"--fail {text}"
     try:
-        head, _, kind = text.partition(":")
+        head, _, rest = text.partition(":")
+        kind, _, val = rest.partition(":")
         uav_s, _, time_s = head.partition("@")
-        return parse_failure({"uav": int(uav_s), "time_s": float(time_s), "kind": kind or "stop"}, key, ids)
+        item = {"uav": int(uav_s), "time_s": float(time_s), "kind": kind or "stop"}
+        if val:
+            item["value"] = float(val)
+        return parse_failure(item, key, ids)
     except ValueError as exc:
         if isinstance(exc, ConfigError):
             raise
-        raise ConfigError(f"{key}: got {text!r}; allowed: UAV@TIME[:KIND], for example 1@85:stop; "
-                          f"kinds: {list(FAILURE_KINDS)}") from None
+        raise ConfigError(f"{key}: got {text!r}; allowed: UAV@TIME[:KIND[:VALUE]], for example 1@85:stop or "
+                          f"2@60:drift:0.02; kinds: {list(FAILURE_KINDS)}") from None
 
 
 def format_fail_option(failure: Failure) -> str:
-    """The ``UAV@TIME:KIND`` text :func:`parse_fail_option` reads back (time exact: ``repr``)."""
-    return f"{failure.uav}@{failure.time_s!r}:{failure.kind}"
+    """The ``UAV@TIME:KIND[:VALUE]`` text :func:`parse_fail_option` reads back (numbers exact: ``repr``)."""
+    text = f"{failure.uav}@{failure.time_s!r}:{failure.kind}"
+    return text if failure.value is None else f"{text}:{failure.value!r}"
+
+
+def parse_wind(raw: Any, key: str = "wind") -> WindConfig:
+    """The ``wind`` key: ``{speed_m_s, direction_deg, gust_sigma_m_s, gust_tau_s, seed}`` (all optional; still air
+    when left out)."""
+    w = mapping(raw or {}, key, ("speed_m_s", "direction_deg", "gust_sigma_m_s", "gust_tau_s", "seed"))
+    seed = w.get("seed")
+    cfg = WindConfig(**{k: w.get(k, getattr(STILL, k)) for k in ("speed_m_s", "direction_deg", "gust_sigma_m_s",
+                                                                    "gust_tau_s")},
+                     seed=None if seed is None else integer(seed, f"{key}.seed", 0, SEED_MAX))
+    return check_wind(cfg, key)
 
 
 def load(name_or_path: Optional[str] = None, *, require_thresholds: bool = True) -> Scenario:
@@ -194,7 +233,7 @@ def load(name_or_path: Optional[str] = None, *, require_thresholds: bool = True)
 
 
 TOP_KEYS = ("name", "description", "uavs", "graph", "gains", "vehicle", "timing", "formation", "initial",
-            "failures", "fdi", "noise", "duration_s")
+            "failures", "fdi", "noise", "wind", "duration_s")
 
 
 def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool = True) -> Scenario:
@@ -285,7 +324,7 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
 
     fl = top.get("failures", []) or []
     if not isinstance(fl, list):
-        raise fail("failures", fl, "a list of {uav, time_s, kind}")
+        raise fail("failures", fl, "a list of {uav, time_s, kind, value}")
     failures = tuple(parse_failure(item, f"failures[{k}]", ids_t) for k, item in enumerate(fl))
 
     nz = mapping(top.get("noise", {}), "noise", ("position_sigma_m", "seed"))
@@ -295,7 +334,8 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
     duration = number(top, "duration_s", "scenario", 220.0, **DURATION)
 
     fd = mapping(top.get("fdi", {}), "fdi", ("enabled", "method", "buffer_s", "detect_range_m", "threshold_model",
-                                               "settle_s", "thresholds_file", "paper_variable"))
+                                               "settle_s", "thresholds_file", "paper_variable",
+                                               "common_mode"))
     enabled = fd.get("enabled", True)
     if not isinstance(enabled, bool):
         raise fail("fdi.enabled", enabled, "true or false")
@@ -305,6 +345,9 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
     model = fd.get("threshold_model", "scheduled")
     if model not in MODELS:
         raise fail("fdi.threshold_model", model, f"one of {list(MODELS)}")
+    common_mode = fd.get("common_mode", False)
+    if not isinstance(common_mode, bool):
+        raise fail("fdi.common_mode", common_mode, "true or false")
     paper_var: dict[int, str] = {}
     for i, var in (fd.get("paper_variable", {}) or {}).items():
         if var not in VARIABLES:
@@ -325,8 +368,10 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
                       detect_range_m=number(fd, "detect_range_m", "fdi", 20.0, **pos),
                       thresholds=ThresholdTable(model=model, settle_s=number(fd, "settle_s", "fdi", 10.0,
                                                                               check=lambda x: x >= 0,
-                                                                              allowed="a time >= 0 [s]"))),
-        noise_sigma_m=sigma, seed=seed, duration_s=duration, thresholds_path=thr_path, paper_variables=paper_var)
+                                                                              allowed="a time >= 0 [s]")),
+                      common_mode=common_mode),
+        noise_sigma_m=sigma, seed=seed, duration_s=duration, thresholds_path=thr_path, paper_variables=paper_var,
+        wind=parse_wind(top.get("wind")))
     if require_thresholds:
         if thr_path is None:
             raise ConfigError(f"fdi.thresholds_file: missing; run `scripts/formation calibrate {path or name}` "

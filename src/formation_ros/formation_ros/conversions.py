@@ -299,29 +299,34 @@ def failure_report_of(msg: Any) -> FailureNotice:
 
 def fault_event_msg(failure: Failure, t_s: float) -> FaultEvent:
     """``formation_msgs/FaultEvent`` (ground truth) of ``failure``, announced at ``t_s`` [s]."""
-    msg = FaultEvent(uav_id=failure.uav, kind=failure.kind)
+    msg = FaultEvent(uav_id=failure.uav, kind=failure.kind,
+                     value=math.nan if failure.value is None else float(failure.value))
     set_stamp(msg.header.stamp, t_s)
     set_stamp(msg.onset, failure.time_s)
     return msg
 
 
 def fault_event_of(msg: Any) -> Failure:
-    return Failure(int(msg.uav_id), stamp_s(msg.onset), str(msg.kind))
+    """The failure of a ``FaultEvent``; ValueError for an unknown kind or a value out of its range."""
+    return Failure(int(msg.uav_id), stamp_s(msg.onset), str(msg.kind), float(msg.value))
 
 
 def inject_request(failure: Failure, request: Any) -> Any:
     """Fill an ``InjectFailure`` request (``time_s`` 0: at once)."""
     request.uav_id, request.kind, request.time_s = failure.uav, failure.kind, float(failure.time_s)
+    request.value = math.nan if failure.value is None else float(failure.value)
     return request
 
 
 def failure_of_request(request: Any, now_s: float) -> Failure:
     """The failure an ``InjectFailure`` request asks for: at ``time_s``, or now if that is 0 or
-    past; raises ValueError for an unknown kind or a time that is not a finite number."""
+    past, with ``value`` (NaN or 0: the kind's default); raises ValueError for an unknown kind, a value out
+    of the kind's range, or a time that is not a finite number."""
     if not math.isfinite(request.time_s):
         raise ValueError(f"time_s {request.time_s}; allowed: a finite time [s], 0 for now")
     t = max(float(request.time_s), now_s) if request.time_s > 0 else now_s
-    return Failure(int(request.uav_id), t, str(request.kind))
+    value = float(request.value)
+    return Failure(int(request.uav_id), t, str(request.kind), None if value == 0.0 else value)
 
 
 # -- lockstep, clock, diagnostics -------------------------------------------------------------------

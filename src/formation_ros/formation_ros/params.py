@@ -30,6 +30,9 @@ from formation_core.fdi.monitor import FdiConfig
 from formation_core.fdi.thresholds import MODELS, load_table
 from formation_core.reference import FormationReference, Turn
 from formation_core.scenario import Scenario, format_fail_option, parse_fail_option
+from formation_core.wind import RULES as WIND_RULES
+from formation_core.wind import STILL, WindConfig
+from formation_core.wind import check as check_wind
 from formation_ros.names import AGENT_NODE, MONITOR_NODE, SIM_NODE, namespace, parameter_section, uav_of_namespace
 
 #: wall seconds a lockstep participant may stay silent before the simulator gives up on it
@@ -141,6 +144,9 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
         "initial_states": [float(x) for x in sc.initial_states().ravel()],
         "failures": format_failures(sc.failures),
         "noise": {"position_sigma_m": float(sc.noise_sigma_m), "seed": int(sc.seed)},
+        "wind": {"speed_m_s": float(sc.wind.speed_m_s), "direction_deg": float(sc.wind.direction_deg),
+                 "gust_sigma_m_s": float(sc.wind.gust_sigma_m_s), "gust_tau_s": float(sc.wind.gust_tau_s),
+                 "seed": int(sc.wind_seed)},
         "duration_s": float(sc.duration_s),
         "wait_for_recorder": True,  # /clock and /formation/markers are volatile: the bag must have them all
     }}}
@@ -151,7 +157,8 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
             **common, "uav_id": u, "graph": format_graph(sc.receive_from),
             "fdi": {"enabled": sc.fdi.enabled, "method": sc.fdi.method, "buffer_s": sc.fdi.buffer_s,
                     "detect_range_m": sc.fdi.detect_range_m, "threshold_model": sc.fdi.thresholds.model,
-                    "settle_s": sc.fdi.thresholds.settle_s, "thresholds_file": str(thresholds_file)}}}
+                    "settle_s": sc.fdi.thresholds.settle_s, "thresholds_file": str(thresholds_file),
+                    "common_mode": sc.fdi.common_mode}}}
     return out
 
 
@@ -328,7 +335,9 @@ def declare_monitor(node: Any) -> MonitorParams:
                     buffer_s=declare(node, "fdi.buffer_s", 5.0, "T_buffer [s]", lo=1e-3, hi=1e4),
                     detect_range_m=declare(node, "fdi.detect_range_m", 20.0, "detection range R of Eq. 32 [m]",
                                            lo=1e-3, hi=1e6),
-                    thresholds=table)
+                    thresholds=table,
+                    common_mode=declare(node, "fdi.common_mode", False, "residual method: take the formation's "
+                                        "common displacement (a uniform wind) out of every residual"))
     return MonitorParams(formation=p, uav=uav, graph=rows, fdi=fdi)
 
 
@@ -340,11 +349,23 @@ class SimParams:
     noise_sigma_m: float
     seed: int
     duration_s: float
+    wind: WindConfig                   #: with its seed resolved (wind.seed)
     agents: tuple[int, ...]            #: UAVs whose agent takes part (is waited for in lockstep)
     monitors: tuple[int, ...]          #: UAVs whose monitor takes part
     wait_for_recorder: bool
     start_timeout_s: float
     markers_period_s: float
+
+
+def declare_wind(node: Any) -> WindConfig:
+    """The simulator's ``wind.*`` parameters (formation_core.wind: one rule per key, as in a scenario file)."""
+    values = {name: declare(node, f"wind.{name}", getattr(STILL, name), f"wind: {allowed}")
+              for name, (_ok, allowed) in WIND_RULES.items()}
+    seed = declare(node, "wind.seed", 1, "the wind's seed (a random stream apart from the noise's)", lo=0, hi=2**31 - 1)
+    try:
+        return check_wind(WindConfig(**values, seed=seed), "parameter 'wind'")
+    except ConfigError as exc:
+        raise ParameterError(str(exc)) from None
 
 
 def declare_sim(node: Any) -> SimParams:
@@ -356,7 +377,7 @@ def declare_sim(node: Any) -> SimParams:
     if len(init) != 5 * len(ids):
         raise ParameterError(f"parameter 'initial_states': got {len(init)} numbers; allowed: 5 per UAV = "
                              f"{5 * len(ids)}")
-    failures = parse_failures(declare(node, "failures", "", "scheduled failures, 'UAV@TIME[:KIND]' separated "
+    failures = parse_failures(declare(node, "failures", "", "scheduled failures, 'UAV@TIME[:KIND[:VALUE]]' separated "
                                       "by spaces, e.g. '1@85:stop 5@135:stop'"), ids)
     return SimParams(
         formation=p, initial_states=tuple(init), failures=tuple(failures),
@@ -364,6 +385,7 @@ def declare_sim(node: Any) -> SimParams:
                               lo=0.0, hi=10.0),
         seed=declare(node, "noise.seed", 1, "noise seed", lo=0, hi=2**31 - 1),
         duration_s=declare(node, "duration_s", 220.0, "flight duration [s]", lo=0.001, hi=36000.0),
+        wind=declare_wind(node),
         agents=tuple(parse_id_list(declare(node, "agents", format_id_list(ids),
                                            "UAVs whose agent takes part (is waited for in lockstep)"), "agents", ids)),
         monitors=tuple(parse_id_list(declare(node, "monitors", format_id_list(ids),

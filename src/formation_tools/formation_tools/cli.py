@@ -31,8 +31,15 @@ def _flight_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", choices=("residual", "paper"), help="FDI index method (default: the scenario's)")
     p.add_argument("--threshold-model", choices=("scheduled", "paper"),
                    help="thresholds: scheduled (calibrated) or paper (Eq. 28/29, T_min = 0) (default: the scenario's)")
-    p.add_argument("--fail", action="append", metavar="UAV@TIME[:KIND]",
-                   help="replace the scenario's failures (repeatable), e.g. --fail 3@62.5:stop; --fail none for none")
+    p.add_argument("--fail", action="append", metavar="UAV@TIME[:KIND[:VALUE]]",
+                   help="replace the scenario's failures (repeatable), e.g. --fail 3@62.5:stop, --fail 2@60:drift:0.05; "
+                        "--fail none for none. Kinds: " + S.kinds_help().replace("%", "%%")
+                        + ". crash and hang act on the agent's process in fly; sim flies them as the stop they "
+                          "become")
+    p.add_argument("--wind", metavar="SPEED[,DIR[,GUST[,TAU]]]",
+                   help="wind (default: the scenario's, none unless its wind key says): mean speed [m/s], the "
+                        "direction it blows towards [deg, ENU: 0 east, 90 north], gust sigma per axis [m/s] and "
+                        "gust time constant [s], e.g. --wind 2,45,0.5,5; --wind none for still air")
     p.add_argument("--duration", type=float, metavar="S", help="flight duration [s] (default: the scenario's)")
     p.add_argument("--seed", type=int, metavar="N", help="noise seed (default: the scenario's)")
     p.add_argument("--noise", type=float, metavar="SIGMA_M",
@@ -53,9 +60,12 @@ def _load_flight(args: argparse.Namespace):
             if "none" in args.fail:
                 raise ConfigError("--fail none cannot be combined with other --fail values")
             failures = [S.parse_fail_option(f, sc.ids) for f in args.fail]
+    from formation_core.wind import parse_spec
+
     sc = sc.with_overrides(fdi=False if args.no_fdi else None, failures=failures, duration_s=args.duration,
                            seed=args.seed, noise_sigma_m=args.noise, method=args.method,
-                           threshold_model=args.threshold_model)
+                           threshold_model=args.threshold_model,
+                           wind=None if args.wind is None else parse_spec(args.wind))
     for f in sc.left_out:
         print(f"note: the scenario's failure of UAV {f.uav} at {f.time_s:g} s is after the end of this "
               f"{sc.duration_s:g} s flight: left out", file=sys.stderr)
@@ -355,28 +365,50 @@ def _run_from_bag(bag_dir: Path, out: Optional[Path]) -> Path:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from formation_core.wind import parse_spec
     from formation_tools import evaluate
 
     sc = S.load(args.scenario)
     times = args.times or [30.0, 50.0, 52.0, 54.0, 56.0, 58.0, 85.0, 111.0, 114.0, 117.0, 140.0, 171.0, 175.0]
+    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
+    for k in kinds:
+        if k not in evaluate.KIND_ROWS:
+            raise ConfigError(f"--kinds: got {k!r}; allowed: a comma-separated list of {', '.join(evaluate.KIND_ROWS)}")
+    if args.free < 0:
+        raise ConfigError(f"--free: got {args.free}; allowed: a number of failure-free flights >= 0")
+    winds = [parse_spec(w) for w in (args.wind or ["none"])]
+    only_stop = kinds == ["stop"] and args.wind is None
     rows = {}
     for config in args.configs:
         method, _, model = config.partition("/")
         for noise in args.noise:
-            name = f"{method} index, {model} thresholds, noise {noise:g} m"
-            print(f"evaluate: {name}: {len(times) * len(sc.ids)} single failures + 1 failure-free flight...",
-                  file=sys.stderr)
-            cfg = sc.with_overrides(method=method, threshold_model=model, noise_sigma_m=noise)
-            cases = evaluate.grid(cfg, times, workers=args.workers)
-            rows[name] = cases
-            for c in cases:
-                o = c.outcome(sc.fdi.buffer_s)
-                if o != "correct":
-                    print(f"  {name}: UAV {c.uav} at {c.time_s:g} s -> {o} {list(c.isolated)}", file=sys.stderr)
-    print(f"Single failures (kind stop) of every UAV at t = {', '.join(f'{t:g}' for t in times)} s; "
-          f"correct = that UAV alone isolated within [{sc.fdi.buffer_s:g}, "
-          f"{sc.fdi.buffer_s + evaluate.SLACK_S:g}] s.\n")
-    print(evaluate.table(rows, sc.fdi.buffer_s))
+            for wind in winds:
+                name = f"{method} index, {model} thresholds, noise {noise:g} m" + (
+                    "" if args.wind is None else f", wind {wind.describe()}")
+                n = len(times) * len(sc.ids) * len(kinds)
+                print(f"evaluate: {name}: {n} single failures + {args.free} failure-free flight(s)...", file=sys.stderr)
+                cfg = sc.with_overrides(method=method, threshold_model=model, noise_sigma_m=noise, wind=wind)
+                if args.common_mode:
+                    from dataclasses import replace
+
+                    cfg = replace(cfg, fdi=replace(cfg.fdi, common_mode=True))
+                    name += ", common-mode residual"
+                cases = evaluate.grid(cfg, times, workers=args.workers, kinds=kinds, free_flights=args.free,
+                                      failure_free=args.free > 0)
+                rows[name] = cases
+                for c in cases:
+                    o = c.outcome(sc.fdi.buffer_s)
+                    if o != "correct":
+                        what = "failure-free" if c.uav is None else f"UAV {c.uav} {c.kind} at {c.time_s:g} s"
+                        print(f"  {name}: {what} -> {o} {list(c.isolated)}", file=sys.stderr)
+    print(f"Single failures of every UAV at t = {', '.join(f'{t:g}' for t in times)} s; correct = that UAV "
+          f"alone isolated within [{sc.fdi.buffer_s:g}, {sc.fdi.buffer_s:g} + slack] s (the kind's; "
+          f"{evaluate.SLACK_S:g} s unless the table says otherwise).\n")
+    if only_stop:  # the method comparison: one table, one row per configuration
+        print(evaluate.table(rows, sc.fdi.buffer_s))
+        return 0
+    for name, cases in rows.items():
+        print(f"### {name}\n\n{evaluate.kind_table(cases, sc.fdi.buffer_s)}\n")
     return 0
 
 
@@ -508,6 +540,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="index method / threshold model pairs (default: all but residual/paper)")
     p.add_argument("--noise", nargs="+", type=float, default=[0.0, 0.1], metavar="SIGMA_M")
     p.add_argument("--times", nargs="+", type=float, metavar="S", help="failure times [s]")
+    p.add_argument("--kinds", default="stop", metavar="KIND,...",
+                   help="failure kinds to fly, each at its default VALUE, comma-separated: stop, freeze, drift, "
+                        "degraded (default: stop); with more than stop, one table per condition, a row per kind")
+    p.add_argument("--wind", action="append", metavar="SPEED[,DIR[,GUST[,TAU]]]",
+                   help="a wind condition (repeatable; as sim --wind, 'none' for still air): one table each")
+    p.add_argument("--free", type=int, default=1, metavar="N",
+                   help="failure-free flights of the scenario's duration per condition, seeds seed .. seed+N-1 "
+                        "(new noise and gusts each), counted as false alarms per flight hour (default 1)")
+    p.add_argument("--common-mode", action="store_true",
+                   help="residual method: take the formation's common displacement (a uniform wind) out of every "
+                        "residual (the scenario key fdi.common_mode; default: the scenario's)")
     p.add_argument("--workers", type=int, default=2, help="parallel flights (default 2)")
     p.set_defaults(func=cmd_evaluate)
     domain = argparse.ArgumentParser(add_help=False)

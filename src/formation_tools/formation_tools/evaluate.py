@@ -1,10 +1,13 @@
 """The detector over a grid of single failures: ``scripts/formation evaluate``.
 
-Every (UAV, failure time) pair of the grid is flown in-process with only that
+Every (kind, UAV, failure time) of the grid is flown in-process with only that
 failure; a case is *correct* when that UAV, and no other, is isolated with a
-delay within ``[buffer_s, buffer_s + 2]``.  A failure-free flight of the whole
-scenario counts the false alarms.  This is how the README's method table is
-made and what the grid tests assert.
+delay within ``[buffer_s, buffer_s + slack]`` (slack: the kind's
+``detect_slack_s`` in :data:`formation_core.dynamics.FAILURES`, else
+:data:`SLACK_S`).  Failure-free flights of the whole scenario (``--free N``,
+seeds ``seed, seed + 1, ...``: new noise and new gusts each) count the false
+alarms, per flight hour.  This is how the README's tables are made and what the
+grid tests assert.
 """
 
 from __future__ import annotations
@@ -14,19 +17,28 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 from formation_core import batch
-from formation_core.dynamics import Failure
+from formation_core.dynamics import FAILURES, Failure
 from formation_core.fdi.isolation import DETECTION_SLACK_S
-from formation_core.scenario import Scenario
+from formation_core.scenario import SEED_MAX, Scenario
 
-SLACK_S = DETECTION_SLACK_S  #: allowed delay past buffer_s [s]
-TAIL_S = 12.0     #: seconds flown after buffer_s + SLACK_S, to catch a late wrong isolation
+SLACK_S = DETECTION_SLACK_S  #: allowed delay past buffer_s [s], unless the kind says otherwise
+TAIL_S = 12.0     #: seconds flown after buffer_s + slack, to catch a late wrong isolation
+KIND_ROWS = ("stop", "freeze", "drift", "degraded")  #: the kinds a grid can fly (process faults: as stop)
+
+
+def slack_s(kind: str) -> float:
+    """How long past ``buffer_s`` a detection of ``kind`` is still on time [s]."""
+    own = FAILURES[kind].detect_slack_s
+    return SLACK_S if own is None else own
 
 
 @dataclass(frozen=True)
 class Case:
-    uav: Optional[int]   #: None: the failure-free flight
+    uav: Optional[int]   #: None: a failure-free flight
     time_s: float
     isolated: tuple[tuple[int, float], ...]  #: (uav, time_s) of every isolation
+    kind: str = "stop"
+    flown_s: float = 0.0  #: how long the flight was [s] (false alarms per hour)
 
     @property
     def delay_s(self) -> Optional[float]:
@@ -42,44 +54,80 @@ class Case:
             return "wrong UAV"
         if not right:
             return "missed"
-        return "correct" if buffer_s - 1e-9 <= right[0] <= buffer_s + SLACK_S + 1e-9 else "late"
+        return "correct" if buffer_s - 1e-9 <= right[0] <= buffer_s + slack_s(self.kind) + 1e-9 else "late"
 
 
-def _fly(args: tuple[Scenario, Optional[int], float]) -> Case:
-    sc, uav, t = args
+def _fly(args: tuple[Scenario, Optional[int], float, str]) -> Case:
+    sc, uav, t, kind = args
     if uav is None:
         rec = batch.run(sc.with_overrides(failures=[]))
-        return Case(None, 0.0, tuple((i.failed, i.time_s) for i in rec.isolations))
-    dur = min(sc.duration_s, t + sc.fdi.buffer_s + SLACK_S + TAIL_S)
-    rec = batch.run(sc.with_overrides(failures=[Failure(uav, t, "stop")], duration_s=max(dur, t)))
-    return Case(uav, t, tuple((i.failed, i.time_s) for i in rec.isolations))
+        return Case(None, 0.0, tuple((i.failed, i.time_s) for i in rec.isolations), flown_s=sc.duration_s)
+    dur = min(sc.duration_s, t + sc.fdi.buffer_s + slack_s(kind) + TAIL_S)
+    rec = batch.run(sc.with_overrides(failures=[Failure(uav, t, kind)], duration_s=max(dur, t)))
+    return Case(uav, t, tuple((i.failed, i.time_s) for i in rec.isolations), kind, max(dur, t))
 
 
 def grid(sc: Scenario, times: Sequence[float], uavs: Optional[Sequence[int]] = None, workers: int = 2,
-         failure_free: bool = True) -> list[Case]:
-    """Fly every single failure of ``uavs`` x ``times`` (and the failure-free flight)."""
-    jobs: list[tuple[Scenario, Optional[int], float]] = [(sc, u, float(t)) for t in times for u in (uavs or sc.ids)]
+         failure_free: bool = True, kinds: Sequence[str] = ("stop",), free_flights: int = 1) -> list[Case]:
+    """Fly every single failure of ``kinds`` x ``uavs`` x ``times`` (each kind at its default VALUE),
+    and ``free_flights`` failure-free flights (seeds ``sc.seed + i``) when ``failure_free``."""
+    jobs: list[tuple[Scenario, Optional[int], float, str]] = [
+        (sc, u, float(t), kind) for kind in kinds for t in times for u in (uavs or sc.ids)]
     if failure_free:
-        jobs.append((sc, None, 0.0))
+        jobs += [(sc.with_overrides(seed=(sc.seed + i) % (SEED_MAX + 1)), None, 0.0, "stop")
+                 for i in range(free_flights)]
     if workers <= 1:
         return [_fly(j) for j in jobs]
     with multiprocessing.get_context("fork").Pool(workers) as pool:
         return pool.map(_fly, jobs, chunksize=1)
 
 
+def _counts(cases: list[Case], buffer_s: float) -> tuple[dict[str, int], str, str]:
+    counts = {k: sum(c.outcome(buffer_s) == k for c in cases) for k in ("correct", "late", "wrong UAV", "missed")}
+    delays = [c.delay_s for c in cases if c.delay_s is not None]
+    mean = f"{sum(delays) / len(delays):.2f}" if delays else "-"
+    mx = f"{max(delays):.2f}" if delays else "-"
+    return counts, mean, mx
+
+
+def false_alarms(free: list[Case]) -> str:
+    """``k in N flights (x per flight hour)`` of the failure-free flights."""
+    alarms = sum(len(c.isolated) for c in free)
+    hours = sum(c.flown_s for c in free) / 3600.0
+    return f"{alarms} in {len(free)} flights ({alarms / hours:.2f} per flight hour)" if free and hours else "-"
+
+
 def table(rows: dict[str, list[Case]], buffer_s: float) -> str:
-    """A Markdown table: one row per configuration."""
+    """A Markdown table: one row per configuration (the ``stop`` grid of the method comparison)."""
     out = ["| configuration | single failures | correct | late | wrong UAV | missed | mean delay [s] | max delay [s] "
            "| false alarms (failure-free) |",
            "|---|---|---|---|---|---|---|---|---|"]
     for name, cases in rows.items():
         singles = [c for c in cases if c.uav is not None]
         free = [c for c in cases if c.uav is None]
-        counts = {k: sum(c.outcome(buffer_s) == k for c in singles) for k in ("correct", "late", "wrong UAV", "missed")}
-        delays = [c.delay_s for c in singles if c.delay_s is not None]
+        counts, mean, mx = _counts(singles, buffer_s)
         alarms = sum(len(c.isolated) for c in free)
-        mean = f"{sum(delays) / len(delays):.2f}" if delays else "-"
-        mx = f"{max(delays):.2f}" if delays else "-"
         out.append(f"| {name} | {len(singles)} | {counts['correct']} | {counts['late']} | {counts['wrong UAV']} "
                    f"| {counts['missed']} | {mean} | {mx} | {alarms if free else '-'} |")
+    return "\n".join(out)
+
+
+def kind_table(cases: list[Case], buffer_s: float) -> str:
+    """A Markdown table of one condition: one row per failure kind (at its default VALUE), then the
+    failure-free flights' false alarms per flight hour."""
+    out = ["| kind (VALUE) | on time within [s] | single failures | correct | late | wrong UAV | missed "
+           "| mean delay [s] | max delay [s] | false alarms |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    kinds = list(dict.fromkeys(c.kind for c in cases if c.uav is not None))
+    for kind in kinds:
+        singles = [c for c in cases if c.uav is not None and c.kind == kind]
+        spec = FAILURES[kind]
+        counts, mean, mx = _counts(singles, buffer_s)
+        name = kind if not spec.takes_value else f"{kind} ({spec.default:g} {spec.unit})"
+        out.append(f"| {name} | [{buffer_s:g}, {buffer_s + slack_s(kind):g}] | {len(singles)} | {counts['correct']} "
+                   f"| {counts['late']} | {counts['wrong UAV']} | {counts['missed']} | {mean} | {mx} | - |")
+    free = [c for c in cases if c.uav is None]
+    if free:
+        out.append(f"| failure-free, {sum(c.flown_s for c in free) / len(free):g} s each | | | | | | | | "
+                   f"| {false_alarms(free)} |")
     return "\n".join(out)

@@ -61,6 +61,8 @@ class Flight:
     t_reached_s: float = 0.0
     #: CPU seconds (user + system) of every process of the flight, the recorder included
     cpu_s: float = 0.0
+    #: process faults the launcher caused (--fail UAV@TIME:crash|hang): process name -> (kind, sim time)
+    injected: dict[str, tuple[str, float]] = field(default_factory=dict)
 
     def shutdown_report(self) -> dict:
         """How the nodes stopped: the slowest from SIGINT to exit, and those forced or killed."""
@@ -69,7 +71,8 @@ class Flight:
         report = {"processes": len(self.processes), "slowest": slowest,
                   "slowest_s": round(times[slowest], 3) if slowest else None,
                   "over_2s": sorted(n for n, t in times.items() if t > 2.0),
-                  "forced": list(self.forced), "killed": list(self.hung)}
+                  "forced": list(self.forced), "killed": list(self.hung),
+                  "process_faults": [{"process": n, "kind": k, "at_s": round(t, 3)} for n, (k, t) in self.injected.items()]}
         if self.bridge is not None:
             report["foxglove_bridge"] = {"port": self.foxglove_port, "exit_code": self.bridge.returncode,
                                          "exit_after_s": None if self.bridge.exit_after_s is None
@@ -89,6 +92,8 @@ class Flight:
             code = proc.popen.returncode
             if name == names.SIM_NODE and code == 0:
                 continue
+            if self.injected.get(name, ("",))[0] == "crash" and code == -signal.SIGKILL:
+                continue  # the crash we caused, not a node dying
             self.died[name] = code
             report(f"fly: {name} died (exit code {code}); log {proc.log_path}")
 
@@ -96,6 +101,9 @@ class Flight:
         """SIGINT to every node at once; watch them all exit for ``patience_s`` (noting how long each
         took), then escalate one by one for those still running."""
         codes = {}
+        for name, (kind, _t) in self.injected.items():
+            if kind == "hang" and self.processes[name].running:  # a stopped process takes no SIGINT
+                self.processes[name].popen.send_signal(signal.SIGCONT)
         for proc in self.processes.values():
             proc.interrupt()
         deadline = time.monotonic() + patience_s
@@ -175,6 +183,11 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
     FlightError : another simulator is on the domain, or the Foxglove bridge did not start (nothing
         else is started)
     """
+    process_faults = sorted((f for f in sc.failures if f.spec.process), key=lambda f: f.time_s)
+    if process_faults and layout == "pods":
+        raise ConfigError(f"--fail {process_faults[0].uav}@{process_faults[0].time_s:g}:{process_faults[0].kind}: a "
+                          "process fault needs the agent in a process of its own or with its own monitor; allowed "
+                          "with --layout processes or uav (in pods one process holds several UAVs' nodes)")
     run_dir.mkdir(parents=True, exist_ok=True)
     log_dir = run_dir / "logs"
     log_dir.mkdir(exist_ok=True)
@@ -216,15 +229,18 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
                                   str(run_dir / "bag")], log_dir / "bag_recorder.log").start()
     args = ["--ros-args", "--params-file", str(params)]
     flight.start(names.SIM_NODE, [find_executable("sim_world", "sim_world"), *args], log_dir)
+    agent_process: dict[int, str] = {}  # UAV -> the process its agent runs in
     for group in pods(list(sc.ids), layout, os.cpu_count() or 1):
         if len(group) == 1:
             (kind, u), = group
             ns = ["-r", f"__ns:={names.namespace(u)}"]
-            flight.start(f"uav{u}/{kind}", [find_executable(kind, kind), *args, *ns], log_dir)
+            name = f"uav{u}/{kind}"
+            flight.start(name, [find_executable(kind, kind), *args, *ns], log_dir)
         else:  # one process, several nodes, each with its own namespace and parameters
             name = "pod_" + "_".join(f"uav{u}" for u in sorted({u for _k, u in group}))
             flight.start(name, [find_executable("formation_tools", "formation_pod"), "--params-file", str(params),
                                 *(f"{kind}@{names.namespace(u)}" for kind, u in group)], log_dir)
+        agent_process.update({u: name for kind, u in group if kind == names.AGENT_NODE})
     n_nodes = 1 + 2 * len(sc.ids)
     say(f"fly: {sc.name}, {n_nodes} nodes in {len(flight.processes)} processes ({mode}, layout {layout}) on ROS "
         f"domain {domain_id}{f' ({domain_source})' if domain_source else ''}, logs in {log_dir}")
@@ -270,6 +286,13 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         sim = flight.processes[names.SIM_NODE]
         while sim.running:
             executor.spin_once(timeout_sec=0.1)
+            while process_faults and seen["t"] >= process_faults[0].time_s - 1e-9:
+                f = process_faults.pop(0)
+                name = agent_process[f.uav]
+                flight.processes[name].popen.send_signal(signal.SIGKILL if f.kind == "crash" else signal.SIGSTOP)
+                flight.injected[name] = (f.kind, seen["t"])
+                say(("\n" if tty else "") + f"fly: {f.kind}: {'SIGKILL' if f.kind == 'crash' else 'SIGSTOP'} to "
+                    f"{name} (UAV {f.uav}'s agent) at t = {seen['t']:.2f} s")
             flight.check(say)
             while events:
                 say(("\n" if tty else "") + f"fly: {events.pop(0)}")
@@ -304,6 +327,8 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             signal.signal(signal.SIGINT, previous)
     for name, code in codes.items():
         if name not in flight.processes:  # the recorder and the bridge: below
+            continue
+        if flight.injected.get(name, ("",))[0] == "crash":  # killed by --fail UAV@TIME:crash, on purpose
             continue
         if code == 1 and name in flight.processes and TEARDOWN_TIMEOUT_MARK in flight.processes[name].log_tail(60):
             flight.forced.append(name)

@@ -41,7 +41,11 @@ def run_tags(scenario, flown) -> list[str]:
         tags.append(f"thresholds-{flown.fdi.thresholds.model}")
     if tuple(flown.failures) != tuple(scenario.failures) and not flown.left_out:
         tags.append("fail-" + ("+".join(f"{f.uav}@{f.time_s:g}" + ("" if f.kind == "stop" else f":{f.kind}")
+                                        + ("" if f.value in (None, f.spec.default) else f":{f.value:g}")
                                         for f in flown.failures) or "none"))
+    if flown.wind != scenario.wind:
+        w = flown.wind
+        tags.append("wind-none" if not w.enabled else f"wind{w.speed_m_s:g}@{w.direction_deg:g}~{w.gust_sigma_m_s:g}")
     if flown.duration_s != scenario.duration_s:
         tags.append(f"{flown.duration_s:g}s")
     if flown.noise_sigma_m != scenario.noise_sigma_m:
@@ -170,8 +174,12 @@ def summarise(record: RunRecord) -> dict:
         "dt_s": sc.dt_s,
         "noise_sigma_m": sc.noise_sigma_m,
         "seed": sc.seed,
-        "failures": [{"uav": f.uav, "time_s": f.time_s, "kind": f.kind} for f in failures],
-        "failures_left_out": [{"uav": f.uav, "time_s": f.time_s, "kind": f.kind} for f in sc.left_out],
+        "failures": [{"uav": f.uav, "time_s": f.time_s, "kind": f.kind, "value": f.value} for f in failures],
+        "failures_left_out": [{"uav": f.uav, "time_s": f.time_s, "kind": f.kind, "value": f.value}
+                              for f in sc.left_out],
+        "wind": {"speed_m_s": sc.wind.speed_m_s, "direction_deg": sc.wind.direction_deg,
+                 "gust_sigma_m_s": sc.wind.gust_sigma_m_s, "gust_tau_s": sc.wind.gust_tau_s, "seed": sc.wind_seed}
+        if sc.wind.enabled else None,
         "detections": detections,
         "false_alarms": false_alarms,
         "missed": missed,
@@ -236,7 +244,8 @@ def human_summary(summary: dict, run_dir: Optional[Path] = None) -> str:
     if summary.get("real_time_factor"):
         rtf = summary["real_time_factor"]
         head += f" in {summary['wall_time_s']:.1f} s (x{rtf:.{0 if rtf >= 10 else 1}f} real time)"
-    fails = [f"UAV {f['uav']} at {f['time_s']:g} s ({f['kind']})" for f in summary["failures"]]
+    fails = [f"UAV {f['uav']} at {f['time_s']:g} s ({f['kind']}"
+             + ("" if f.get("value") is None else f" {f['value']:g}") + ")" for f in summary["failures"]]
     dets = [f"UAV {d['uav']} at {d['time_s']:.2f} s (+{d['delay_s']:.2f} s)" for d in summary["detections"]]
     alarms = [f"UAV {a['uav']} at {a['time_s']:.2f} s" for a in summary["false_alarms"]]
     missed = [f"UAV {m}" for m in summary["missed"]]

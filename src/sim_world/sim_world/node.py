@@ -35,6 +35,7 @@ from formation_core.dynamics import Failure, World, observe
 from formation_core.errors import BadMessage
 from formation_core.lockstep import KEPT, Barrier, StepInbox
 from formation_core.reference import step_time
+from formation_core.wind import field as wind_field
 from formation_msgs.msg import Adjacency, FaultEvent, FdiIndexArray, FormationStates, LockstepAck
 from formation_msgs.srv import InjectFailure
 from formation_ros import conversions as cv
@@ -64,7 +65,12 @@ class SimNode(FormationNode):
         self.agents, self.monitors = s.agents, s.monitors
         self.sigma, self.duration = s.noise_sigma_m, s.duration_s
         self.wait_for_recorder, self.start_timeout = s.wait_for_recorder, s.start_timeout_s
-        self.world = World(ids, np.array(s.initial_states).reshape(len(ids), 5), self.p.vehicle, s.failures)
+        # the wind of the in-process run, from the same seed (formation_core.wind); a process fault
+        # (crash, hang) is fly's to cause: here it is only announced, and its agent's silence holds the UAV
+        self.world = World(ids, np.array(s.initial_states).reshape(len(ids), 5), self.p.vehicle,
+                           [f for f in s.failures if not f.spec.process],
+                           wind=wind_field(s.wind, s.wind.seed, self.p.dt_s))
+        self.process_faults = {f.uav: f for f in s.failures if f.spec.process}
         self.rng = np.random.default_rng(s.seed) if self.sigma > 0 else None
         self.n_steps = int(round(self.duration / self.p.dt_s))
         self.markers_every = max(1, int(round(s.markers_period_s / self.p.dt_s)))
@@ -185,11 +191,15 @@ class SimNode(FormationNode):
                 raise ValueError(f"unknown UAV {f.uav}; UAVs are {list(self.ids)}")
             if f.uav in self.world.failures:
                 raise ValueError(f"UAV {f.uav} already fails at {self.world.failures[f.uav].time_s} s")
+            if f.spec.process:
+                raise ValueError(f"kind {f.kind!r} is a process fault: the launcher causes it (fly --fail "
+                                 f"{f.uav}@TIME:{f.kind}); the simulator cannot stop another process")
         except ValueError as exc:
             resp.accepted, resp.message = False, str(exc)
             return resp
         self.world.inject(f)
-        resp.accepted, resp.message = True, f"UAV {f.uav} fails ({f.kind}) at {f.time_s:.3f} s"
+        value = "" if f.value is None else f" {f.value:g} {f.spec.unit}"
+        resp.accepted, resp.message = True, f"UAV {f.uav} fails ({f.kind}{value}) at {f.time_s:.3f} s"
         self.get_logger().info(resp.message)
         return resp
 
@@ -203,7 +213,7 @@ class SimNode(FormationNode):
                 self.truth_pubs[u].publish(cv.odometry_msg(u, self.world.states[r], t, self.truth_msgs[u]))
             self.odom_pubs[u].publish(cv.odometry_msg(u, obs[r], t, self.odom_msgs[u]))
         self.states_pub.publish(cv.states_msg(self.ids, obs, t, self.states_msg))
-        for f in self.world.failed_at(t):
+        for f in self.world.failed_at(t) + [f for f in self.process_faults.values() if f.time_s <= t]:
             if f.uav not in self.announced:
                 self.announced.add(f.uav)
                 self.fault_pub.publish(cv.fault_event_msg(f, t))
@@ -217,7 +227,7 @@ class SimNode(FormationNode):
         t = step_time(k, self.p.dt_s)
         self.get_logger().error(f"t={t:.2f} s: {name} {why}; no longer waiting for it")
         for u in self.agents:
-            if name == names.agent_name(u) and u not in self.world.failures:
+            if name == names.agent_name(u) and (u not in self.world.failures or self.world.failures[u].time_s > t):
                 self.world.inject(Failure(u, t, "stop"))  # no commands any more: held at zero
                 self.get_logger().error(f"UAV {u} receives no commands: held at zero command from {t:.2f} s")
 

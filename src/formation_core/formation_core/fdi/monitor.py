@@ -25,6 +25,7 @@ from formation_core.fdi.reconnect import default_degrees, reconnect
 from formation_core.fdi.thresholds import ThresholdTable
 from formation_core.fdi.twin import FormationTwin, TwinPool
 from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, stability
+from formation_core.linearisation import output_point
 from formation_core.reference import FormationReference
 
 #: real time: a peer's shared entries older than this (behind the step before the one decided) are
@@ -41,6 +42,9 @@ class FdiConfig:
     buffer_s: float = 5.0        #: T_buffer [s]
     detect_range_m: float = 20.0  #: detection range R of Eq. 32 [m]
     thresholds: ThresholdTable = field(default_factory=lambda: ThresholdTable(model="scheduled"))
+    #: residual method: take out of every residual the formation's common displacement from its
+    #: prediction (the median over the UAVs in the graph): what a uniform wind does to all alike
+    common_mode: bool = False
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -218,6 +222,8 @@ class MonitorCore:
             twin = self.twin
             assert twin is not None, "step() resets the twin before the first entries"
             points = twin.output_points()
+            if self.config.common_mode:
+                points = common_mode_points(points, states, self.d_m)
             groups = [(j, (j,), residual(states[j], points[j], self.d_m)) for j in members]
         for key, mem, value in groups:
             normalised = value / len(mem)  # Eq. 27
@@ -243,3 +249,14 @@ class MonitorCore:
                 self.twin.advance_to(now_s)
             self._restart_twin = isolation is not None
         return MonitorStep(entries=self.entries(now_s, states), epoch=self.epoch, isolation=isolation)
+
+
+def common_mode_points(points: Mapping[int, np.ndarray], states: Mapping[int, np.ndarray],
+                       d_m: float) -> dict[int, np.ndarray]:
+    """The predicted output points moved by the formation's common displacement from them: the
+    component-wise median over every UAV of the prediction of (observed - predicted).  A uniform
+    wind displaces every UAV of the formation alike; a failure displaces one (and drags its
+    neighbours less), which the median leaves out (docs/design.md, "Wind")."""
+    order = [u for u in points if u in states]
+    offset = np.median(np.array([output_point(states[u], d_m)[0] - points[u] for u in order]), axis=0)
+    return {u: p + offset for u, p in points.items()}
