@@ -137,12 +137,13 @@ FAILURES: dict[str, FailureKind] = {k.name: k for k in (
     FailureKind("freeze", physical="stuck actuators: the vehicle keeps the command applied just before the onset",
                 seen="its residual grows once the formation's commands change (a turn, a correction); in straight "
                 "flight it can stay small", command=_freeze),
-    FailureKind("drift", unit="rad/s^2", default=0.02, lo=0.0, hi=1.0, lo_open=True,
+    FailureKind("drift", unit="rad/s^2", default=0.05, lo=0.0, hi=1.0, lo_open=True, detect_slack_s=22.0,
                 value_means="how fast the heading-rate bias grows",
                 physical="a yaw-rate bias growing from the onset (a drifting gyro or a weakening rotor): the vehicle "
-                "turns at its commanded rate plus VALUE x (t - onset); its own feedback counters it until the "
-                "command saturates", seen="its residual grows slowly, about d x VALUE x (t - onset)^2 / 2 "
-                "before the agent's correction, then linearly: the slow failure", command=_drift),
+                "turns at its commanded rate plus VALUE x (t - onset); its own feedback cancels it until the bias "
+                "passes the heading-rate limit (1 rad/s in Table 1: 20 s after the onset at the default)",
+                seen="nothing while the feedback cancels the bias; once it saturates the residual grows at once: "
+                "the slow failure, due within buffer_s + 22 s at the default VALUE", command=_drift),
     FailureKind("degraded", unit="1", default=0.5, lo=0.0, hi=1.0, lo_open=True, hi_open=True,
                 value_means="the share of control authority left",
                 physical="loss of control authority (a weak motor, a sagging battery): both commands scaled by VALUE, "

@@ -32,7 +32,8 @@ def _flight_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold-model", choices=("scheduled", "paper"),
                    help="thresholds: scheduled (calibrated) or paper (Eq. 28/29, T_min = 0) (default: the scenario's)")
     p.add_argument("--fail", action="append", metavar="UAV@TIME[:KIND[:VALUE]]",
-                   help="replace the scenario's failures (repeatable), e.g. --fail 3@62.5:stop, --fail 2@60:drift:0.05; "
+                   help="replace the scenario's failures (repeatable), e.g. --fail 3@62.5:stop, --fail 2@60:drift:0.05;"
+                        " "
                         "--fail none for none. Kinds: " + S.kinds_help().replace("%", "%%")
                         + ". crash and hang act on the agent's process in fly; sim flies them as the stop they "
                           "become")

@@ -72,7 +72,8 @@ class Flight:
                   "slowest_s": round(times[slowest], 3) if slowest else None,
                   "over_2s": sorted(n for n, t in times.items() if t > 2.0),
                   "forced": list(self.forced), "killed": list(self.hung),
-                  "process_faults": [{"process": n, "kind": k, "at_s": round(t, 3)} for n, (k, t) in self.injected.items()]}
+                  "process_faults": [{"process": n, "kind": k, "at_s": round(t, 3)}
+                                     for n, (k, t) in self.injected.items()]}
         if self.bridge is not None:
             report["foxglove_bridge"] = {"port": self.foxglove_port, "exit_code": self.bridge.returncode,
                                          "exit_after_s": None if self.bridge.exit_after_s is None
