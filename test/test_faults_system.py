@@ -1,0 +1,48 @@
+"""Faults and disturbances through the distributed system: wind with a world failure equal to
+``sim``, and the process faults (an agent killed, an agent hung) that ``fly`` causes."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from test_fly_system import assert_same_as_the_in_process_run, node_logs_are_clean, start_fly
+
+from formation_core import scenario as S
+from formation_core.dynamics import FAILURES
+from formation_core.wind import WindConfig
+
+pytestmark = [pytest.mark.system, pytest.mark.slow]
+
+
+@pytest.mark.timeout(300)
+def test_lockstep_with_wind_and_a_degraded_uav_equals_the_in_process_run(tmp_path):
+    # gusts, a mean wind and a scaled command: sim_world must draw the same wind from the same seed
+    fly, run_dir = start_fly(tmp_path, "--wind", "1,45,0.3,5", "--fail", "2@3:degraded:0.4", "--fail", "5@2:drift",
+                             "--duration", "10", "--no-fdi")
+    assert fly.wait(timeout_s=240) == 0, fly.log_tail(40)
+    node_logs_are_clean(run_dir)
+    sc = S.load("paper").with_overrides(failures=[S.Failure(2, 3.0, "degraded", 0.4), S.Failure(5, 2.0, "drift")],
+                                        duration_s=10.0, wind=WindConfig(1.0, 45.0, 0.3, 5.0), fdi=False)
+    got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
+    # the ground truth in the bag carries each failure's value
+    assert {(f["uav"], f["kind"], f["value"]) for f in got["failures"]} == {
+        (2, "degraded", 0.4), (5, "drift", FAILURES["drift"].default)}
+    assert got["wind"]["speed_m_s"] == 1.0
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("kind", ["crash", "hang"])
+def test_a_process_fault_isolates_its_uav_and_the_flight_goes_on(tmp_path, kind):
+    fly, run_dir = start_fly(tmp_path, "--fail", f"3@3:{kind}", "--duration", "20")
+    code = fly.wait(timeout_s=240)
+    assert code == 0, fly.log_tail(40)  # a fault we caused is no node dying
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["completed"] and s["duration_s"] == 20.0  # the flight did not stall
+    assert [d["uav"] for d in s["detections"]] == [3] and s["false_alarms"] == []
+    assert s["formation_error_m"]["final"] < 1.0  # the others re-formed
+    assert [(p["process"], p["kind"]) for p in s["shutdown"]["process_faults"]] == [("uav3/uav_agent", kind)]
+    assert [(f["uav"], f["kind"]) for f in s["failures"]] == [(3, kind)]
+    assert "uav3/uav_agent" not in s["shutdown"]["killed"]
+    sim_log = (run_dir / "logs" / "sim_world.log").read_text()
+    assert "uav3/uav_agent" in sim_log and "held at zero command" in sim_log
