@@ -17,18 +17,22 @@ pytestmark = [pytest.mark.system, pytest.mark.slow]
 
 @pytest.mark.timeout(300)
 def test_lockstep_with_wind_and_a_degraded_uav_equals_the_in_process_run(tmp_path):
-    # gusts, a mean wind and a scaled command: sim_world must draw the same wind from the same seed
+    # gusts, a mean wind, a scaled command and a heading-rate bias: sim_world draws the same wind from the
+    # same seed, and every monitor estimates the same wind from the broadcast
     fly, run_dir = start_fly(tmp_path, "--wind", "1,45,0.3,5", "--fail", "2@3:degraded:0.4", "--fail", "5@2:drift",
-                             "--duration", "10", "--no-fdi")
+                             "--duration", "14", "--wind-compensation")
     assert fly.wait(timeout_s=240) == 0, fly.log_tail(40)
     node_logs_are_clean(run_dir)
     sc = S.load("paper").with_overrides(failures=[S.Failure(2, 3.0, "degraded", 0.4), S.Failure(5, 2.0, "drift")],
-                                        duration_s=10.0, wind=WindConfig(1.0, 45.0, 0.3, 5.0), fdi=False)
+                                        duration_s=14.0, wind=WindConfig(1.0, 45.0, 0.3, 5.0),
+                                        wind_compensation=True)
     got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
     # the ground truth in the bag carries each failure's value
     assert {(f["uav"], f["kind"], f["value"]) for f in got["failures"]} == {
         (2, "degraded", 0.4), (5, "drift", FAILURES["drift"].default)}
     assert got["wind"]["speed_m_s"] == 1.0
+    # the monitors, estimating the wind, isolate the degraded UAV; the drift is not due yet
+    assert [d["uav"] for d in got["detections"]] == [2] and got["undecided"] == [5] and got["false_alarms"] == []
 
 
 @pytest.mark.timeout(300)

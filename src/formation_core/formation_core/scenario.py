@@ -127,7 +127,8 @@ class Scenario:
     def with_overrides(self, *, fdi: Optional[bool] = None, failures: Optional[Sequence[Failure]] = None,
                        duration_s: Optional[float] = None, seed: Optional[int] = None,
                        noise_sigma_m: Optional[float] = None, method: Optional[str] = None,
-                       threshold_model: Optional[str] = None, wind: Optional[WindConfig] = None) -> "Scenario":
+                       threshold_model: Optional[str] = None, wind: Optional[WindConfig] = None,
+                       wind_compensation: Optional[bool] = None) -> "Scenario":
         """The scenario with command-line overrides, each checked by the rule of the key it overrides.
 
         A ``duration_s`` that ends the flight before some of the scenario's own failures leaves
@@ -159,6 +160,8 @@ class Scenario:
             sc = replace(sc, noise_sigma_m=value(noise_sigma_m, "--noise (noise.position_sigma_m)", **NOISE))
         if wind is not None:
             sc = replace(sc, wind=check_wind(replace(wind, seed=sc.wind.seed), "--wind (wind)"))
+        if wind_compensation is not None:
+            sc = replace(sc, fdi=replace(sc.fdi, wind_compensation=bool(wind_compensation)))
         _check_run(sc)
         return sc
 
@@ -335,7 +338,7 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
 
     fd = mapping(top.get("fdi", {}), "fdi", ("enabled", "method", "buffer_s", "detect_range_m", "threshold_model",
                                                "settle_s", "thresholds_file", "paper_variable",
-                                               "common_mode"))
+                                               "wind_compensation"))
     enabled = fd.get("enabled", True)
     if not isinstance(enabled, bool):
         raise fail("fdi.enabled", enabled, "true or false")
@@ -345,9 +348,9 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
     model = fd.get("threshold_model", "scheduled")
     if model not in MODELS:
         raise fail("fdi.threshold_model", model, f"one of {list(MODELS)}")
-    common_mode = fd.get("common_mode", False)
-    if not isinstance(common_mode, bool):
-        raise fail("fdi.common_mode", common_mode, "true or false")
+    compensate = fd.get("wind_compensation", False)
+    if not isinstance(compensate, bool):
+        raise fail("fdi.wind_compensation", compensate, "true or false")
     paper_var: dict[int, str] = {}
     for i, var in (fd.get("paper_variable", {}) or {}).items():
         if var not in VARIABLES:
@@ -369,7 +372,7 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
                       thresholds=ThresholdTable(model=model, settle_s=number(fd, "settle_s", "fdi", 10.0,
                                                                               check=lambda x: x >= 0,
                                                                               allowed="a time >= 0 [s]")),
-                      common_mode=common_mode),
+                      wind_compensation=compensate),
         noise_sigma_m=sigma, seed=seed, duration_s=duration, thresholds_path=thr_path, paper_variables=paper_var,
         wind=parse_wind(top.get("wind")))
     if require_thresholds:

@@ -158,7 +158,7 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
             "fdi": {"enabled": sc.fdi.enabled, "method": sc.fdi.method, "buffer_s": sc.fdi.buffer_s,
                     "detect_range_m": sc.fdi.detect_range_m, "threshold_model": sc.fdi.thresholds.model,
                     "settle_s": sc.fdi.thresholds.settle_s, "thresholds_file": str(thresholds_file),
-                    "common_mode": sc.fdi.common_mode}}}
+                    "wind_compensation": sc.fdi.wind_compensation}}}
     return out
 
 
@@ -336,8 +336,9 @@ def declare_monitor(node: Any) -> MonitorParams:
                     detect_range_m=declare(node, "fdi.detect_range_m", 20.0, "detection range R of Eq. 32 [m]",
                                            lo=1e-3, hi=1e6),
                     thresholds=table,
-                    common_mode=declare(node, "fdi.common_mode", False, "residual method: take the formation's "
-                                        "common displacement (a uniform wind) out of every residual"))
+                    wind_compensation=declare(node, "fdi.wind_compensation", False, "residual method: predict in "
+                                              "the wind estimated from the broadcast and leave the formation's "
+                                              "common displacement out of every residual"))
     return MonitorParams(formation=p, uav=uav, graph=rows, fdi=fdi)
 
 

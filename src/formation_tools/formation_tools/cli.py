@@ -41,6 +41,9 @@ def _flight_args(p: argparse.ArgumentParser) -> None:
                    help="wind (default: the scenario's, none unless its wind key says): mean speed [m/s], the "
                         "direction it blows towards [deg, ENU: 0 east, 90 north], gust sigma per axis [m/s] and "
                         "gust time constant [s], e.g. --wind 2,45,0.5,5; --wind none for still air")
+    p.add_argument("--wind-compensation", action="store_true", default=None,
+                   help="the monitors predict in the wind they estimate from the broadcast and leave the "
+                        "formation's common displacement out of the residuals (fdi.wind_compensation)")
     p.add_argument("--duration", type=float, metavar="S", help="flight duration [s] (default: the scenario's)")
     p.add_argument("--seed", type=int, metavar="N", help="noise seed (default: the scenario's)")
     p.add_argument("--noise", type=float, metavar="SIGMA_M",
@@ -66,7 +69,8 @@ def _load_flight(args: argparse.Namespace):
     sc = sc.with_overrides(fdi=False if args.no_fdi else None, failures=failures, duration_s=args.duration,
                            seed=args.seed, noise_sigma_m=args.noise, method=args.method,
                            threshold_model=args.threshold_model,
-                           wind=None if args.wind is None else parse_spec(args.wind))
+                           wind=None if args.wind is None else parse_spec(args.wind),
+                           wind_compensation=args.wind_compensation)
     for f in sc.left_out:
         print(f"note: the scenario's failure of UAV {f.uav} at {f.time_s:g} s is after the end of this "
               f"{sc.duration_s:g} s flight: left out", file=sys.stderr)
@@ -388,12 +392,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                     "" if args.wind is None else f", wind {wind.describe()}")
                 n = len(times) * len(sc.ids) * len(kinds)
                 print(f"evaluate: {name}: {n} single failures + {args.free} failure-free flight(s)...", file=sys.stderr)
-                cfg = sc.with_overrides(method=method, threshold_model=model, noise_sigma_m=noise, wind=wind)
-                if args.common_mode:
-                    from dataclasses import replace
-
-                    cfg = replace(cfg, fdi=replace(cfg.fdi, common_mode=True))
-                    name += ", common-mode residual"
+                cfg = sc.with_overrides(method=method, threshold_model=model, noise_sigma_m=noise, wind=wind,
+                                        wind_compensation=args.wind_compensation)
+                if cfg.fdi.wind_compensation:
+                    name += ", wind compensation"
                 cases = evaluate.grid(cfg, times, workers=args.workers, kinds=kinds, free_flights=args.free,
                                       failure_free=args.free > 0)
                 rows[name] = cases
@@ -549,9 +551,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--free", type=int, default=1, metavar="N",
                    help="failure-free flights of the scenario's duration per condition, seeds seed .. seed+N-1 "
                         "(new noise and gusts each), counted as false alarms per flight hour (default 1)")
-    p.add_argument("--common-mode", action="store_true",
-                   help="residual method: take the formation's common displacement (a uniform wind) out of every "
-                        "residual (the scenario key fdi.common_mode; default: the scenario's)")
+    p.add_argument("--wind-compensation", action="store_true", default=None,
+                   help="the monitors predict in the wind they estimate and leave the formation's common "
+                        "displacement out of the residuals (the scenario key fdi.wind_compensation; default: the "
+                        "scenario's)")
     p.add_argument("--workers", type=int, default=2, help="parallel flights (default 2)")
     p.set_defaults(func=cmd_evaluate)
     domain = argparse.ArgumentParser(add_help=False)

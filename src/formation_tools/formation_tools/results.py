@@ -152,9 +152,12 @@ def summarise(record: RunRecord) -> dict:
     # A failure is missed once the window a detection is due in, [T_buffer, T_buffer + SLACK_S] after
     # its onset, has passed without one; before that (a flight that ends or is cut short soon after
     # the onset) it is undecided.
-    window = sc.fdi.buffer_s + DETECTION_SLACK_S
-    missed = [f.uav for f in failures if f.uav not in detected and end - f.time_s >= window]
-    undecided = [f.uav for f in failures if f.uav not in detected and 0 <= end - f.time_s < window]
+    # The slack is the kind's own where the failure table gives one (drift: the slow failure).
+    def window(f) -> float:
+        return sc.fdi.buffer_s + (DETECTION_SLACK_S if f.spec.detect_slack_s is None else f.spec.detect_slack_s)
+
+    missed = [f.uav for f in failures if f.uav not in detected and end - f.time_s >= window(f)]
+    undecided = [f.uav for f in failures if f.uav not in detected and 0 <= end - f.time_s < window(f)]
     errs = formation_errors(record)
     valid = errs[~np.isnan(errs)]
     last = errs[-1][~np.isnan(errs[-1])] if len(errs) else np.array([])

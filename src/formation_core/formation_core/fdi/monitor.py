@@ -23,7 +23,7 @@ from formation_core.fdi.indices import METHODS, IndexEntry, index_members, index
 from formation_core.fdi.isolation import Persistence, isolate
 from formation_core.fdi.reconnect import default_degrees, reconnect
 from formation_core.fdi.thresholds import ThresholdTable
-from formation_core.fdi.twin import FormationTwin, TwinPool
+from formation_core.fdi.twin import FormationTwin, TwinPool, WindEstimate
 from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, stability
 from formation_core.linearisation import output_point
 from formation_core.reference import FormationReference
@@ -42,9 +42,11 @@ class FdiConfig:
     buffer_s: float = 5.0        #: T_buffer [s]
     detect_range_m: float = 20.0  #: detection range R of Eq. 32 [m]
     thresholds: ThresholdTable = field(default_factory=lambda: ThresholdTable(model="scheduled"))
-    #: residual method: take out of every residual the formation's common displacement from its
-    #: prediction (the median over the UAVs in the graph): what a uniform wind does to all alike
-    common_mode: bool = False
+    #: residual method, for flights in wind (docs/design.md, "Wind"): the twin flies in the wind the
+    #: monitor estimates from the broadcast (fdi/twin.py, WindEstimate), and every residual leaves out
+    #: the formation's common displacement from the prediction (the median over the UAVs in the graph),
+    #: what the estimate's error does to all alike.  Off: the paper's still-air prediction, exactly.
+    wind_compensation: bool = False
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -142,6 +144,7 @@ class MonitorCore:
         self.d_m = vehicle.d_m
         self.gains = gains
         self.twins = twins or TwinPool(reference, gains, vehicle, dt_s, substeps)
+        self.dt_s = dt_s
         self.twin: Optional[FormationTwin] = None
         self._restart_twin = False
         self.slots0 = {u: reference.slots0[k] for k, u in enumerate(reference.ids)}
@@ -222,7 +225,7 @@ class MonitorCore:
             twin = self.twin
             assert twin is not None, "step() resets the twin before the first entries"
             points = twin.output_points()
-            if self.config.common_mode:
+            if self.config.wind_compensation:
                 points = common_mode_points(points, states, self.d_m)
             groups = [(j, (j,), residual(states[j], points[j], self.d_m)) for j in members]
         for key, mem, value in groups:
@@ -243,10 +246,13 @@ class MonitorCore:
             # The agents adopt a new graph one step after the decision (docs/design.md, information
             # timing), so the prediction restarts on it one step later too, from that step's odometry.
             if self.twin is None or self._restart_twin:
-                self.twin = self.twins.get(now_s, states, self.rows)
+                wind = None
+                if self.config.wind_compensation:
+                    wind = self.twin.wind if self.twin is not None else WindEstimate(self.dt_s)
+                self.twin = self.twins.get(now_s, states, self.rows, wind)
                 self._restart_twin = False
             else:
-                self.twin.advance_to(now_s)
+                self.twin.advance_to(now_s, states)
             self._restart_twin = isolation is not None
         return MonitorStep(entries=self.entries(now_s, states), epoch=self.epoch, isolation=isolation)
 

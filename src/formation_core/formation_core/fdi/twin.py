@@ -22,6 +22,57 @@ from formation_core.graph import ReceiveFrom, laplacian
 from formation_core.linearisation import output_point
 from formation_core.reference import FormationReference, step_index, step_time
 
+#: the wind estimate's low-pass time constant [s]: long against the 0.05 s step (position noise,
+#: differenced, averages out), short against the gusts' correlation time
+WIND_FILTER_S = 2.0
+
+
+class WindEstimate:
+    """The wind a monitor infers from the positioning broadcast (``fdi.wind_estimate``).
+
+    Every UAV's ground displacement over a control period, minus the displacement its air
+    velocity ``v [cos psi, sin psi]`` accounts for (trapezoidal rule over the period), is the wind
+    times the period (Eq. 1 with wind, docs/design.md "Wind").  The component-wise median over the
+    UAVs observed (robust to a UAV whose broadcast is wrong) is low-passed with
+    :data:`WIND_FILTER_S`.  It is a function of the broadcast alone, so every monitor holds the same
+    estimate.  The twin flies its nominal formation in it, so the turns' saturated commands, which
+    the wind changes, are predicted too.
+    """
+
+    def __init__(self, dt_s: float):
+        self.dt_s = dt_s
+        self.value = np.zeros(2)
+        self.k = 0
+        self._prev: dict[int, np.ndarray] = {}
+
+    def update(self, k: int, states: Mapping[int, np.ndarray]) -> None:
+        """Take the broadcast of step ``k`` (once per step; a repeat is ignored)."""
+        if k <= self.k and self._prev:
+            return
+        if self._prev and k == self.k + 1:
+            raw = []
+            for u, s in states.items():
+                p = self._prev.get(u)
+                if p is None:
+                    continue
+                air = 0.5 * (p[3] * np.array([np.cos(p[2]), np.sin(p[2])])
+                             + s[3] * np.array([np.cos(s[2]), np.sin(s[2])]))
+                raw.append((s[:2] - p[:2]) / self.dt_s - air)
+            if raw:
+                gain = self.dt_s / (WIND_FILTER_S + self.dt_s)
+                self.value = self.value + gain * (np.median(np.array(raw), axis=0) - self.value)
+        self.k = k
+        self._prev = {u: np.array(s, dtype=float) for u, s in states.items()}
+
+    def at(self, k: int) -> np.ndarray:
+        """The wind the twin flies in (the :class:`~formation_core.dynamics.World` wind interface)."""
+        return self.value
+
+    def copy(self) -> "WindEstimate":
+        out = WindEstimate(self.dt_s)
+        out.value, out.k, out._prev = self.value.copy(), self.k, dict(self._prev)
+        return out
+
 
 class FormationTwin:
     """Nominal formation, advanced one control period at a time (time passed in)."""
@@ -30,6 +81,7 @@ class FormationTwin:
                  substeps: int):
         self.reference, self.gains, self.vehicle = reference, gains, vehicle
         self.dt_s, self.substeps = dt_s, substeps
+        self.wind: WindEstimate | None = None
         self.t_s, self.k = 0.0, 0
         self.order: tuple[int, ...] = ()
         self.world: World | None = None
@@ -37,19 +89,25 @@ class FormationTwin:
         self._points_t: float | None = None
         self._points: dict[int, np.ndarray] = {}
 
-    def reset(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom) -> None:
-        """Restart from the observed ``states`` at ``t_s`` on the graph ``receive_from`` (its keys are the UAVs)."""
+    def reset(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom,
+              wind: WindEstimate | None = None) -> None:
+        """Restart from the observed ``states`` at ``t_s`` on the graph ``receive_from`` (its keys are the UAVs),
+        flying in the estimated ``wind`` (``None``: still air, the paper's model)."""
         self.order = tuple(sorted(receive_from))
         self.lap = laplacian(receive_from, self.order)
-        self.world = World(self.order, np.array([states[u] for u in self.order]), self.vehicle)
+        self.wind = wind
+        self.world = World(self.order, np.array([states[u] for u in self.order]), self.vehicle, wind=wind)
         self.k = step_index(t_s, self.dt_s)
         self.t_s = step_time(self.k, self.dt_s)
         self._points_t = None
 
-    def advance_to(self, t_s: float) -> None:
-        """Step the nominal formation forward to ``t_s`` (whole control periods, on the shared step times)."""
+    def advance_to(self, t_s: float, states: Mapping[int, np.ndarray] | None = None) -> None:
+        """Step the nominal formation forward to ``t_s`` (whole control periods, on the shared step times);
+        with a wind estimate, ``states`` (the broadcast of ``t_s``) updates it first."""
         assert self.world is not None, "reset() first"
         target = step_index(t_s, self.dt_s)
+        if self.wind is not None and states is not None:
+            self.wind.update(target, states)
         while self.k < target:
             u = formation_commands(self.t_s, self.order, self.world.states, self.lap, self.reference, self.gains,
                                    self.vehicle)
@@ -91,15 +149,21 @@ class TwinPool:
         reference, gains, vehicle, dt_s, substeps = self._args
         return (reference.signature(), gains, vehicle, dt_s, substeps)
 
-    def get(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom) -> FormationTwin:
-        """A twin reset at ``t_s`` from ``states`` on ``receive_from`` (built on first request)."""
+    def get(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom,
+            wind: WindEstimate | None = None) -> FormationTwin:
+        """A twin reset at ``t_s`` from ``states`` on ``receive_from`` (built on first request), flying in
+        a copy of the estimate ``wind`` (the one the monitor's previous twin held; a new one when ``None``
+        and ``estimate_wind``)."""
         order = tuple(sorted(receive_from))
         key = (t_s, tuple((u, tuple(receive_from[u])) for u in order),
                np.array([states[u] for u in order], dtype=float).tobytes())
         twin = self._twins.get(key)
         if twin is None:
             twin = FormationTwin(*self._args)
-            twin.reset(t_s, states, receive_from)
+            if wind is not None:
+                wind = wind.copy()
+                wind.update(step_index(t_s, self._args[3]), states)
+            twin.reset(t_s, states, receive_from, wind)
             self._twins[key] = twin
             while len(self._twins) > self._keep:
                 self._twins.pop(next(iter(self._twins)))
