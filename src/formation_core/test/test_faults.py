@@ -184,3 +184,31 @@ def test_the_wind_key_and_flag_are_checked_by_one_rule():
         S.from_dict(_raw(wind={"gust_tau_s": 0}), require_thresholds=False)
     with pytest.raises(ConfigError, match=r"wind\.gusts: unknown key"):
         S.from_dict(_raw(wind={"gusts": 1}), require_thresholds=False)
+
+
+# -- the monitors' wind estimate ------------------------------------------------------------------------
+@settings(max_examples=10, deadline=None)
+@given(st.floats(0.0, 3.0), st.floats(-180, 180))
+def test_the_wind_estimate_converges_on_a_constant_wind(speed, direction):
+    from formation_core.fdi.twin import WIND_FILTER_S, WindEstimate
+
+    wind = field(WindConfig(speed, direction), 1, 0.05)
+    world = World([1, 2, 3], np.array([[0, 0, 0.3, 2.0, 0.1], [5, 1, 1.0, 1.0, -0.1], [0, 5, 2.0, 0.0, 0.0]]), P,
+                  wind=wind)
+    est = WindEstimate(0.05)
+    n = int(10 * WIND_FILTER_S / 0.05)
+    for k in range(n):
+        est.update(k, world.state_map())
+        world.step(k * 0.05, np.array([[2.0, 0.1], [1.0, -0.1], [0.5, 0.0]]), 0.05, 4)
+    est.update(n, world.state_map())
+    a = math.radians(direction)
+    # the trapezoidal rule over a 0.05 s step errs by far less than a centimetre a second here
+    assert np.allclose(est.value, [speed * math.cos(a), speed * math.sin(a)], atol=0.01)
+
+
+def test_without_wind_compensation_the_detector_is_the_still_air_one():
+    from formation_core.fdi.monitor import FdiConfig
+
+    assert FdiConfig().wind_compensation is False
+    sc = S.load("paper")
+    assert sc.fdi.wind_compensation is False and not sc.wind.enabled

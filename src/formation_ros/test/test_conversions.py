@@ -207,3 +207,24 @@ def test_a_message_type_name_gives_its_class(name):
 def test_a_malformed_type_name_is_refused():
     with pytest.raises(ValueError, match="pkg/msg/Type"):
         cv.message_class("Odometry")
+
+
+@pytest.mark.parametrize("kind, value", [("drift", 0.03), ("degraded", 0.25), ("stop", None), ("crash", None)])
+def test_a_fault_event_and_an_inject_request_carry_the_value(kind, value):
+    from formation_msgs.srv import InjectFailure
+
+    f = Failure(3, 62.5, kind, value)
+    assert cv.fault_event_of(cv.fault_event_msg(f, 62.5)) == f
+    req = cv.inject_request(f, InjectFailure.Request())
+    assert cv.failure_of_request(req, now_s=0.0) == f
+
+
+def test_an_inject_request_with_value_0_or_nan_takes_the_default_and_a_bad_one_is_refused():
+    from formation_core.dynamics import FAILURES
+    from formation_msgs.srv import InjectFailure
+
+    for v in (0.0, float("nan")):
+        req = InjectFailure.Request(uav_id=2, kind="degraded", time_s=5.0, value=v)
+        assert cv.failure_of_request(req, now_s=0.0).value == FAILURES["degraded"].default
+    with pytest.raises(ValueError, match="got 1.5; allowed for kind 'degraded'"):
+        cv.failure_of_request(InjectFailure.Request(uav_id=2, kind="degraded", time_s=5.0, value=1.5), now_s=0.0)
