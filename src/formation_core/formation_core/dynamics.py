@@ -132,7 +132,7 @@ def _degraded(f: "Failure", t_s: float, u: np.ndarray, last: np.ndarray) -> np.n
 #: (a kind with ``command=None`` leaves the commands alone: the part that models it acts elsewhere).
 FAILURES: dict[str, FailureKind] = {k.name: k for k in (
     FailureKind("stop", physical="total breakdown: both commands forced to zero; the vehicle decelerates with "
-                "its autopilot lag and hovers where it stopped",
+                "its autopilot lag and hovers (in wind it drifts with the air)",
                 seen="its residual grows at once (about 1 m/s times the time since the onset)", command=_stop),
     FailureKind("freeze", physical="stuck actuators: the vehicle keeps the command applied just before the onset",
                 seen="its residual grows once the formation's commands change (a turn, a correction); in straight "
@@ -159,6 +159,18 @@ FAILURES: dict[str, FailureKind] = {k.name: k for k in (
                 seen="as stop, from the step the agent is declared lost"),
 )}
 FAILURE_KINDS = tuple(FAILURES)
+
+
+def failure_kinds_markdown() -> str:
+    """The README's "Failure kinds" table, written from :data:`FAILURES` (a unit test keeps them in step)."""
+    rows = ["| kind | VALUE (default, unit, range) | what happens physically | what the monitors see |",
+            "|---|---|---|---|"]
+    for k, spec in FAILURES.items():
+        value = "none" if not spec.takes_value else f"{spec.value_means}: {spec.allowed()}"
+        rows.append(f"| `{k}` | {value} | {spec.physical} | {spec.seen} |")
+    return "\n".join(rows)
+
+
 PROCESS_KINDS = tuple(k for k, spec in FAILURES.items() if spec.process)
 
 

@@ -212,3 +212,13 @@ def test_without_wind_compensation_the_detector_is_the_still_air_one():
     assert FdiConfig().wind_compensation is False
     sc = S.load("paper")
     assert sc.fdi.wind_compensation is False and not sc.wind.enabled
+
+
+def test_the_readme_failure_table_is_the_one_table():
+    from pathlib import Path
+
+    from formation_core.dynamics import failure_kinds_markdown
+
+    readme = next(p / "README.md" for p in Path(__file__).resolve().parents if (p / "README.md").is_file()
+                  and (p / "scenarios").is_dir())
+    assert failure_kinds_markdown() in readme.read_text()
