@@ -268,14 +268,14 @@ def test_service_list_call_and_inject_on_the_running_flight(flight, capsys):
     rc, out, _ = run(capsys, "service", "call", "/sim/inject_failure", "formation_msgs/srv/InjectFailure",
                      "{uav_id: 2, kind: melt}")
     assert rc == 0
-    request = "requester: making request: formation_msgs.srv.InjectFailure_Request(uav_id=2, kind='melt', time_s=0.0)"
+    request = "requester: making request: formation_msgs.srv.InjectFailure_Request(uav_id=2, kind='melt', time_s=0.0, value=0.0)"
     assert request in out.splitlines(), out
     response = out.split("response:\n", 1)[1].splitlines()[0]
     assert response.startswith("formation_msgs.srv.InjectFailure_Response(accepted=False, message=")
     assert "melt" in response and "stop" in response, response  # the reason names the kinds allowed
     rc, out, err = run(capsys, "service", "call", "/sim/inject_failure", "formation_msgs/srv/InjectFailure",
                        "{uav: 2, kind: stop}")
-    assert (rc, out) == (2, "") and "has no field 'uav'; allowed: uav_id, kind, time_s" in err, err
+    assert (rc, out) == (2, "") and "has no field 'uav'; allowed: uav_id, kind, time_s, value" in err, err
     rc, out, err = run(capsys, "service", "call", "/sim/inject_failure", "formation_msgs/srv/InjectFailure",
                        "{uav_id: 300}")
     assert rc == 2 and "field 'uav_id': got 300; allowed: an integer from 0 to 255 (uint8)" in err, err

@@ -19,7 +19,7 @@ def test_sim_writes_the_run_folder_with_summary_tables_and_figures(tmp_path, cap
     for key in ("scenario", "mode", "fdi", "duration_s", "dt_s", "failures", "detections", "false_alarms", "missed",
                 "index_sets", "topology", "formation_error_m", "wall_time_s", "real_time_factor"):
         assert key in s
-    assert s["mode"] == "batch" and s["failures"] == [{"uav": 2, "time_s": 30.0, "kind": "stop"}]
+    assert s["mode"] == "batch" and s["failures"] == [{"uav": 2, "time_s": 30.0, "kind": "stop", "value": None}]
     assert [d["uav"] for d in s["detections"]] == [2]
     header = (out / "states.csv").read_text().splitlines()[0]
     assert header == "t,uav,x,y,psi,v,omega,v_c,omega_c"
@@ -85,7 +85,7 @@ def test_a_shortened_flight_leaves_out_the_failures_it_never_reaches(tmp_path, c
     assert cli.main(["sim", "--duration", "100", "--no-figures", "--out", str(tmp_path / "r")]) == 0
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert [f["uav"] for f in s["failures"]] == [1]       # UAV 1 at 85 s is flown
-    assert s["failures_left_out"] == [{"uav": 5, "time_s": 135.0, "kind": "stop"}]
+    assert s["failures_left_out"] == [{"uav": 5, "time_s": 135.0, "kind": "stop", "value": None}]
     captured = capsys.readouterr()
     assert "UAV 5 at 135 s is after the end of this 100 s flight: left out" in captured.err
     assert "left out:     UAV 5 at 135 s" in captured.out

@@ -42,7 +42,7 @@ def test_header_auto_and_stamp_now_are_left_to_the_sender():
 
 
 @pytest.mark.parametrize("values, words", [
-    ({"uav": 4}, "InjectFailure_Request has no field 'uav'; allowed: uav_id, kind, time_s"),
+    ({"uav": 4}, "InjectFailure_Request has no field 'uav'; allowed: uav_id, kind, time_s, value"),
     ({"uav_id": 300}, "field 'uav_id': got 300; allowed: an integer from 0 to 255 (uint8)"),
     ({"uav_id": -1}, "got -1; allowed: an integer from 0 to 255"),
     ({"uav_id": 2.5}, "field 'uav_id': got 2.5; allowed: an integer"),
