@@ -46,12 +46,17 @@ def assert_same_formation(p, sc) -> None:
 
 
 def test_a_scenario_comes_back_from_the_parameter_file_in_every_node(node_from_file):
-    sc = S.load("paper").with_overrides(failures=[S.Failure(3, 62.5, "freeze"), S.Failure(5, 135.0, "stop")],
-                                        noise_sigma_m=0.1, seed=7)
+    from formation_core.wind import WindConfig
+
+    sc = S.load("paper").with_overrides(failures=[S.Failure(3, 62.5, "freeze"), S.Failure(5, 135.0, "stop"),
+                                                  S.Failure(2, 70.0, "drift", 0.03), S.Failure(4, 80.0, "crash")],
+                                        noise_sigma_m=0.1, seed=7, wind=WindConfig(1.5, 30.0, 0.4, 4.0),
+                                        wind_compensation=True)
     sim = declare_sim(node_from_file(sc, names.SIM_NODE))
     assert_same_formation(sim.formation, sc)
     assert sim.failures == sc.failures and sim.duration_s == sc.duration_s
     assert (sim.noise_sigma_m, sim.seed) == (0.1, 7)
+    assert sim.wind == WindConfig(1.5, 30.0, 0.4, 4.0, seed=sc.wind_seed)
     np.testing.assert_array_equal(np.array(sim.initial_states).reshape(-1, 5), sc.initial_states())
 
     mon = declare_monitor(node_from_file(sc, names.MONITOR_NODE, names.namespace(2)))
@@ -59,7 +64,7 @@ def test_a_scenario_comes_back_from_the_parameter_file_in_every_node(node_from_f
     assert mon.uav == 2 and mon.graph == {u: list(v) for u, v in sc.receive_from.items()}
     assert (mon.fdi.enabled, mon.fdi.method, mon.fdi.buffer_s, mon.fdi.detect_range_m) == \
            (sc.fdi.enabled, sc.fdi.method, sc.fdi.buffer_s, sc.fdi.detect_range_m)
-    assert mon.fdi.thresholds == sc.fdi.thresholds
+    assert mon.fdi.thresholds == sc.fdi.thresholds and mon.fdi.wind_compensation is True
 
     agent = declare_agent(node_from_file(sc, names.AGENT_NODE, names.namespace(5)))
     assert_same_formation(agent.formation, sc)
