@@ -268,7 +268,8 @@ def test_service_list_call_and_inject_on_the_running_flight(flight, capsys):
     rc, out, _ = run(capsys, "service", "call", "/sim/inject_failure", "formation_msgs/srv/InjectFailure",
                      "{uav_id: 2, kind: melt}")
     assert rc == 0
-    request = "requester: making request: formation_msgs.srv.InjectFailure_Request(uav_id=2, kind='melt', time_s=0.0, value=0.0)"
+    request = ("requester: making request: formation_msgs.srv.InjectFailure_Request(uav_id=2, kind='melt', "
+               "time_s=0.0, value=0.0)")
     assert request in out.splitlines(), out
     response = out.split("response:\n", 1)[1].splitlines()[0]
     assert response.startswith("formation_msgs.srv.InjectFailure_Response(accepted=False, message=")
