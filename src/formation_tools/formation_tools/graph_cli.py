@@ -353,7 +353,8 @@ def call_service(service: str, srv_type: str, values: str = "{}", timeout_s: flo
     return _run(body)
 
 
-def inject(uav: int, kind: str, time_s: float = 0.0, timeout_s: float = DEFAULT_TIMEOUT_S) -> int:
+def inject(uav: int, kind: str, time_s: float = 0.0, timeout_s: float = DEFAULT_TIMEOUT_S,
+           value: float = math.nan) -> int:
     """``/sim/inject_failure`` of a running flight: UAV ``uav`` fails (``kind``) at sim time ``time_s``
     (0: now).  Prints the simulator's confirmation; a refusal prints its reason and exits 1."""
     from formation_msgs.srv import InjectFailure
@@ -363,7 +364,7 @@ def inject(uav: int, kind: str, time_s: float = 0.0, timeout_s: float = DEFAULT_
         raise ConfigError(f"UAV: got {uav}; allowed: a UAV id from 1 to 255")
     if not math.isfinite(time_s) or time_s < 0:
         raise ConfigError(f"TIME: got {time_s}; allowed: a sim time >= 0 [s], 0 (the default) for now")
-    request = InjectFailure.Request(uav_id=uav, kind=kind, time_s=float(time_s))
+    request = InjectFailure.Request(uav_id=uav, kind=kind, time_s=float(time_s), value=float(value))
 
     def body() -> int:
         session = _session("inject")
@@ -735,7 +736,7 @@ def cmd_param(args: argparse.Namespace) -> int:
 
 def cmd_inject(args: argparse.Namespace) -> int:
     _join(args, "inject")
-    return inject(args.uav, args.kind, args.time, timeout_s=args.timeout)
+    return inject(args.uav, args.kind, args.time, timeout_s=args.timeout, value=args.value)
 
 
 def cmd_topic_pub(args: argparse.Namespace) -> int:
@@ -812,5 +813,7 @@ def add_parsers(sub, domain: argparse.ArgumentParser) -> None:
                    "refuses others, with the reason)")
     p.add_argument("time", type=float, nargs="?", default=0.0, metavar="TIME",
                    help="sim time of the failure [s] (default 0: now; a past time is now)")
+    p.add_argument("--value", type=float, default=math.nan, metavar="VALUE",
+                   help="the kind's VALUE (default: the kind's; README, \"Failure kinds\")")
     _timeout_arg(p, "the simulator's service")
     p.set_defaults(func=cmd_inject)
