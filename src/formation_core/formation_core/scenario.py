@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 
 from formation_core.consensus import Gains
-from formation_core.dynamics import FAILURE_KINDS, Failure, VehicleParams, initial_states
+from formation_core.dynamics import FAILURE_KINDS, FAILURES, Failure, VehicleParams, initial_states
 from formation_core.errors import ConfigError, GraphError
 from formation_core.fdi.indices import METHODS
 from formation_core.fdi.monitor import FdiConfig
@@ -28,6 +28,8 @@ from formation_core.leave import Leave
 from formation_core.links import MAX_DELAY_STEPS, MAX_LOSS, RADIO_LOSS, LinkModel
 from formation_core.reference import FormationReference, Turn
 from formation_core.validation import fail, integer, mapping, number, uav_id, value
+from formation_core.wind import STILL, WindConfig
+from formation_core.wind import check as check_wind
 
 DEFAULT_SCENARIO = "paper"
 
@@ -102,6 +104,12 @@ class Scenario:
     links: LinkModel = field(default_factory=LinkModel)
     #: graceful leaves (formation_core.leave)
     leaves: tuple[Leave, ...] = ()
+    wind: WindConfig = STILL
+
+    @property
+    def wind_seed(self) -> int:
+        """The wind's seed: ``wind.seed``, else the noise seed (the wind draws from a stream of its own)."""
+        return self.seed if self.wind.seed is None else self.wind.seed
 
     @property
     def n_steps(self) -> int:
@@ -127,7 +135,8 @@ class Scenario:
                        duration_s: Optional[float] = None, seed: Optional[int] = None,
                        noise_sigma_m: Optional[float] = None, method: Optional[str] = None,
                        threshold_model: Optional[str] = None, delay_steps: Optional[int] = None,
-                       loss: Optional[float] = None, leaves: Optional[Sequence[Leave]] = None) -> "Scenario":
+                       loss: Optional[float] = None, leaves: Optional[Sequence[Leave]] = None,
+                       wind: Optional[WindConfig] = None, wind_compensation: Optional[bool] = None) -> "Scenario":
         """The scenario with command-line overrides, each checked by the rule of the key it overrides.
 
         A ``duration_s`` that ends the flight before some of the scenario's own failures leaves
@@ -165,18 +174,35 @@ class Scenario:
             sc = replace(sc, leaves=tuple(leaves))
         if noise_sigma_m is not None:
             sc = replace(sc, noise_sigma_m=value(noise_sigma_m, "--noise (noise.position_sigma_m)", **NOISE))
+        if wind is not None:
+            sc = replace(sc, wind=check_wind(replace(wind, seed=sc.wind.seed), "--wind (wind)"))
+        if wind_compensation is not None:
+            sc = replace(sc, fdi=replace(sc.fdi, wind_compensation=bool(wind_compensation)))
         _check_run(sc)
         return sc
 
 
 def parse_failure(item: Any, key: str, ids: Sequence[int]) -> Failure:
-    """One ``{uav, time_s, kind}`` entry of a scenario's ``failures``; raises :class:`ConfigError` naming ``key``."""
-    d = mapping(item, key, ("uav", "time_s", "kind"), ("uav", "time_s"))
+    """One ``{uav, time_s, kind, value}`` entry of a scenario's ``failures``; raises :class:`ConfigError`
+    naming ``key`` (``value``: the kind's VALUE of :data:`~formation_core.dynamics.FAILURES`, its
+    default when left out)."""
+    d = mapping(item, key, ("uav", "time_s", "kind", "value"), ("uav", "time_s"))
     kind = d.get("kind", "stop")
     if kind not in FAILURE_KINDS:
         raise fail(f"{key}.kind", kind, f"one of {list(FAILURE_KINDS)}")
+    try:
+        v = FAILURES[kind].check(d.get("value"), f"{key}.value")
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     return Failure(uav=uav_id(d["uav"], f"{key}.uav", ids),
-                   time_s=number(d, "time_s", key, check=lambda x: x >= 0, allowed="a time >= 0 [s]"), kind=kind)
+                   time_s=number(d, "time_s", key, check=lambda x: x >= 0, allowed="a time >= 0 [s]"), kind=kind,
+                   value=v)
+
+
+def kinds_help() -> str:
+    """Every failure kind with its VALUE (default, unit, range): the ``--fail`` help, from the one table."""
+    return "; ".join(f"{k}" + (f" (VALUE {s.value_means}: {s.allowed()})" if s.takes_value else "")
+                     for k, s in FAILURES.items())
 
 
 def parse_leave(item: Any, key: str, ids: Sequence[int]) -> Leave:
@@ -201,23 +227,39 @@ def parse_leave_option(text: str, ids: Sequence[int]) -> Leave:
 
 
 def parse_fail_option(text: str, ids: Sequence[int], key: Optional[str] = None) -> Failure:
-    """``UAV@TIME[:KIND]`` (``--fail 3@62.5:stop``, and each entry of ``sim_world``'s ``failures``
-    parameter); raises :class:`ConfigError` naming ``key`` (default ``--fail TEXT``)."""
+    """``UAV@TIME[:KIND[:VALUE]]`` (``--fail 3@62.5:stop``, ``--fail 2@60:drift:0.05``, and each entry of
+    ``sim_world``'s ``failures`` parameter); raises :class:`ConfigError` naming ``key`` (default ``--fail TEXT``)."""
     key = key or f"--fail {text}"
     try:
-        head, _, kind = text.partition(":")
+        head, _, rest = text.partition(":")
+        kind, _, val = rest.partition(":")
         uav_s, _, time_s = head.partition("@")
-        return parse_failure({"uav": int(uav_s), "time_s": float(time_s), "kind": kind or "stop"}, key, ids)
+        item = {"uav": int(uav_s), "time_s": float(time_s), "kind": kind or "stop"}
+        if val:
+            item["value"] = float(val)
+        return parse_failure(item, key, ids)
     except ValueError as exc:
         if isinstance(exc, ConfigError):
             raise
-        raise ConfigError(f"{key}: got {text!r}; allowed: UAV@TIME[:KIND], for example 1@85:stop; "
-                          f"kinds: {list(FAILURE_KINDS)}") from None
+        raise ConfigError(f"{key}: got {text!r}; allowed: UAV@TIME[:KIND[:VALUE]], for example 1@85:stop or "
+                          f"2@60:drift:0.02; kinds: {list(FAILURE_KINDS)}") from None
 
 
 def format_fail_option(failure: Failure) -> str:
-    """The ``UAV@TIME:KIND`` text :func:`parse_fail_option` reads back (time exact: ``repr``)."""
-    return f"{failure.uav}@{failure.time_s!r}:{failure.kind}"
+    """The ``UAV@TIME:KIND[:VALUE]`` text :func:`parse_fail_option` reads back (numbers exact: ``repr``)."""
+    text = f"{failure.uav}@{failure.time_s!r}:{failure.kind}"
+    return text if failure.value is None else f"{text}:{failure.value!r}"
+
+
+def parse_wind(raw: Any, key: str = "wind") -> WindConfig:
+    """The ``wind`` key: ``{speed_m_s, direction_deg, gust_sigma_m_s, gust_tau_s, seed}`` (all optional; still air
+    when left out)."""
+    w = mapping(raw or {}, key, ("speed_m_s", "direction_deg", "gust_sigma_m_s", "gust_tau_s", "seed"))
+    seed = w.get("seed")
+    cfg = WindConfig(**{k: w.get(k, getattr(STILL, k)) for k in ("speed_m_s", "direction_deg", "gust_sigma_m_s",
+                                                                    "gust_tau_s")},
+                     seed=None if seed is None else integer(seed, f"{key}.seed", 0, SEED_MAX))
+    return check_wind(cfg, key)
 
 
 def load(name_or_path: Optional[str] = None, *, require_thresholds: bool = True) -> Scenario:
@@ -231,7 +273,7 @@ def load(name_or_path: Optional[str] = None, *, require_thresholds: bool = True)
 
 
 TOP_KEYS = ("name", "description", "uavs", "graph", "gains", "vehicle", "timing", "formation", "initial",
-            "failures", "fdi", "noise", "duration_s", "links", "leave")
+            "failures", "fdi", "noise", "wind", "duration_s", "links", "leave")
 
 
 def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool = True) -> Scenario:
@@ -322,7 +364,7 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
 
     fl = top.get("failures", []) or []
     if not isinstance(fl, list):
-        raise fail("failures", fl, "a list of {uav, time_s, kind}")
+        raise fail("failures", fl, "a list of {uav, time_s, kind, value}")
     failures = tuple(parse_failure(item, f"failures[{k}]", ids_t) for k, item in enumerate(fl))
 
     nz = mapping(top.get("noise", {}), "noise", ("position_sigma_m", "seed"))
@@ -340,7 +382,8 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
     leaves = tuple(parse_leave(item, f"leave[{k}]", ids_t) for k, item in enumerate(lv))
 
     fd = mapping(top.get("fdi", {}), "fdi", ("enabled", "method", "buffer_s", "detect_range_m", "threshold_model",
-                                               "settle_s", "thresholds_file", "paper_variable", "silence_s"))
+                                               "settle_s", "thresholds_file", "paper_variable", "silence_s",
+                                               "wind_compensation"))
     enabled = fd.get("enabled", True)
     if not isinstance(enabled, bool):
         raise fail("fdi.enabled", enabled, "true or false")
@@ -350,6 +393,9 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
     model = fd.get("threshold_model", "scheduled")
     if model not in MODELS:
         raise fail("fdi.threshold_model", model, f"one of {list(MODELS)}")
+    compensate = fd.get("wind_compensation", False)
+    if not isinstance(compensate, bool):
+        raise fail("fdi.wind_compensation", compensate, "true or false")
     paper_var: dict[int, str] = {}
     for i, var in (fd.get("paper_variable", {}) or {}).items():
         if var not in VARIABLES:
@@ -371,9 +417,9 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
                       thresholds=ThresholdTable(model=model, settle_s=number(fd, "settle_s", "fdi", 10.0,
                                                                               check=lambda x: x >= 0,
                                                                               allowed="a time >= 0 [s]")),
-                      silence_s=number(fd, "silence_s", "fdi", 1.0, **pos)),
+                      silence_s=number(fd, "silence_s", "fdi", 1.0, **pos), wind_compensation=compensate),
         links=links, leaves=leaves, noise_sigma_m=sigma, seed=seed, duration_s=duration, thresholds_path=thr_path,
-        paper_variables=paper_var)
+        paper_variables=paper_var, wind=parse_wind(top.get("wind")))
     if require_thresholds:
         if thr_path is None:
             raise ConfigError(f"fdi.thresholds_file: missing; run `scripts/formation calibrate {path or name}` "

@@ -42,7 +42,11 @@ def run_tags(scenario, flown) -> list[str]:
         tags.append(f"thresholds-{flown.fdi.thresholds.model}")
     if tuple(flown.failures) != tuple(scenario.failures) and not flown.left_out:
         tags.append("fail-" + ("+".join(f"{f.uav}@{f.time_s:g}" + ("" if f.kind == "stop" else f":{f.kind}")
+                                        + ("" if f.value in (None, f.spec.default) else f":{f.value:g}")
                                         for f in flown.failures) or "none"))
+    if flown.wind != scenario.wind:
+        w = flown.wind
+        tags.append("wind-none" if not w.enabled else f"wind{w.speed_m_s:g}@{w.direction_deg:g}~{w.gust_sigma_m_s:g}")
     if flown.duration_s != scenario.duration_s:
         tags.append(f"{flown.duration_s:g}s")
     if flown.noise_sigma_m != scenario.noise_sigma_m:
@@ -160,9 +164,12 @@ def summarise(record: RunRecord) -> dict:
     # A failure is missed once the window a detection is due in, [T_buffer, T_buffer + SLACK_S] after
     # its onset, has passed without one; before that (a flight that ends or is cut short soon after
     # the onset) it is undecided.
-    window = sc.fdi.buffer_s + DETECTION_SLACK_S
-    missed = [f.uav for f in failures if f.uav not in detected and end - f.time_s >= window]
-    undecided = [f.uav for f in failures if f.uav not in detected and 0 <= end - f.time_s < window]
+    # The slack is the kind's own where the failure table gives one (drift: the slow failure).
+    def window(f) -> float:
+        return sc.fdi.buffer_s + (DETECTION_SLACK_S if f.spec.detect_slack_s is None else f.spec.detect_slack_s)
+
+    missed = [f.uav for f in failures if f.uav not in detected and end - f.time_s >= window(f)]
+    undecided = [f.uav for f in failures if f.uav not in detected and 0 <= end - f.time_s < window(f)]
     errs = formation_errors(record)
     valid = errs[~np.isnan(errs)]
     last = errs[-1][~np.isnan(errs[-1])] if len(errs) else np.array([])
@@ -182,8 +189,12 @@ def summarise(record: RunRecord) -> dict:
         "dt_s": sc.dt_s,
         "noise_sigma_m": sc.noise_sigma_m,
         "seed": sc.seed,
-        "failures": [{"uav": f.uav, "time_s": f.time_s, "kind": f.kind} for f in failures],
-        "failures_left_out": [{"uav": f.uav, "time_s": f.time_s, "kind": f.kind} for f in sc.left_out],
+        "failures": [{"uav": f.uav, "time_s": f.time_s, "kind": f.kind, "value": f.value} for f in failures],
+        "failures_left_out": [{"uav": f.uav, "time_s": f.time_s, "kind": f.kind, "value": f.value}
+                              for f in sc.left_out],
+        "wind": {"speed_m_s": sc.wind.speed_m_s, "direction_deg": sc.wind.direction_deg,
+                 "gust_sigma_m_s": sc.wind.gust_sigma_m_s, "gust_tau_s": sc.wind.gust_tau_s, "seed": sc.wind_seed}
+        if sc.wind.enabled else None,
         "detections": detections,
         "false_alarms": false_alarms,
         # graceful leaves (formation_core.leave): removed from the graph, never an alarm
@@ -253,7 +264,8 @@ def human_summary(summary: dict, run_dir: Optional[Path] = None) -> str:
     if summary.get("real_time_factor"):
         rtf = summary["real_time_factor"]
         head += f" in {summary['wall_time_s']:.1f} s (x{rtf:.{0 if rtf >= 10 else 1}f} real time)"
-    fails = [f"UAV {f['uav']} at {f['time_s']:g} s ({f['kind']})" for f in summary["failures"]]
+    fails = [f"UAV {f['uav']} at {f['time_s']:g} s ({f['kind']}"
+             + ("" if f.get("value") is None else f" {f['value']:g}") + ")" for f in summary["failures"]]
     dets = [f"UAV {d['uav']} at {d['time_s']:.2f} s (+{d['delay_s']:.2f} s)" for d in summary["detections"]]
     alarms = [f"UAV {a['uav']} at {a['time_s']:.2f} s" for a in summary["false_alarms"]]
     missed = [f"UAV {m}" for m in summary["missed"]]

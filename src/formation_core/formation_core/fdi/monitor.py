@@ -23,8 +23,9 @@ from formation_core.fdi.indices import METHODS, IndexEntry, index_members, index
 from formation_core.fdi.isolation import Persistence, isolate
 from formation_core.fdi.reconnect import default_degrees, reconnect
 from formation_core.fdi.thresholds import ThresholdTable
-from formation_core.fdi.twin import FormationTwin, TwinPool
+from formation_core.fdi.twin import FormationTwin, TwinPool, WindEstimate
 from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, stability
+from formation_core.linearisation import output_point
 from formation_core.reference import FormationReference, step_index
 
 #: real time: a peer's shared entries older than this (behind the step before the one decided) are
@@ -43,6 +44,11 @@ class FdiConfig:
     thresholds: ThresholdTable = field(default_factory=lambda: ThresholdTable(model="scheduled"))
     #: a UAV absent from the positioning broadcast this long is isolated as silent (radio loss) [s]
     silence_s: float = 1.0
+    #: residual method, for flights in wind (docs/design.md, "Wind"): the twin flies in the wind the
+    #: monitor estimates from the broadcast (fdi/twin.py, WindEstimate), and every residual leaves out
+    #: the formation's common displacement from the prediction (the median over the UAVs in the graph),
+    #: what the estimate's error does to all alike.  Off: the paper's still-air prediction, exactly.
+    wind_compensation: bool = False
 
     def __post_init__(self) -> None:
         if not self.silence_s > 0:
@@ -146,6 +152,7 @@ class MonitorCore:
         self.d_m = vehicle.d_m
         self.gains = gains
         self.twins = twins or TwinPool(reference, gains, vehicle, dt_s, substeps)
+        self.dt_s = dt_s
         self.twin: Optional[FormationTwin] = None
         self._restart_twin = False
         self.slots0 = {u: reference.slots0[k] for k, u in enumerate(reference.ids)}
@@ -254,6 +261,8 @@ class MonitorCore:
             twin = self.twin
             assert twin is not None, "step() resets the twin before the first entries"
             points = twin.output_points()
+            if self.config.wind_compensation:
+                points = common_mode_points(points, states, self.d_m)
             groups = [(j, (j,), residual(states[j], points[j], self.d_m)) for j in members]
         for key, mem, value in groups:
             normalised = value / len(mem)  # Eq. 27
@@ -286,10 +295,13 @@ class MonitorCore:
             # The agents adopt a new graph one step after the decision (docs/design.md, information
             # timing), so the prediction restarts on it one step later too, from that step's odometry.
             if self.twin is None or self._restart_twin:
-                self.twin = self.twins.get(now_s, states, self.rows)
+                wind = None
+                if self.config.wind_compensation:
+                    wind = self.twin.wind if self.twin is not None else WindEstimate(self.dt_s)
+                self.twin = self.twins.get(now_s, states, self.rows, wind)
                 self._restart_twin = False
             else:
-                self.twin.advance_to(now_s)
+                self.twin.advance_to(now_s, states)
             self._restart_twin = isolation is not None or bool(left)
         announces = (self.leave_s is not None and not self.announced and now_s >= self.leave_s
                      and self.uav not in self.removed)
@@ -297,3 +309,14 @@ class MonitorCore:
         # the flag stays on in every later index array: a real-time peer that missed one still sees it
         return MonitorStep(entries=self.entries(now_s, states), epoch=self.epoch, isolation=isolation,
                            leaving=self.announced, announces=announces, left=left)
+
+
+def common_mode_points(points: Mapping[int, np.ndarray], states: Mapping[int, np.ndarray],
+                       d_m: float) -> dict[int, np.ndarray]:
+    """The predicted output points moved by the formation's common displacement from them: the
+    component-wise median over every UAV of the prediction of (observed - predicted).  A uniform
+    wind displaces every UAV of the formation alike; a failure displaces one (and drags its
+    neighbours less), which the median leaves out (docs/design.md, "Wind")."""
+    order = [u for u in points if u in states]
+    offset = np.median(np.array([output_point(states[u], d_m)[0] - points[u] for u in order]), axis=0)
+    return {u: p + offset for u, p in points.items()}
