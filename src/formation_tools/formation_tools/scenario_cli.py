@@ -76,6 +76,11 @@ def cmd_scenario_new(args: argparse.Namespace) -> int:
     return code
 
 
+TURNS_HELP = ("turns (s, deg positive clockwise, deg/s); 'none' for none (default: 40:90). Without RATE: the "
+              "paper's 12 deg/s, or slower for a formation so wide that its outer slots would go faster than "
+              "4.7 m/s (the 5 m/s command limit less 10 %% of its margin)")
+
+
 def add_parsers(sub) -> None:
     """``scenario new`` under the top-level subparsers."""
     p = sub.add_parser("scenario", help="scenario files: new NAME --uavs N (a generated scenario)")
@@ -90,9 +95,7 @@ def add_parsers(sub) -> None:
                    help="each UAV receives from its K nearest slots (default 2, as in the paper)")
     c.add_argument("--spacing", type=float, default=14.0, metavar="M", help="metres between neighbours (default 14)")
     c.add_argument("--turns", nargs="+", metavar="START:ANGLE[:RATE]",
-                   help="turns (s, deg positive clockwise, deg/s); 'none' for none (default: 40:90). Without "
-                        "RATE: the paper's 12 deg/s, or slower for a formation so wide that its outer slots would "
-                        "go faster than 4.7 m/s (the 5 m/s command limit less 10 %% of its margin)")
+                   help=TURNS_HELP)
     c.add_argument("--fail", action="append", metavar="UAV@TIME[:KIND]",
                    help="failures (repeatable); 'none' for none (default: one stop failure at 0.6 x the "
                         "duration, at most 75 s, of a UAV drawn from --seed)")
