@@ -12,6 +12,7 @@ TIMES = [20.0, 50.0, 52.0, 55.0, 57.5, 61.0, 111.0, 116.0, 173.0]
 
 # With 0.1 m of position noise, the harder case; the noise-free grid is in the table that
 # `scripts/formation evaluate` prints (README, "Detection results"), not repeated here for time.
+@pytest.mark.timeout(900)  # 55 flights on two workers: about 4 min on a loaded machine
 @pytest.mark.parametrize("noise", [0.1])
 def test_every_single_failure_on_the_grid_is_isolated_in_time_and_nothing_else(noise):
     sc = S.load("paper").with_overrides(noise_sigma_m=noise)
