@@ -63,11 +63,16 @@ class MonitorNode(FormationNode):
         self.publish_adjacency(0.0, None)
         self.announce_ready_when(lambda: inputs, names.monitor_name(self.uav),
                                  f"method {m.fdi.method}, FDI {'on' if m.fdi.enabled else 'off'}, mode {self.p.mode}")
-        self.start_health(lambda: {"step": self.steps.k, "epoch": self.core.epoch,
-                                   "isolated": ",".join(map(str, self.core.isolated))},
+        self.start_health(self.health_values,
                           self.waiting_for if self.lockstep else None, lambda: self.steps.k)
         if not self.lockstep:
             self.create_timer(self.p.dt_s, self.realtime_tick)
+
+    def health_values(self) -> dict:
+        """What the health report carries; the noise estimate warns when it exceeds the calibration."""
+        self.health.warning = self.core.noise_warning()
+        return {"step": self.steps.k, "epoch": self.core.epoch, "isolated": ",".join(map(str, self.core.isolated)),
+                **self.core.noise_values(), **({"refused": self.core.refused_text()} if self.core.refused else {})}
 
     # -- inputs -----------------------------------------------------------------------------------
     def on_states(self, msg: FormationStates) -> None:

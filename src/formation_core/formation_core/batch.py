@@ -66,6 +66,7 @@ class RunRecord:
     integrity: dict = field(default_factory=dict)  #: foreign writers and dropped samples (a distributed flight)
     memory: dict = field(default_factory=dict)     #: each node's resident memory, first and last report
     resources: dict = field(default_factory=dict)  #: CPU seconds, callbacks, step times (a distributed flight)
+    noise: dict = field(default_factory=dict)      #: the monitors' noise estimate at the end (noise_report())
 
 
 def make_agents(sc: Scenario) -> dict[int, AgentCore]:
@@ -124,8 +125,30 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
             world.step(t, commands[k], sc.dt_s, sc.substeps)
         if progress is not None and k % every == 0:
             progress(t, sc.duration_s)
+    record.noise = noise_report(monitors.values())
+    record.notes.extend(monitor_notes(monitors.values()))
     record.wall_time_s = time.perf_counter() - wall0
     return record
+
+
+def noise_report(monitors) -> dict:
+    """What the monitors measured of the position noise (the summary's ``noise``)."""
+    live = [m for m in monitors if m.noise.sigma_m is not None]
+    if not live:
+        return {}
+    worst = max(live, key=lambda m: m.noise.sigma_m)
+    return {"calibrated_sigma_m": worst.noise.calibrated_sigma_m, "estimated_sigma_m": worst.noise.sigma_m,
+            "floor_m": float(worst.noise_values()["noise_floor_m"]), "exceeded": worst.noise.exceeded}
+
+
+def monitor_notes(monitors) -> list[str]:
+    """The warnings of the monitors at the end of a run (one of each text)."""
+    out: list[str] = []
+    for m in monitors:
+        for text in (m.noise_warning(), m.refused_text() and f"isolation refused: {m.refused_text()}"):
+            if text and text not in out:
+                out.append(text)
+    return out
 
 
 def _record_decisions(record: RunRecord, decisions: dict[int, Isolation], t: float) -> None:

@@ -113,8 +113,12 @@ def stability(receive_from: ReceiveFrom, ids: Sequence[int], alpha: float, beta:
     Returns
     -------
     The report: ``stable`` when every eigenvalue has a negative real part, ``margin`` the largest
-    real part [1/s], whether the graph has a directed spanning tree, and the eigenvalues.
+    real part [1/s], whether the graph has a directed spanning tree, and the eigenvalues.  A graph
+    without UAVs is no formation: it is never stable, and its margin is NaN (not the ``-inf`` of
+    the largest of no eigenvalues).
     """
+    if not len(ids):
+        return StabilityReport(stable=False, margin=float("nan"), spanning_tree=False)
     mus = np.linalg.eigvals(laplacian(receive_from, ids)) if len(ids) else np.zeros(0)
     eig = [r for mu in mus for r in quadratic_roots(alpha + gamma * mu, beta + mu)]
     margin = max((e.real for e in eig), default=float("-inf"))

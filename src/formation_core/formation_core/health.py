@@ -19,6 +19,7 @@ class Health:
     counters: dict[str, int] = field(default_factory=dict)
     values: dict[str, str] = field(default_factory=dict)
     last_error: str = ""
+    warning: str = ""  #: a condition the node wants seen (``/diagnostics`` level WARN), '' when none
     _last_k: int = -1  # the step at the last note_progress()
 
     def count(self, key: str, n: int = 1) -> None:
@@ -42,9 +43,10 @@ class Health:
 
     def summary(self) -> str:
         """One line: 'ok', or how many messages were dropped and the last reason."""
-        if not self.dropped():
-            return "ok"
-        return f"dropped {self.dropped()} messages; last: {self.last_error}"
+        parts = [self.warning] if self.warning else []
+        if self.dropped():
+            parts.append(f"dropped {self.dropped()} messages; last: {self.last_error}")
+        return "; ".join(parts) or "ok"
 
     def items(self) -> list[tuple[str, str]]:
         """Every counter and value as sorted ``(key, text)`` pairs."""

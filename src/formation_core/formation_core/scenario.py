@@ -295,7 +295,12 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
     duration = number(top, "duration_s", "scenario", 220.0, **DURATION)
 
     fd = mapping(top.get("fdi", {}), "fdi", ("enabled", "method", "buffer_s", "detect_range_m", "threshold_model",
-                                               "settle_s", "thresholds_file", "paper_variable"))
+                                               "settle_s", "thresholds_file", "paper_variable", "horizon_s",
+                                               "adaptive_floor", "min_survivors"))
+    adaptive = fd.get("adaptive_floor", True)
+    if not isinstance(adaptive, bool):
+        raise fail("fdi.adaptive_floor", adaptive, "true or false")
+    min_surv = integer(fd.get("min_survivors", 3), "fdi.min_survivors", 1, len(ids_t))
     enabled = fd.get("enabled", True)
     if not isinstance(enabled, bool):
         raise fail("fdi.enabled", enabled, "true or false")
@@ -323,6 +328,9 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
         fdi=FdiConfig(enabled=enabled, method=method,
                       buffer_s=number(fd, "buffer_s", "fdi", 5.0, **pos),
                       detect_range_m=number(fd, "detect_range_m", "fdi", 20.0, **pos),
+                      horizon_s=number(fd, "horizon_s", "fdi", 1.0, check=lambda x: 0 <= x <= 60,
+                                       allowed="a time in [0, 60] [s]"),
+                      adaptive_floor=adaptive, min_survivors=min_surv,
                       thresholds=ThresholdTable(model=model, settle_s=number(fd, "settle_s", "fdi", 10.0,
                                                                               check=lambda x: x >= 0,
                                                                               allowed="a time >= 0 [s]"))),

@@ -350,12 +350,13 @@ def clock_s(msg: Any) -> float:
 
 
 def diagnostics_msg(health: Health, stamp: Any) -> DiagnosticArray:
-    """A node's :class:`Health` as one ``diagnostic_msgs/DiagnosticStatus`` (WARN once it dropped messages)."""
+    """A node's :class:`Health` as one ``diagnostic_msgs/DiagnosticStatus`` (WARN once it dropped messages
+    or while it has a warning)."""
     arr = DiagnosticArray()
     arr.header.stamp = stamp
     st = DiagnosticStatus()
     st.name = st.hardware_id = health.name
-    st.level = DiagnosticStatus.WARN if health.dropped() else DiagnosticStatus.OK
+    st.level = DiagnosticStatus.WARN if health.dropped() or health.warning else DiagnosticStatus.OK
     st.message = health.summary()
     st.values = [KeyValue(key=k, value=v) for k, v in health.items()]
     arr.status = [st]

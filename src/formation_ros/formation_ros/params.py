@@ -151,7 +151,9 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
             **common, "uav_id": u, "graph": format_graph(sc.receive_from),
             "fdi": {"enabled": sc.fdi.enabled, "method": sc.fdi.method, "buffer_s": sc.fdi.buffer_s,
                     "detect_range_m": sc.fdi.detect_range_m, "threshold_model": sc.fdi.thresholds.model,
-                    "settle_s": sc.fdi.thresholds.settle_s, "thresholds_file": str(thresholds_file)}}}
+                    "settle_s": sc.fdi.thresholds.settle_s, "thresholds_file": str(thresholds_file),
+                    "horizon_s": sc.fdi.horizon_s, "adaptive_floor": sc.fdi.adaptive_floor,
+                    "min_survivors": sc.fdi.min_survivors}}}
     return out
 
 
@@ -328,6 +330,12 @@ def declare_monitor(node: Any) -> MonitorParams:
                     buffer_s=declare(node, "fdi.buffer_s", 5.0, "T_buffer [s]", lo=1e-3, hi=1e4),
                     detect_range_m=declare(node, "fdi.detect_range_m", 20.0, "detection range R of Eq. 32 [m]",
                                            lo=1e-3, hi=1e6),
+                    horizon_s=declare(node, "fdi.horizon_s", 1.0, "the residual's velocity horizon [s]", lo=0.0,
+                                      hi=60.0),
+                    adaptive_floor=declare(node, "fdi.adaptive_floor", True,
+                                           "the threshold floor follows the measured position noise"),
+                    min_survivors=declare(node, "fdi.min_survivors", 3,
+                                          "an isolation must leave at least this many UAVs", lo=1, hi=1000),
                     thresholds=table)
     return MonitorParams(formation=p, uav=uav, graph=rows, fdi=fdi)
 

@@ -188,6 +188,8 @@ def summarise(record: RunRecord) -> dict:
         "wall_time_s": _r(record.wall_time_s),
         "real_time_factor": _r(end / record.wall_time_s) if record.wall_time_s > 0 else None,
         "notes": list(record.notes),
+        **({"noise": {k: (_r(v) if isinstance(v, float) else v) for k, v in record.noise.items()}}
+           if record.noise else {}),
         "status": "done" if record.completed else "interrupted" if record.interrupted else "incomplete",
         **({"domain_id": record.domain_id} if record.domain_id is not None else {}),
         **({"shutdown": record.shutdown} if record.shutdown else {}),
@@ -256,7 +258,15 @@ def human_summary(summary: dict, run_dir: Optional[Path] = None) -> str:
     last = summary["topology"][-1]
     graph = " ".join(f"{k}<-{','.join(map(str, v)) or '-'}" for k, v in last["neighbors"].items())
     margin = "unknown" if last["margin"] is None else f"{last['margin']:.3f} 1/s"
-    lines.append(f"final graph:  {graph}  ({'stable' if last['stable'] else 'UNSTABLE'}, margin {margin})")
+    if not last["neighbors"]:
+        lines.append("final graph:  no UAV left (not a formation)")
+    else:
+        lines.append(f"final graph:  {graph}  ({'stable' if last['stable'] else 'UNSTABLE'}, margin {margin})")
+    noise = summary.get("noise") or {}
+    if noise.get("exceeded"):
+        lines.append(f"WARNING: the monitors measured {noise['estimated_sigma_m']:.3f} m of position noise, over the "
+                     f"{noise['calibrated_sigma_m']:.3f} m the thresholds were calibrated for; floor raised to "
+                     f"{noise['floor_m']:.3f} m")
     left = [f"UAV {f['uav']} at {f['time_s']:g} s" for f in summary.get("failures_left_out", [])]
     if left:
         lines.append(f"left out:     {', '.join(left)} (after the end of the flight)")

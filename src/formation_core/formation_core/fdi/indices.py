@@ -86,7 +86,13 @@ def paper_index(members: Sequence[int], states: Mapping[int, np.ndarray], slots0
     return abs(perimeter(actual) - perimeter(desired))
 
 
-def residual(observed: np.ndarray, predicted_point: np.ndarray, d_m: float) -> float:
-    """Distance between one UAV's observed output point and its predicted one [m]."""
-    r_f = output_point(observed, d_m)[0]
-    return math.hypot(r_f[0] - predicted_point[0], r_f[1] - predicted_point[1])
+def residual(observed: np.ndarray, predicted_point: np.ndarray, d_m: float,
+             predicted_velocity: np.ndarray | None = None, horizon_s: float = 0.0) -> float:
+    """Distance between one UAV's observed output point and its predicted one [m], plus ``horizon_s``
+    times the distance between their velocities (Eq. 4): how far apart the two would be ``horizon_s``
+    from now at most, had they kept their velocities."""
+    r_f, v_f = output_point(observed, d_m)
+    out = math.hypot(r_f[0] - predicted_point[0], r_f[1] - predicted_point[1])
+    if horizon_s > 0 and predicted_velocity is not None:
+        out += horizon_s * math.hypot(v_f[0] - predicted_velocity[0], v_f[1] - predicted_velocity[1])
+    return out

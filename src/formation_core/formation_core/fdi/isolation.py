@@ -47,6 +47,10 @@ class Persistence:
         """Forget every timer (after a topology change)."""
         self._since.clear()
 
+    def seed(self, key: Hashable, since_s: float) -> None:
+        """Continue the timer of ``key`` from ``since_s`` (a suspect carried over a topology change)."""
+        self._since[key] = since_s
+
 
 def isolate(entries: Sequence[IndexEntry], buffer_s: float, excluded: Iterable[int] = ()) -> Optional[int]:
     """Decide from the shared ``entries`` of one step (rule in the module docstring).

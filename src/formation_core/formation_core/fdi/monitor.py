@@ -21,15 +21,22 @@ from formation_core.dynamics import VehicleParams
 from formation_core.fdi.agreement import Agreement, Decision, freeze_graph
 from formation_core.fdi.indices import METHODS, IndexEntry, index_members, index_sets, paper_index, residual
 from formation_core.fdi.isolation import Persistence, isolate
+from formation_core.fdi.noise import FLOOR_SIGMAS, NoiseEstimate
 from formation_core.fdi.reconnect import default_degrees, reconnect
 from formation_core.fdi.thresholds import ThresholdTable
 from formation_core.fdi.twin import FormationTwin, TwinPool
 from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, stability
-from formation_core.reference import FormationReference
+from formation_core.linearisation import output_point
+from formation_core.reference import FormationReference, step_index
 
 #: real time: a peer's shared entries older than this (behind the step before the one decided) are
 #: left out of a decision, and the decision says it was taken without them [s]
 STALE_AFTER_S = 0.5
+
+#: a suspect is carried over an isolation only when its residual is over this fraction of the sum of those
+#: of the suspects it receives from; a dragged UAV's residual is at most 0.366 of the failed one's when the failed
+#: one is isolated (every single stop of the paper grid, measured; docs/design.md section 3)
+DRAG_RATIO = 0.5
 
 
 @dataclass(frozen=True)
@@ -40,6 +47,10 @@ class FdiConfig:
     method: str = "residual"
     buffer_s: float = 5.0        #: T_buffer [s]
     detect_range_m: float = 20.0  #: detection range R of Eq. 32 [m]
+    horizon_s: float = 1.0       #: the residual's velocity horizon [s] (docs/design.md section 8)
+    adaptive_floor: bool = True  #: the floor follows the noise the monitor measures (fdi/noise.py)
+    min_survivors: int = 3       #: an isolation must leave at least this many UAVs (survivable())
+    carry_suspects: bool = True  #: suspects apart from the isolated UAV keep prediction and timer (section 3)
     thresholds: ThresholdTable = field(default_factory=lambda: ThresholdTable(model="scheduled"))
 
     def __post_init__(self) -> None:
@@ -47,6 +58,10 @@ class FdiConfig:
             raise ValueError(f"fdi.method must be one of {list(METHODS)}, got {self.method!r}")
         if not self.buffer_s > 0:
             raise ValueError(f"fdi.buffer_s must be > 0, got {self.buffer_s!r}")
+        if not (self.horizon_s >= 0 and self.horizon_s < float("inf")):
+            raise ValueError(f"fdi.horizon_s must be a finite number >= 0, got {self.horizon_s!r}")
+        if isinstance(self.min_survivors, bool) or not isinstance(self.min_survivors, int) or self.min_survivors < 1:
+            raise ValueError(f"fdi.min_survivors must be an integer >= 1, got {self.min_survivors!r}")
         if not self.detect_range_m > 0:
             raise ValueError(f"fdi.detect_range_m must be > 0, got {self.detect_range_m!r}")
 
@@ -145,6 +160,10 @@ class MonitorCore:
         self.isolated: list[int] = []
         self.persistence = Persistence()
         self.agreement = Agreement()
+        self.dt_s = dt_s
+        self.noise = NoiseEstimate(config.thresholds.floor_m / FLOOR_SIGMAS)
+        self.refused: dict[int, tuple[float, str]] = {}  #: UAV -> (first time, why) of an isolation refused
+        self._carry: dict[int, float] = {}  #: suspects carried over the last isolation -> since when over [s]
 
     @property
     def neighbours(self) -> list[int]:
@@ -179,13 +198,60 @@ class MonitorCore:
         reporters = tuple(sorted({e.owner for e in live if failed in e.members and e.over}))
         positions = {u: np.asarray(s[:2]) for u, s in states.items() if u not in self.isolated}
         rows = reconnect(self.rows, failed, self.k_def, positions, self.config.detect_range_m)
+        why = survivable(rows, self.config.min_survivors)
+        if why:
+            self.refused.setdefault(failed, (now_s, why))
+            return None
         decision = Decision(failed=failed, time_s=now_s, before=tuple(self.isolated), graph=freeze_graph(rows),
                             reporters=reporters, stale=tuple(sorted(stale)))
+        carry = self._carried(live, failed, now_s)
         self.agreement.offer([decision])  # always taken: it extends the history held
         self._follow()
+        self._carry = carry
+        for j, since in carry.items():
+            self.persistence.seed((j,), since)
         return Isolation(failed=failed, time_s=now_s, epoch=self.epoch, reporters=reporters,
                          receive_from=copy_receive_from(self.rows), report=self.stability(),
                          before=decision.before, stale=decision.stale)
+
+    def _carried(self, live: Sequence[IndexEntry], failed: int, now_s: float) -> dict[int, float]:
+        """The suspects whose evidence survives the isolation of ``failed`` (docs/design.md section 3):
+        every live entry of UAV ``j`` over its threshold, and its residual over :data:`DRAG_RATIO` times the
+        sum of those of the UAVs ``j`` receives from that are over too, ``failed`` included (a UAV a failed
+        one drags departs from its prediction about a third as fast as the one dragging it).  Their prediction and their timers go on across the new
+        graph; every other timer restarts.  Residual method only (a ``paper`` index mixes its members)."""
+        if self.config.method != "residual" or not self.config.carry_suspects:
+            return {}
+        over: dict[int, tuple[float, float]] = {}  # UAV -> (its smallest value, since when over)
+        for j in sorted({e.members[0] for e in live} - set(self.isolated)):
+            mine = [e for e in live if e.members == (j,)]
+            if all(e.over for e in mine):
+                over[j] = (min(e.normalised_m for e in mine), (now_s - self.dt_s) - min(e.seconds_over_s for e in mine))
+        out = {}
+        for j, (value, since) in over.items():
+            upstream = [over[n][0] for n in self.rows.get(j, ()) if n in over]
+            if j != failed and value > DRAG_RATIO * sum(upstream):
+                out[j] = since
+        return out
+
+    def noise_values(self) -> dict[str, str]:
+        """The noise estimate as health values (``/diagnostics``)."""
+        sigma = self.noise.sigma_m
+        table = self.config.thresholds
+        floor = self.noise.floor_m(table.floor_m) if self.config.adaptive_floor else table.floor_m
+        return {"noise_sigma_m": "" if sigma is None else f"{sigma:.4f}",
+                "noise_calibrated_sigma_m": f"{self.noise.calibrated_sigma_m:.4f}", "noise_floor_m": f"{floor:.4f}"}
+
+    def noise_warning(self) -> str:
+        """'' or the warning that the noise observed exceeds what the thresholds were calibrated for."""
+        if not self.noise.exceeded:
+            return ""
+        return (f"position noise {self.noise.sigma_m:.3f} m exceeds the calibrated {self.noise.calibrated_sigma_m:.3f} m"
+                + ("; the floor follows it" if self.config.adaptive_floor else ""))
+
+    def refused_text(self) -> str:
+        """The isolations refused, as one line."""
+        return "; ".join(f"UAV {u} at {t:.2f} s: {why}" for u, (t, why) in sorted(self.refused.items()))
 
     def hear(self, notices: Sequence[FailureNotice]) -> bool:
         """Real time: the peers' announced isolations (formation_core.fdi.agreement); True when the
@@ -193,6 +259,7 @@ class MonitorCore:
         if self.agreement.offer(n.decision for n in notices) is None:
             return False
         self._follow()
+        self._carry = {}
         self._restart_twin = True
         return True
 
@@ -212,17 +279,22 @@ class MonitorCore:
         table = self.config.thresholds
         tau = self.reference.manoeuvre_time(now_s, table.settle_s)
         out = []
+        observed = {u: output_point(states[u], self.d_m)[0] for u in sorted(self.rows)}
         if self.config.method == "paper":
             groups = [(self.uav, members, paper_index(members, states, self.slots0, self.d_m))]
+            self.noise.update(step_index(now_s, self.dt_s), observed)
         else:
             twin = self.twin
             assert twin is not None, "step() resets the twin before the first entries"
-            points = twin.output_points()
-            groups = [(j, (j,), residual(states[j], points[j], self.d_m)) for j in members]
+            points, vels = twin.output_points(), twin.output_velocities()
+            self.noise.update(step_index(now_s, self.dt_s), {u: observed[u] - points[u] for u in observed})
+            h = self.config.horizon_s
+            groups = [(j, (j,), residual(states[j], points[j], self.d_m, vels[j], h)) for j in members]
+        floor = self.noise.floor_m(table.floor_m) if self.config.adaptive_floor else table.floor_m
         for key, mem, value in groups:
             normalised = value / len(mem)  # Eq. 27
             state = states[key]
-            thr = table.threshold(key, tau, float(state[2]), float(state[3]))
+            thr = table.with_floor(table.threshold(key, tau, float(state[2]), float(state[3])), floor)
             over = normalised >= thr
             secs = self.persistence.update(mem, over, now_s)
             out.append(IndexEntry(owner=self.uav, members=mem, value_m=value, normalised_m=normalised,
@@ -237,9 +309,25 @@ class MonitorCore:
             # The agents adopt a new graph one step after the decision (docs/design.md, information
             # timing), so the prediction restarts on it one step later too, from that step's odometry.
             if self.twin is None or self._restart_twin:
-                self.twin = self.twins.get(now_s, states, self.rows)
+                start = dict(states)
+                if self._carry and self.twin is not None:
+                    self.twin.advance_to(now_s)
+                    start.update({j: self.twin.state(j).copy() for j in self._carry if j in self.rows})
+                self._carry = {}
+                self.twin = self.twins.get(now_s, start, self.rows)
                 self._restart_twin = False
+                self.noise.restart()
             else:
                 self.twin.advance_to(now_s)
             self._restart_twin = isolation is not None
         return MonitorStep(entries=self.entries(now_s, states), epoch=self.epoch, isolation=isolation)
+
+
+def survivable(rows: ReceiveFrom, min_survivors: int) -> str:
+    """'' when the graph ``rows`` left by an isolation is still a formation, at least ``min_survivors``
+    UAVs; else why not.  A spanning tree is not required: 6 of the 30 graphs two failures of the paper
+    scenario lead to have none (``scripts/formation gains``), and refusing the second isolation would
+    keep a failed UAV in the graph; ``beta`` keeps those graphs stable (docs/design.md section 9)."""
+    if len(rows) < min_survivors:
+        return f"it would leave {len(rows)} UAVs, fewer than fdi.min_survivors = {min_survivors}"
+    return ""

@@ -81,6 +81,7 @@ class ThresholdTable:
 
     model: str
     settle_s: float = 10.0
+    floor_m: float = 0.3  #: the calibrated floor (``floor_m`` of the file): FLOOR_SIGMAS x the noise it assumes
     paper: Mapping[int, PaperThreshold] = field(default_factory=dict)
     scheduled: Mapping[int, ScheduledThreshold] = field(default_factory=dict)
 
@@ -89,6 +90,11 @@ class ThresholdTable:
         if self.model == "paper":
             return self.paper[key_uav].value(wrap_angle(heading_rad), speed_m_s)
         return self.scheduled[key_uav].value(tau_s)
+
+    def with_floor(self, threshold_m: float, floor_m: float) -> float:
+        """``threshold_m`` under a floor of ``floor_m`` instead of the calibrated one: a value the
+        calibrated floor set is replaced, one the failure-free flights set is kept, at least ``floor_m``."""
+        return max(floor_m, threshold_m if threshold_m > self.floor_m * (1.0 + 1e-9) else 0.0)
 
 
 def wrap_angle(a: float) -> float:
@@ -142,4 +148,5 @@ def load_table(path: Path, method: str, model: str, ids: Sequence[int], settle_s
                 raise fail(f"{rk}.turn", pts, "a list of [tau_s, threshold_m] pairs, tau increasing, all >= 0")
             sched[uid] = ScheduledThreshold(straight_m=number(d, "straight_m", rk, **nonneg),
                                             turn=tuple((float(a), float(b)) for a, b in pts))
-    return ThresholdTable(model=model, settle_s=settle_s, paper=paper, scheduled=sched)
+    floor = number(top, "floor_m", key, 0.3, check=lambda x: x > 0, allowed="a floor > 0 [m]")
+    return ThresholdTable(model=model, settle_s=settle_s, floor_m=floor, paper=paper, scheduled=sched)

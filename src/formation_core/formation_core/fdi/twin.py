@@ -36,6 +36,7 @@ class FormationTwin:
         self.lap = np.zeros((0, 0))
         self._points_t: float | None = None
         self._points: dict[int, np.ndarray] = {}
+        self._velocities: dict[int, np.ndarray] = {}
 
     def reset(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom) -> None:
         """Restart from the observed ``states`` at ``t_s`` on the graph ``receive_from`` (its keys are the UAVs)."""
@@ -61,10 +62,16 @@ class FormationTwin:
         """Predicted output points ``r_f`` (Eq. 3) of every UAV now, computed once per time."""
         assert self.world is not None, "reset() first"
         if self._points_t != self.t_s:
-            pts = output_point(self.world.states, self.vehicle.d_m)[0]
+            pts, vel = output_point(self.world.states, self.vehicle.d_m)
             self._points = {u: pts[k] for k, u in enumerate(self.order)}
+            self._velocities = {u: vel[k] for k, u in enumerate(self.order)}
             self._points_t = self.t_s
         return self._points
+
+    def output_velocities(self) -> dict[int, np.ndarray]:
+        """Predicted output-point velocities ``r_f'`` (Eq. 4) of every UAV now."""
+        self.output_points()
+        return self._velocities
 
     def state(self, uav: int) -> np.ndarray:
         """The predicted state of ``uav`` now."""
