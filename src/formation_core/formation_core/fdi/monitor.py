@@ -246,8 +246,8 @@ class MonitorCore:
         """'' or the warning that the noise observed exceeds what the thresholds were calibrated for."""
         if not self.noise.exceeded:
             return ""
-        return (f"position noise {self.noise.sigma_m:.3f} m exceeds the calibrated {self.noise.calibrated_sigma_m:.3f} m"
-                + ("; the floor follows it" if self.config.adaptive_floor else ""))
+        return (f"position noise {self.noise.sigma_m:.3f} m exceeds the calibrated "
+                f"{self.noise.calibrated_sigma_m:.3f} m" + ("; the floor follows it" if self.config.adaptive_floor else ""))
 
     def refused_text(self) -> str:
         """The isolations refused, as one line."""
