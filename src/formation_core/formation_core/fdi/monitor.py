@@ -218,8 +218,8 @@ class MonitorCore:
         """The suspects whose evidence survives the isolation of ``failed`` (docs/design.md section 3):
         every live entry of UAV ``j`` over its threshold, and its residual over :data:`DRAG_RATIO` times the
         sum of those of the UAVs ``j`` receives from that are over too, ``failed`` included (a UAV a failed
-        one drags departs from its prediction about a third as fast as the one dragging it).  Their prediction and their timers go on across the new
-        graph; every other timer restarts.  Residual method only (a ``paper`` index mixes its members)."""
+        one drags departs from its prediction about a third as fast as the one dragging it).  Their
+        prediction and their timers go on across the new graph; every other timer restarts.  Residual method only (a ``paper`` index mixes its members)."""
         if self.config.method != "residual" or not self.config.carry_suspects:
             return {}
         over: dict[int, tuple[float, float]] = {}  # UAV -> (its smallest value, since when over)
@@ -247,7 +247,8 @@ class MonitorCore:
         if not self.noise.exceeded:
             return ""
         return (f"position noise {self.noise.sigma_m:.3f} m exceeds the calibrated "
-                f"{self.noise.calibrated_sigma_m:.3f} m" + ("; the floor follows it" if self.config.adaptive_floor else ""))
+                f"{self.noise.calibrated_sigma_m:.3f} m"
+                + ("; the floor follows it" if self.config.adaptive_floor else ""))
 
     def refused_text(self) -> str:
         """The isolations refused, as one line."""
