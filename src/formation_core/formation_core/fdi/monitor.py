@@ -219,7 +219,8 @@ class MonitorCore:
         every live entry of UAV ``j`` over its threshold, and its residual over :data:`DRAG_RATIO` times the
         sum of those of the UAVs ``j`` receives from that are over too, ``failed`` included (a UAV a failed
         one drags departs from its prediction about a third as fast as the one dragging it).  Their
-        prediction and their timers go on across the new graph; every other timer restarts.  Residual method only (a ``paper`` index mixes its members)."""
+        prediction and their timers go on across the new graph; every other timer restarts.
+        Residual method only (a ``paper`` index mixes its members)."""
         if self.config.method != "residual" or not self.config.carry_suspects:
             return {}
         over: dict[int, tuple[float, float]] = {}  # UAV -> (its smallest value, since when over)
