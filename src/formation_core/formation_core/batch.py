@@ -142,12 +142,15 @@ def noise_report(monitors) -> dict:
 
 
 def monitor_notes(monitors) -> list[str]:
-    """The warnings of the monitors at the end of a run (one of each text)."""
-    out: list[str] = []
+    """The warnings of the monitors at the end of a run: the noise of the one that measured the most, and
+    every isolation refused (one of each text)."""
+    monitors = list(monitors)
+    live = [m for m in monitors if m.noise.sigma_m is not None]
+    out = [t for t in [max(live, key=lambda m: m.noise.sigma_m).noise_warning()] if t] if live else []
     for m in monitors:
-        for text in (m.noise_warning(), m.refused_text() and f"isolation refused: {m.refused_text()}"):
-            if text and text not in out:
-                out.append(text)
+        text = m.refused_text() and f"isolation refused: {m.refused_text()}"
+        if text and text not in out:
+            out.append(text)
     return out
 
 
