@@ -16,6 +16,7 @@ simulator.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Optional
 
 from formation_core.errors import BadMessage
@@ -36,7 +37,10 @@ class MonitorNode(FormationNode):
         m = declare_monitor(self)
         self.p, self.uav = m.formation, m.uav
         ids = self.p.ids
-        self.core = MonitorCore(self.uav, m.graph, self.p.reference, m.fdi, self.p.vehicle, self.p.gains,
+        fdi = m.fdi
+        if self.p.mode != "lockstep":  # real time: late inputs make errors the noise estimate does not see
+            fdi = replace(fdi, floor_never_under_calibration=True)
+        self.core = MonitorCore(self.uav, m.graph, self.p.reference, fdi, self.p.vehicle, self.p.gains,
                                 self.p.dt_s, self.p.substeps)
         self.steps = MonitorSteps(ids, ids, self.health)
         self.lockstep = self.p.mode == "lockstep"

@@ -12,10 +12,12 @@ TIMES = [20.0, 50.0, 52.0, 55.0, 57.5, 61.0, 111.0, 116.0, 173.0]
 
 # With 0.1 m of position noise, the harder case; the noise-free grid is in the table that
 # `scripts/formation evaluate` prints (README, "Detection results"), not repeated here for time.
-@pytest.mark.parametrize("noise", [0.1])
-def test_every_single_failure_on_the_grid_is_isolated_in_time_and_nothing_else(noise):
+# A freeze is judged from when it shows (evaluate.manifest_time): in straight flight or the steady part of
+# a turn the frozen command is the healthy one, and no monitor can tell the UAV from a healthy one.
+@pytest.mark.parametrize("kind, noise", [("stop", 0.1), ("freeze", 0.0)])
+def test_every_single_failure_on_the_grid_is_isolated_in_time_and_nothing_else(kind, noise):
     sc = S.load("paper").with_overrides(noise_sigma_m=noise)
-    cases = evaluate.grid(sc, TIMES, workers=2)
+    cases = evaluate.grid(sc, TIMES, workers=2, kind=kind)
     bad = [(c.uav, c.time_s, c.outcome(sc.fdi.buffer_s), c.isolated) for c in cases
            if c.outcome(sc.fdi.buffer_s) != "correct"]
     assert bad == []

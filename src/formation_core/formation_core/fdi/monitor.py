@@ -50,6 +50,8 @@ class FdiConfig:
     horizon_s: float = 1.0       #: the residual's velocity horizon [s] (docs/design.md section 8)
     adaptive_floor: bool = True  #: the floor follows the noise the monitor measures (fdi/noise.py)
     min_survivors: int = 3       #: an isolation must leave at least this many UAVs (survivable())
+    #: the measured noise may only raise the floor (real time, where late inputs make errors it does not see)
+    floor_never_under_calibration: bool = False
     carry_suspects: bool = True  #: suspects apart from the isolated UAV keep prediction and timer (section 3)
     thresholds: ThresholdTable = field(default_factory=lambda: ThresholdTable(model="scheduled"))
 
@@ -235,11 +237,18 @@ class MonitorCore:
                 out[j] = since
         return out
 
+    def _floor(self) -> float:
+        """The floor of the thresholds now (fdi/noise.py)."""
+        table = self.config.thresholds
+        if not self.config.adaptive_floor:
+            return table.floor_m
+        floor = self.noise.floor_m(table.floor_m)
+        return max(floor, table.floor_m) if self.config.floor_never_under_calibration else floor
+
     def noise_values(self) -> dict[str, str]:
         """The noise estimate as health values (``/diagnostics``)."""
         sigma = self.noise.sigma_m
-        table = self.config.thresholds
-        floor = self.noise.floor_m(table.floor_m) if self.config.adaptive_floor else table.floor_m
+        floor = self._floor()
         return {"noise_sigma_m": "" if sigma is None else f"{sigma:.4f}",
                 "noise_calibrated_sigma_m": f"{self.noise.calibrated_sigma_m:.4f}", "noise_floor_m": f"{floor:.4f}"}
 
@@ -292,7 +301,7 @@ class MonitorCore:
             self.noise.update(step_index(now_s, self.dt_s), {u: observed[u] - points[u] for u in observed})
             h = self.config.horizon_s
             groups = [(j, (j,), residual(states[j], points[j], self.d_m, vels[j], h)) for j in members]
-        floor = self.noise.floor_m(table.floor_m) if self.config.adaptive_floor else table.floor_m
+        floor = self._floor()
         for key, mem, value in groups:
             normalised = value / len(mem)  # Eq. 27
             state = states[key]
