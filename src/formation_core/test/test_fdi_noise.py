@@ -105,3 +105,13 @@ def test_bad_fdi_keys_are_refused_naming_key_and_value(key, value, words):
     assert words in str(exc.value) and str(value) in str(exc.value)
     base = S.load("paper")
     assert base.fdi.horizon_s == 1.0 and base.fdi.adaptive_floor and base.fdi.min_survivors == 3
+
+
+def test_a_health_warning_is_in_the_summary_line():
+    from formation_core.health import Health
+    h = Health("m")
+    assert h.summary() == "ok"
+    h.warning = "position noise 1.000 m exceeds the calibrated 0.100 m"
+    assert h.summary().startswith("position noise")
+    h.drop("bad", "x")
+    assert "dropped 1 messages" in h.summary() and "position noise" in h.summary()
