@@ -38,8 +38,10 @@ class MonitorNode(FormationNode):
         self.p, self.uav = m.formation, m.uav
         ids = self.p.ids
         fdi = m.fdi
-        if self.p.mode != "lockstep":  # real time: late inputs make errors the noise estimate does not see
-            fdi = replace(fdi, floor_never_under_calibration=True)
+        if self.p.mode != "lockstep":
+            # real time: late inputs make errors the noise estimate does not see, and velocity gaps the
+            # horizon would amplify; not measured yet, so real time keeps the floor and the index it had
+            fdi = replace(fdi, floor_never_under_calibration=True, horizon_s=0.0)
         self.core = MonitorCore(self.uav, m.graph, self.p.reference, fdi, self.p.vehicle, self.p.gains,
                                 self.p.dt_s, self.p.substeps)
         self.steps = MonitorSteps(ids, ids, self.health)
