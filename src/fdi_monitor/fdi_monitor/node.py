@@ -24,6 +24,7 @@ absent computes nothing more.  A graceful leave (``leave_s``, or the service ``l
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Optional
 
 from formation_core.errors import BadMessage
@@ -45,7 +46,12 @@ class MonitorNode(FormationNode):
         m = declare_monitor(self)
         self.p, self.uav = m.formation, m.uav
         ids = self.p.ids
-        self.core = MonitorCore(self.uav, m.graph, self.p.reference, m.fdi, self.p.vehicle, self.p.gains,
+        fdi = m.fdi
+        if self.p.mode != "lockstep":
+            # real time: late inputs make errors the noise estimate does not see, and velocity gaps the
+            # horizon would amplify; not measured yet, so real time keeps the floor and the index it had
+            fdi = replace(fdi, floor_never_under_calibration=True, horizon_s=0.0)
+        self.core = MonitorCore(self.uav, m.graph, self.p.reference, fdi, self.p.vehicle, self.p.gains,
                                 self.p.dt_s, self.p.substeps)
         self.core.leave_s = m.leave_s
         self.steps = MonitorSteps(ids, ids, self.health, own=self.uav)
@@ -75,11 +81,16 @@ class MonitorNode(FormationNode):
         self.publish_adjacency(0.0, None)
         self.announce_ready_when(lambda: inputs, names.monitor_name(self.uav),
                                  f"method {m.fdi.method}, FDI {'on' if m.fdi.enabled else 'off'}, mode {self.p.mode}")
-        self.start_health(lambda: {"step": self.steps.k, "epoch": self.core.epoch,
-                                   "isolated": ",".join(map(str, self.core.isolated))},
+        self.start_health(self.health_values,
                           self.waiting_for if self.lockstep else None, lambda: self.steps.k)
         if not self.lockstep:
             self.create_timer(self.p.dt_s, self.realtime_tick)
+
+    def health_values(self) -> dict:
+        """What the health report carries; the noise estimate warns when it exceeds the calibration."""
+        self.health.warning = self.core.noise_warning()
+        return {"step": self.steps.k, "epoch": self.core.epoch, "isolated": ",".join(map(str, self.core.isolated)),
+                **self.core.noise_values(), **({"refused": self.core.refused_text()} if self.core.refused else {})}
 
     # -- inputs -----------------------------------------------------------------------------------
     def on_states(self, msg: FormationStates) -> None:

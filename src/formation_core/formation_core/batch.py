@@ -77,6 +77,7 @@ class RunRecord:
     resources: dict = field(default_factory=dict)  #: CPU seconds, callbacks, step times (a distributed flight)
     leaves: list[Leave] = field(default_factory=list)  #: announced leaves (the step each was announced at)
     links: dict = field(default_factory=dict)  #: receiving agent -> its link counts (formation_core.links)
+    noise: dict = field(default_factory=dict)      #: the monitors' noise estimate at the end (noise_report())
 
 
 def make_agents(sc: Scenario) -> dict[int, AgentCore]:
@@ -172,6 +173,8 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
             world.step(t, commands[k], sc.dt_s, sc.substeps)
         if progress is not None and k % every == 0:
             progress(t, sc.duration_s)
+    record.noise = noise_report(monitors.values())
+    record.notes.extend(monitor_notes(monitors.values()))
     record.wall_time_s = time.perf_counter() - wall0
     if sc.links.active:
         record.links = {u: links[u].counts.as_dict() for u in ids}
@@ -182,6 +185,29 @@ def _record_leave(record: RunRecord, monitor: MonitorCore, t: float) -> None:
     """The graph after a leave (no isolation: the summary counts no alarm)."""
     rows = copy_receive_from(monitor.rows)
     record.topology.append(TopologyChange(t, rows, monitor.stability()))
+
+
+def noise_report(monitors) -> dict:
+    """What the monitors measured of the position noise (the summary's ``noise``)."""
+    live = [m for m in monitors if m.noise.sigma_m is not None]
+    if not live:
+        return {}
+    worst = max(live, key=lambda m: m.noise.sigma_m)
+    return {"calibrated_sigma_m": worst.noise.calibrated_sigma_m, "estimated_sigma_m": worst.noise.sigma_m,
+            "floor_m": float(worst.noise_values()["noise_floor_m"]), "exceeded": worst.noise.exceeded}
+
+
+def monitor_notes(monitors) -> list[str]:
+    """The warnings of the monitors at the end of a run: the noise of the one that measured the most, and
+    every isolation refused (one of each text)."""
+    monitors = list(monitors)
+    live = [m for m in monitors if m.noise.sigma_m is not None]
+    out = [t for t in [max(live, key=lambda m: m.noise.sigma_m).noise_warning()] if t] if live else []
+    for m in monitors:
+        text = m.refused_text() and f"isolation refused: {m.refused_text()}"
+        if text and text not in out:
+            out.append(text)
+    return out
 
 
 def _record_decisions(record: RunRecord, decisions: dict[int, Isolation], t: float) -> None:

@@ -170,7 +170,9 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
                     "detect_range_m": sc.fdi.detect_range_m, "threshold_model": sc.fdi.thresholds.model,
                     "settle_s": sc.fdi.thresholds.settle_s, "thresholds_file": str(thresholds_file),
                     "silence_s": float(sc.fdi.silence_s),
-                    "wind_compensation": sc.fdi.wind_compensation},
+                    "wind_compensation": sc.fdi.wind_compensation,
+                    "horizon_s": sc.fdi.horizon_s, "adaptive_floor": sc.fdi.adaptive_floor,
+                    "min_survivors": sc.fdi.min_survivors},
             "leave_s": float(leave[0]) if leave else -1.0}}
     return out
 
@@ -356,6 +358,12 @@ def declare_monitor(node: Any) -> MonitorParams:
                     buffer_s=declare(node, "fdi.buffer_s", 5.0, "T_buffer [s]", lo=1e-3, hi=1e4),
                     detect_range_m=declare(node, "fdi.detect_range_m", 20.0, "detection range R of Eq. 32 [m]",
                                            lo=1e-3, hi=1e6),
+                    horizon_s=declare(node, "fdi.horizon_s", 1.0, "the residual's velocity horizon [s]", lo=0.0,
+                                      hi=60.0),
+                    adaptive_floor=declare(node, "fdi.adaptive_floor", True,
+                                           "the threshold floor follows the measured position noise"),
+                    min_survivors=declare(node, "fdi.min_survivors", 3,
+                                          "an isolation must leave at least this many UAVs", lo=1, hi=1000),
                     thresholds=table,
                     silence_s=declare(node, "fdi.silence_s", 1.0, "a UAV absent from the positioning broadcast "
                                       "this long is isolated as silent [s]", lo=1e-3, hi=1e4),

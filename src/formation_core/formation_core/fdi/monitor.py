@@ -21,6 +21,7 @@ from formation_core.dynamics import VehicleParams
 from formation_core.fdi.agreement import Agreement, Decision, freeze_graph
 from formation_core.fdi.indices import METHODS, IndexEntry, index_members, index_sets, paper_index, residual
 from formation_core.fdi.isolation import Persistence, isolate
+from formation_core.fdi.noise import FLOOR_SIGMAS, NoiseEstimate
 from formation_core.fdi.reconnect import default_degrees, reconnect
 from formation_core.fdi.thresholds import ThresholdTable
 from formation_core.fdi.twin import FormationTwin, TwinPool, WindEstimate
@@ -32,6 +33,11 @@ from formation_core.reference import FormationReference, step_index
 #: left out of a decision, and the decision says it was taken without them [s]
 STALE_AFTER_S = 0.5
 
+#: a suspect is carried over an isolation only when its residual is over this fraction of the sum of those
+#: of the suspects it receives from; a dragged UAV's residual is at most 0.366 of the failed one's when the failed
+#: one is isolated (every single stop of the paper grid, measured; docs/design.md section 3)
+DRAG_RATIO = 0.5
+
 
 @dataclass(frozen=True)
 class FdiConfig:
@@ -41,6 +47,12 @@ class FdiConfig:
     method: str = "residual"
     buffer_s: float = 5.0        #: T_buffer [s]
     detect_range_m: float = 20.0  #: detection range R of Eq. 32 [m]
+    horizon_s: float = 1.0       #: the residual's velocity horizon [s] (docs/design.md section 8)
+    adaptive_floor: bool = True  #: the floor follows the noise the monitor measures (fdi/noise.py)
+    min_survivors: int = 3       #: an isolation must leave at least this many UAVs (survivable())
+    #: the measured noise may only raise the floor (real time, where late inputs make errors it does not see)
+    floor_never_under_calibration: bool = False
+    carry_suspects: bool = True  #: suspects apart from the isolated UAV keep prediction and timer (section 3)
     thresholds: ThresholdTable = field(default_factory=lambda: ThresholdTable(model="scheduled"))
     #: a UAV absent from the positioning broadcast this long is isolated as silent (radio loss) [s]
     silence_s: float = 1.0
@@ -57,6 +69,10 @@ class FdiConfig:
             raise ValueError(f"fdi.method must be one of {list(METHODS)}, got {self.method!r}")
         if not self.buffer_s > 0:
             raise ValueError(f"fdi.buffer_s must be > 0, got {self.buffer_s!r}")
+        if not (self.horizon_s >= 0 and self.horizon_s < float("inf")):
+            raise ValueError(f"fdi.horizon_s must be a finite number >= 0, got {self.horizon_s!r}")
+        if isinstance(self.min_survivors, bool) or not isinstance(self.min_survivors, int) or self.min_survivors < 1:
+            raise ValueError(f"fdi.min_survivors must be an integer >= 1, got {self.min_survivors!r}")
         if not self.detect_range_m > 0:
             raise ValueError(f"fdi.detect_range_m must be > 0, got {self.detect_range_m!r}")
 
@@ -167,6 +183,9 @@ class MonitorCore:
         self.seen_k: dict[int, int] = {}       #: the step it was last seen at
         self.leave_s: Optional[float] = None   #: when this monitor's UAV leaves (formation_core.leave)
         self.announced = False
+        self.noise = NoiseEstimate(config.thresholds.floor_m / FLOOR_SIGMAS)
+        self.refused: dict[int, tuple[float, str]] = {}  #: UAV -> (first time, why) of an isolation refused
+        self._carry: dict[int, float] = {}  #: suspects carried over the last isolation -> since when over [s]
 
     @property
     def neighbours(self) -> list[int]:
@@ -194,6 +213,7 @@ class MonitorCore:
         if not self.config.enabled:
             return None
         cause = "indices"
+        live: list[IndexEntry] = []
         silent = self.silent(now_s)
         if silent:
             failed, reporters, cause = silent[0], (), "silence"
@@ -204,7 +224,16 @@ class MonitorCore:
             if failed is None:
                 return None
             reporters = tuple(sorted({e.owner for e in live if failed in e.members and e.over}))
-        decision = self._remove(failed, now_s, states, reporters=reporters, stale=tuple(sorted(stale)))
+        rows = self._reconnected(failed, states)
+        why = survivable(rows, self.config.min_survivors)
+        if why:
+            self.refused.setdefault(failed, (now_s, why))
+            return None
+        carry = self._carried(live, failed, now_s) if live else {}
+        decision = self._remove(failed, now_s, states, reporters=reporters, stale=tuple(sorted(stale)), rows=rows)
+        self._carry = carry
+        for j, since in carry.items():
+            self.persistence.seed((j,), since)
         return Isolation(failed=failed, time_s=now_s, epoch=self.epoch, reporters=reporters,
                          receive_from=copy_receive_from(self.rows), report=self.stability(),
                          before=decision.before, stale=decision.stale, cause=cause)
@@ -217,16 +246,70 @@ class MonitorCore:
         return [u for u in sorted(self.rows) if u not in self.removed and u in self.seen_k
                 and k - self.seen_k[u] >= limit]
 
-    def _remove(self, uav: int, now_s: float, states: Mapping[int, np.ndarray], reporters: tuple = (),
-                stale: tuple = (), left: bool = False) -> Decision:
-        """Take ``uav`` out of the graph (Eq. 32 rewires it) as one decision of the history."""
+    def _reconnected(self, uav: int, states: Mapping[int, np.ndarray]) -> ReceiveFrom:
+        """The graph without ``uav``, rewired by Eq. 32 on the positions of the UAVs still in it."""
         positions = {u: np.asarray(s[:2]) for u, s in states.items() if u not in self.removed}
-        rows = reconnect(self.rows, uav, self.k_def, positions, self.config.detect_range_m)
+        return reconnect(self.rows, uav, self.k_def, positions, self.config.detect_range_m)
+
+    def _remove(self, uav: int, now_s: float, states: Mapping[int, np.ndarray], reporters: tuple = (),
+                stale: tuple = (), left: bool = False, rows: Optional[ReceiveFrom] = None) -> Decision:
+        """Take ``uav`` out of the graph (Eq. 32 rewires it; ``rows``: already rewired) as one decision
+        of the history."""
+        if rows is None:
+            rows = self._reconnected(uav, states)
         decision = Decision(failed=uav, time_s=now_s, before=tuple(self.removed), graph=freeze_graph(rows),
                             reporters=reporters, stale=stale, left=left)
         self.agreement.offer([decision])  # always taken: it extends the history held
         self._follow()
         return decision
+
+    def _carried(self, live: Sequence[IndexEntry], failed: int, now_s: float) -> dict[int, float]:
+        """The suspects whose evidence survives the isolation of ``failed`` (docs/design.md section 3):
+        every live entry of UAV ``j`` over its threshold, and its residual over :data:`DRAG_RATIO` times the
+        sum of those of the UAVs ``j`` receives from that are over too, ``failed`` included (a UAV a failed
+        one drags departs from its prediction about a third as fast as the one dragging it).  Their
+        prediction and their timers go on across the new graph; every other timer restarts.
+        Residual method only (a ``paper`` index mixes its members)."""
+        if self.config.method != "residual" or not self.config.carry_suspects:
+            return {}
+        over: dict[int, tuple[float, float]] = {}  # UAV -> (its smallest value, since when over)
+        for j in sorted({e.members[0] for e in live} - set(self.removed)):
+            mine = [e for e in live if e.members == (j,)]
+            if all(e.over for e in mine):
+                over[j] = (min(e.normalised_m for e in mine), (now_s - self.dt_s) - min(e.seconds_over_s for e in mine))
+        out = {}
+        for j, (value, since) in over.items():
+            upstream = [over[n][0] for n in self.rows.get(j, ()) if n in over]
+            if j != failed and value > DRAG_RATIO * sum(upstream):
+                out[j] = since
+        return out
+
+    def _floor(self) -> float:
+        """The floor of the thresholds now (fdi/noise.py)."""
+        table = self.config.thresholds
+        if not self.config.adaptive_floor:
+            return table.floor_m
+        floor = self.noise.floor_m(table.floor_m)
+        return max(floor, table.floor_m) if self.config.floor_never_under_calibration else floor
+
+    def noise_values(self) -> dict[str, str]:
+        """The noise estimate as health values (``/diagnostics``)."""
+        sigma = self.noise.sigma_m
+        floor = self._floor()
+        return {"noise_sigma_m": "" if sigma is None else f"{sigma:.4f}",
+                "noise_calibrated_sigma_m": f"{self.noise.calibrated_sigma_m:.4f}", "noise_floor_m": f"{floor:.4f}"}
+
+    def noise_warning(self) -> str:
+        """'' or the warning that the noise observed exceeds what the thresholds were calibrated for."""
+        if not self.noise.exceeded:
+            return ""
+        return (f"position noise {self.noise.sigma_m:.3f} m exceeds the calibrated "
+                f"{self.noise.calibrated_sigma_m:.3f} m"
+                + ("; the floor follows it" if self.config.adaptive_floor else ""))
+
+    def refused_text(self) -> str:
+        """The isolations refused, as one line."""
+        return "; ".join(f"UAV {u} at {t:.2f} s: {why}" for u, (t, why) in sorted(self.refused.items()))
 
     def hear(self, notices: Sequence[FailureNotice]) -> bool:
         """Real time: the peers' announced isolations (formation_core.fdi.agreement); True when the
@@ -234,6 +317,7 @@ class MonitorCore:
         if self.agreement.offer(n.decision for n in notices) is None:
             return False
         self._follow()
+        self._carry = {}
         self._restart_twin = True
         return True
 
@@ -255,19 +339,24 @@ class MonitorCore:
         table = self.config.thresholds
         tau = self.reference.manoeuvre_time(now_s, table.settle_s)
         out = []
+        observed = {u: output_point(states[u], self.d_m)[0] for u in sorted(self.rows)}
         if self.config.method == "paper":
             groups = [(self.uav, members, paper_index(members, states, self.slots0, self.d_m))]
+            self.noise.update(step_index(now_s, self.dt_s), observed)
         else:
             twin = self.twin
             assert twin is not None, "step() resets the twin before the first entries"
-            points = twin.output_points()
+            points, vels = twin.output_points(), twin.output_velocities()
             if self.config.wind_compensation:
                 points = common_mode_points(points, states, self.d_m)
-            groups = [(j, (j,), residual(states[j], points[j], self.d_m)) for j in members]
+            self.noise.update(step_index(now_s, self.dt_s), {u: observed[u] - points[u] for u in observed})
+            h = self.config.horizon_s
+            groups = [(j, (j,), residual(states[j], points[j], self.d_m, vels[j], h)) for j in members]
+        floor = self._floor()
         for key, mem, value in groups:
             normalised = value / len(mem)  # Eq. 27
             state = states[key]
-            thr = table.threshold(key, tau, float(state[2]), float(state[3]))
+            thr = table.with_floor(table.threshold(key, tau, float(state[2]), float(state[3])), floor)
             over = normalised >= thr
             secs = self.persistence.update(mem, over, now_s)
             out.append(IndexEntry(owner=self.uav, members=mem, value_m=value, normalised_m=normalised,
@@ -298,8 +387,14 @@ class MonitorCore:
                 wind = None
                 if self.config.wind_compensation:
                     wind = self.twin.wind if self.twin is not None else WindEstimate(self.dt_s)
-                self.twin = self.twins.get(now_s, states, self.rows, wind)
+                start = dict(states)
+                if self._carry and self.twin is not None:
+                    self.twin.advance_to(now_s, states)
+                    start.update({j: self.twin.state(j).copy() for j in self._carry if j in self.rows})
+                self._carry = {}
+                self.twin = self.twins.get(now_s, start, self.rows, wind)
                 self._restart_twin = False
+                self.noise.restart()
             else:
                 self.twin.advance_to(now_s, states)
             self._restart_twin = isolation is not None or bool(left)
@@ -320,3 +415,13 @@ def common_mode_points(points: Mapping[int, np.ndarray], states: Mapping[int, np
     order = [u for u in points if u in states]
     offset = np.median(np.array([output_point(states[u], d_m)[0] - points[u] for u in order]), axis=0)
     return {u: p + offset for u, p in points.items()}
+
+
+def survivable(rows: ReceiveFrom, min_survivors: int) -> str:
+    """'' when the graph ``rows`` left by an isolation is still a formation, at least ``min_survivors``
+    UAVs; else why not.  A spanning tree is not required: 6 of the 30 graphs two failures of the paper
+    scenario lead to have none (``scripts/formation gains``), and refusing the second isolation would
+    keep a failed UAV in the graph; ``beta`` keeps those graphs stable (docs/design.md section 9)."""
+    if len(rows) < min_survivors:
+        return f"it would leave {len(rows)} UAVs, fewer than fdi.min_survivors = {min_survivors}"
+    return ""
