@@ -172,15 +172,18 @@ def test_the_figures_have_both_runs_the_renewed_links_two_distance_panels_and_th
     assert left.get_xlim() == right.get_xlim() and left.get_ylim() == right.get_ylim()
     assert "with detection" in left.get_title() and "without detection" in right.get_title()
     texts = [t.get_text() for t in left.texts]
-    assert any("UAV 1 fails 85 s, isolated 90.5 s" in t for t in texts), texts
+    # the isolation time is the run's own (its summary), so the figure is checked against the flight it shows
+    t_iso = next(d["time_s"] for d in json.loads((fdi / "summary.json").read_text())["detections"] if d["uav"] == 1)
+    assert 90.0 <= t_iso <= 92.0  # UAV 1 fails at 85 s: isolated within [T_buffer, T_buffer + 2]
+    assert any(f"UAV 1 fails 85 s, isolated {t_iso:g} s" in t for t in texts), texts
     plt.close(fig)
     fig = plt.figure()
     healthy, with_failed = figures.distances(fig, run)
     labels = [ln.get_label() for ln in healthy.lines]
-    assert "d23 (renewed at 90.5 s)" in labels, labels  # Eq. 32's link after UAV 1's isolation
+    assert f"d23 (renewed at {t_iso:g} s)" in labels, labels  # Eq. 32's link after UAV 1's isolation
     assert all("1" not in lab.split()[0] for lab in labels if lab.startswith("d"))
     assert with_failed.get_yscale() == "log"
-    assert "d13 (dropped at 90.5 s)" in [ln.get_label() for ln in with_failed.lines]
+    assert f"d13 (dropped at {t_iso:g} s)" in [ln.get_label() for ln in with_failed.lines]
     colours = [ln.get_color() for ln in healthy.lines + with_failed.lines if ln.get_label().startswith("d")]
     assert len(set(map(str, colours))) == len(colours)  # every pair its own colour
     plt.close(fig)
