@@ -319,8 +319,8 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
                 name = agent_process[f.uav]
                 flight.processes[name].popen.send_signal(signal.SIGKILL if f.kind == "crash" else signal.SIGSTOP)
                 flight.injected[name] = (f.kind, seen["t"])
-                say(("\n" if tty else "") + f"fly: {f.kind}: {'SIGKILL' if f.kind == 'crash' else 'SIGSTOP'} to "
-                    f"{name} (UAV {f.uav}'s agent) at t = {seen['t']:.2f} s")
+                events.append(f"{f.kind}: {'SIGKILL' if f.kind == 'crash' else 'SIGSTOP'} to {name} (UAV {f.uav}'s "
+                              f"agent) at t = {seen['t']:.2f} s")
             flight.check(say)
             while events:
                 say(("\n" if tty else "") + f"fly: {events.pop(0)}")

@@ -220,7 +220,8 @@ class SimNode(FormationNode):
         t = step_time(k, self.p.dt_s)
         self.clock_pub.publish(cv.clock_msg(t))
         obs = observe(self.world.states, self.rng, self.sigma)
-        for f in self.world.failed_at(t):
+        failed = self.world.failed_at(t)
+        for f in failed:
             if f.kind == RADIO_LOSS and f.uav not in self.silent:
                 self.silent.add(f.uav)
                 self.silent_pub.publish(cv.ack_msg(str(f.uav), k))
@@ -233,7 +234,7 @@ class SimNode(FormationNode):
                 self.odom_pubs[u].publish(cv.odometry_msg(u, obs[r], t, self.odom_msgs[u]))
         rows = [r for r, u in enumerate(self.ids) if u not in self.silent]
         self.states_pub.publish(cv.states_msg([self.ids[r] for r in rows], obs[rows], t, self.states_msg))
-        for f in self.world.failed_at(t) + [f for f in self.process_faults.values() if f.time_s <= t]:
+        for f in failed + [f for f in self.process_faults.values() if f.time_s <= t]:
             if f.uav not in self.announced:
                 self.announced.add(f.uav)
                 self.fault_pub.publish(cv.fault_event_msg(f, t))
