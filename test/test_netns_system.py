@@ -89,7 +89,8 @@ def test_hosts_are_removed_on_an_interrupt_and_named_per_flight():
         with a:
             with netns.Hosts([1]) as b:  # a second flight at once: another tag, other names
                 assert b.tag != a.tag and b.namespace(1) != a.namespace(1) and b.bridge != a.bridge
-                assert len(a.leftovers()) == 5 and len(b.leftovers()) == 4
+                # namespaces (the simulator's and one per UAV), the bridge, the launcher's veth, a veth per host
+                assert len(a.leftovers()) == 3 + 2 + 3 and len(b.leftovers()) == 2 + 2 + 2
             assert b.leftovers() == []
             raise KeyboardInterrupt
     assert a.leftovers() == []
@@ -114,3 +115,15 @@ def test_bad_host_options_are_refused_before_anything_starts(args, words, capsys
 
     assert cli.main(["fly", *args, "--duration", "1"]) == 2
     assert words in capsys.readouterr().err
+
+
+@needs_netns
+def test_a_veth_left_by_an_earlier_flight_of_the_same_tag_is_swept():
+    with netns.Hosts([1]) as first:
+        tag = first.tag
+    # the kernel frees a deleted namespace's veths later, and a killed launcher removes nothing: the
+    # next flight to claim the tag finds its bridge-side veth still there
+    subprocess.run(["ip", "link", "add", f"fm{tag}h1", "type", "veth", "peer", "name", f"fm{tag}h1p"], check=True)
+    with netns.Hosts([1]) as again:
+        assert again.tag == tag and len(again.leftovers()) == 2 + 2 + 2
+    assert again.leftovers() == []

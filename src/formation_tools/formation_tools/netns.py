@@ -21,6 +21,7 @@ transport, so the "hosts" share nothing but the UDP network, as separate machine
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -117,7 +118,7 @@ class Hosts:
             name = ns.split(" ")[0]
             if name.startswith(f"formation-{self.tag}-"):
                 _ip("netns", "del", name, check=False)
-        for link in (f"fmh{self.tag}", self.bridge):
+        for link in [*_host_links(self.tag), f"fmh{self.tag}", self.bridge]:
             _ip("link", "del", link, check=False)
 
     def create(self) -> None:
@@ -149,6 +150,7 @@ class Hosts:
         _ip("netns", "add", ns)
         self.made.append(ns)
         _ip("link", "add", veth, "type", "veth", "peer", "name", f"{veth}p")
+        self.links.append(veth)  # removed by name: a deleted namespace frees its veths only later
         _ip("link", "set", f"{veth}p", "netns", ns)
         _ip("-n", ns, "link", "set", f"{veth}p", "name", "eth0")
         _ip("link", "set", veth, "master", self.bridge, "up")
@@ -168,10 +170,10 @@ class Hosts:
         main = threading.current_thread() is threading.main_thread()
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
+            for link in reversed(self.links):  # the veths first: deleting one end removes the pair at once
+                _ip("link", "del", link, check=False)
             for ns in reversed(self.made):
                 _ip("netns", "del", ns, check=False)
-            for link in reversed(self.links):
-                _ip("link", "del", link, check=False)
             self.made, self.links = [], []
             if self._lock is not None:
                 self._lock.close()
@@ -186,7 +188,15 @@ class Hosts:
         out = [n.split(" ")[0] for n in _ip("netns", "list").stdout.split("\n") if n.startswith(f"formation-{tag}-")]
         links = _ip("-o", "link", "show").stdout
         out += [name for name in (f"fmbr{tag}", f"fmh{tag}") if f": {name}:" in links or f": {name}@" in links]
-        return out
+        return out + _host_links(tag)
+
+
+def _host_links(tag: int) -> list[str]:
+    """The bridge-side veths ``fm<T>h<k>`` in the launcher's namespace.  The kernel removes a deleted
+    namespace's devices asynchronously, so after ``ip netns del`` a veth can outlive its namespace for a
+    moment; the next flight with this tag (its lock free again) would then fail on ``File exists``."""
+    names = re.findall(r"^\d+: (fm%dh\d+)[@:]" % tag, _ip("-o", "link", "show").stdout, flags=re.M)
+    return sorted(set(names))
 
 
 #: the nodes' teardown limit in a netns flight [s] (formation_ros.node.TEARDOWN_LIMIT_S, 1 s on one host):
