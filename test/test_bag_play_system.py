@@ -67,12 +67,13 @@ def test_bag_play_delivers_every_message_in_the_recorded_order(flight_bag, ros_n
     # under 1 s here, but a lost first announcement is repeated only 3 s later, and a volatile
     # subscription misses what is published before it matched (seen: nothing received with 2 s).
     player = ros_process([sys.executable, "-m", "formation_tools.cli", "bag", "play", str(flight_bag),
-                          "--topics", *topics, "--rate", "4", "--delay", "6"])
+                          "--topics", *topics, "--rate", "4", "--delay", "6", "--wait-for-all-acked", "10000"])
     ros_node.spin_until(lambda: all(ros_node.node.count_publishers(t) > 0 for t in topics), 6,
                         "the player's publishers before it plays", [player])
     ros_node.spin_until(lambda: all(len(got[t]) >= len(expected[t]) for t in topics), 60,
                         f"every played message ({sum(map(len, expected.values()))})", [])
     assert player.wait(timeout_s=30) == 0
+    assert "not every subscriber acknowledged" not in player.log_text()
     for t in topics:
         assert got[t] == expected[t], t
 
@@ -152,3 +153,14 @@ def test_the_run_folder_built_from_a_bag_takes_only_the_simulators_samples(fligh
     np.testing.assert_array_equal(dirty.states, clean.states)
     assert [i.failed for i in dirty.isolations] == [i.failed for i in clean.isolations] == [2]
     assert "/uav3/odom: 6 recorded samples not taken" in " ".join(dirty.notes), dirty.notes
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--rate", "0"], "--rate: got 0.0; allowed: a number > 0"),
+    (["--wait-for-all-acked", "-1"], "--wait-for-all-acked: got -1; allowed: milliseconds >= 0"),
+])
+def test_bad_play_options_name_the_option_and_what_is_allowed(flight_bag, args, words, capsys):
+    from formation_tools import cli
+
+    assert cli.main(["bag", "play", str(flight_bag), *args]) == 2
+    assert words in capsys.readouterr().err

@@ -521,8 +521,11 @@ def cmd_bag(args: argparse.Namespace) -> int:
     _join_domain(args, "bag play")
     if args.rate <= 0:
         raise ConfigError(f"--rate: got {args.rate}; allowed: a number > 0")
+    if args.wait_for_all_acked is not None and args.wait_for_all_acked < 0:
+        raise ConfigError(f"--wait-for-all-acked: got {args.wait_for_all_acked}; allowed: milliseconds >= 0 "
+                          "(0 waits as long as it takes)")
     return play(args.bag, rate=args.rate, topics=args.topics, start_offset_s=args.start_offset, loop=args.loop,
-                clock=args.clock, delay_s=args.delay)
+                clock=args.clock, delay_s=args.delay, wait_for_all_acked_ms=args.wait_for_all_acked)
 
 
 def cmd_redetect(args: argparse.Namespace) -> int:
@@ -666,6 +669,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--loop", action="store_true", help="play again and again")
     b.add_argument("--clock", action="store_true", help="publish /clock from the bag's time")
     b.add_argument("--delay", type=float, default=0.0, metavar="S", help="sleep S seconds before playing")
+    b.add_argument("--wait-for-all-acked", type=int, metavar="MS",
+                   help="before exiting, wait up to MS ms until every reliable subscriber acknowledged every "
+                        "played message (0: no limit), as ros2 bag play")
     b = bsub.add_parser("record", help="record topics to a rosbag2 MCAP bag (what fly uses)", add_help=False)
     b.add_argument("rest", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_bag)

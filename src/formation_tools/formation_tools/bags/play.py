@@ -2,8 +2,10 @@
 
 What ``ros2 bag play`` does, built on the project's bag reader (:mod:`formation_tools.bags.read`)
 and rclpy (publishing the serialized bytes as they are): ``--rate``, ``--topics``,
-``--start-offset``, ``--loop``, ``--delay`` and ``--clock`` (``/clock`` from the bag's time, so
-nodes with ``use_sim_time`` run against the recording).
+``--start-offset``, ``--loop``, ``--delay``, ``--clock`` (``/clock`` from the bag's time, so
+nodes with ``use_sim_time`` run against the recording) and ``--wait-for-all-acked MS`` (before it
+exits, wait until every reliable subscriber acknowledged every played message: without it the
+last samples still in flight when the player's writers are destroyed can be lost).
 """
 
 from __future__ import annotations
@@ -36,8 +38,24 @@ def progress_line(bag_s: float, total_s: float, played: int, rate: float) -> str
             f"rate {rate:g}")
 
 
+def _wait_for_all_acked(pubs: dict, timeout_ms: int) -> None:
+    """As ``ros2 bag play --wait-for-all-acked``: up to ``timeout_ms`` in all (0: no limit)."""
+    from rclpy.duration import Duration
+
+    end = time.monotonic() + timeout_ms / 1e3
+    unacked = []
+    for topic, pub in pubs.items():
+        left = -1.0 if timeout_ms == 0 else max(end - time.monotonic(), 0.0)
+        if not pub.wait_for_all_acked(Duration(seconds=left)):
+            unacked.append(topic)
+    if unacked:
+        print(f"bag play: not every subscriber acknowledged the last messages within {timeout_ms} ms on "
+              f"{', '.join(unacked)}")
+
+
 def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = None, start_offset_s: float = 0.0,
-         loop: bool = False, clock: bool = False, delay_s: float = 0.0) -> int:
+         loop: bool = False, clock: bool = False, delay_s: float = 0.0,
+         wait_for_all_acked_ms: Optional[int] = None) -> int:
     """Play ``bag_dir``; returns an exit code (0 at the end or on Ctrl-C)."""
     if rate <= 0:
         raise ValueError(f"--rate: got {rate}; allowed: a number > 0")
@@ -87,6 +105,8 @@ def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = Non
                 if not loop:
                     break
         print(("\n" if tty and played else "") + f"bag play: {plural(played, 'message')} played")
+        if wait_for_all_acked_ms is not None:
+            _wait_for_all_acked(pubs, wait_for_all_acked_ms)
         return 0
     except KeyboardInterrupt:
         print(f"\nbag play: interrupted after {plural(played, 'message')}")
