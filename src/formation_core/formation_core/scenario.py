@@ -418,7 +418,7 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
         fdi=FdiConfig(enabled=enabled, method=method,
                       buffer_s=number(fd, "buffer_s", "fdi", 5.0, **pos),
                       detect_range_m=number(fd, "detect_range_m", "fdi", 20.0, **pos),
-                      horizon_s=number(fd, "horizon_s", "fdi", 1.0, check=lambda x: 0 <= x <= 60,
+                      horizon_s=number(fd, "horizon_s", "fdi", 0.0, check=lambda x: 0 <= x <= 60,
                                        allowed="a time in [0, 60] [s]"),
                       adaptive_floor=adaptive, min_survivors=min_surv,
                       thresholds=ThresholdTable(model=model, settle_s=number(fd, "settle_s", "fdi", 10.0,

@@ -358,7 +358,7 @@ def declare_monitor(node: Any) -> MonitorParams:
                     buffer_s=declare(node, "fdi.buffer_s", 5.0, "T_buffer [s]", lo=1e-3, hi=1e4),
                     detect_range_m=declare(node, "fdi.detect_range_m", 20.0, "detection range R of Eq. 32 [m]",
                                            lo=1e-3, hi=1e6),
-                    horizon_s=declare(node, "fdi.horizon_s", 1.0, "the residual's velocity horizon [s]", lo=0.0,
+                    horizon_s=declare(node, "fdi.horizon_s", 0.0, "the residual's velocity horizon [s]", lo=0.0,
                                       hi=60.0),
                     adaptive_floor=declare(node, "fdi.adaptive_floor", True,
                                            "the threshold floor follows the measured position noise"),

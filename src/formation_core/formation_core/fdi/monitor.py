@@ -47,7 +47,7 @@ class FdiConfig:
     method: str = "residual"
     buffer_s: float = 5.0        #: T_buffer [s]
     detect_range_m: float = 20.0  #: detection range R of Eq. 32 [m]
-    horizon_s: float = 1.0       #: the residual's velocity horizon [s] (docs/design.md section 8)
+    horizon_s: float = 0.0       #: the residual's velocity horizon [s], off by default (docs/design.md section 8)
     adaptive_floor: bool = True  #: the floor follows the noise the monitor measures (fdi/noise.py)
     min_survivors: int = 3       #: an isolation must leave at least this many UAVs (survivable())
     #: the measured noise may only raise the floor (real time, where late inputs make errors it does not see)
