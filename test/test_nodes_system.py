@@ -77,6 +77,61 @@ def test_an_agent_drops_and_counts_malformed_odometry_and_keeps_running(ros_proc
     assert "Traceback" not in proc.log_text()
 
 
+def test_an_agent_holds_an_implausible_neighbour_state_drops_a_future_one_and_counts_both(
+        ros_process, ros_node, params_file):
+    """formation_core.plausibility through a real agent process: UAV 1 receives from 2 and 3 (the paper's
+    graph); at step 1 UAV 2's state is 10 km away and UAV 3 also sends a sample stamped 5 s ahead."""
+    import numpy as np
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import TwistStamped
+    from nav_msgs.msg import Odometry
+
+    from formation_core.consensus import AgentCore
+    from formation_core.fdi.indices import IndexArray
+    from formation_core.reference import step_time
+    from formation_msgs.msg import FdiIndexArray
+    from formation_ros import names, qos
+    from formation_ros.conversions import command_of, grid_step, index_array_msg, odometry_msg
+
+    sc = S.load("paper")
+    ref, dt = sc.reference(), sc.dt_s
+    proc = ros_process(node_argv("uav_agent", params_file, "/uav1"))
+    pubs = {u: ros_node.node.create_publisher(Odometry, names.odom_topic(u), qos.STREAM) for u in (1, 2, 3)}
+    index_pub = ros_node.node.create_publisher(FdiIndexArray, names.fdi_index_topic(1), qos.STREAM)
+    commands, status = {}, {}
+    ros_node.node.create_subscription(
+        TwistStamped, names.cmd_topic(1), lambda m: commands.__setitem__(grid_step(m.header.stamp, dt),
+                                                                              command_of(m)), qos.STREAM)
+
+    def on_diag(arr):
+        for st in arr.status:
+            if st.name == "uav1/uav_agent":
+                status.update({kv.key: kv.value for kv in st.values})
+
+    ros_node.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, 10)
+    ros_node.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (*pubs.values(), index_pub)), 30,
+                        "the agent subscribing its odometry and its monitor's indices", [proc])
+    states = {k: {u: sc.initial_states()[sc.ids.index(u)] + np.array([0.0, 2.0 * step_time(k, dt), 0, 0, 0])
+                  for u in (1, 2, 3)} for k in (0, 1)}
+    for u in (1, 2, 3):
+        pubs[u].publish(odometry_msg(u, states[0][u], step_time(0, dt)))
+    ros_node.spin_until(lambda: 0 in commands, 30, "the command of step 0", [proc])
+    index_pub.publish(index_array_msg(IndexArray(1, 0, "residual", step_time(0, dt), ())))
+    far = states[1][2] + np.array([10_000.0, 0, 0, 0, 0])
+    pubs[3].publish(odometry_msg(3, states[1][3], step_time(100, dt)))  # 5 s ahead of the agent's step
+    for u, x in ((1, states[1][1]), (2, far), (3, states[1][3])):
+        pubs[u].publish(odometry_msg(u, x, step_time(1, dt)))
+    ros_node.spin_until(lambda: 1 in commands, 30, "the command of step 1", [proc])
+    core = AgentCore(1, sc.receive_from[1], ref, sc.gains, sc.vehicle)
+    held = {1: states[1][1], 2: states[0][2], 3: states[1][3]}  # UAV 2's last good state, as the core holds it
+    np.testing.assert_allclose(commands[1], core.command(step_time(1, dt), held), rtol=0, atol=1e-12)
+    ros_node.spin_until(lambda: status.get("dropped_odom_out_of_range") == "1"
+                        and status.get("dropped_odom_future") == "1", 30,
+                        "one out-of-range and one future sample counted on /diagnostics", [proc])
+    assert proc.running and proc.stop() == 0
+    assert "Traceback" not in proc.log_text()
+
+
 @pytest.mark.parametrize("override, words", [
     (["-p", "uav_id:=0"], ["uav_id", "0"]),
     (["-p", "gains.beta:=-1.0"], ["gains.beta"]),

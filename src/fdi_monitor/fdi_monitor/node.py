@@ -30,6 +30,7 @@ from formation_core.errors import BadMessage
 from formation_core.fdi.indices import IndexArray
 from formation_core.fdi.monitor import STALE_AFTER_S, Isolation, MonitorCore
 from formation_core.lockstep import MonitorSteps
+from formation_core.plausibility import Plausibility, Screen
 from formation_core.reference import step_time
 from formation_msgs.msg import Adjacency, FailureReport, FdiIndexArray, FormationStates, LeaveNotice, LockstepAck
 from formation_msgs.srv import LeaveFormation
@@ -48,7 +49,10 @@ class MonitorNode(FormationNode):
         self.core = MonitorCore(self.uav, m.graph, self.p.reference, m.fdi, self.p.vehicle, self.p.gains,
                                 self.p.dt_s, self.p.substeps)
         self.core.leave_s = m.leave_s
-        self.steps = MonitorSteps(ids, ids, self.health, own=self.uav)
+        self.steps = MonitorSteps(ids, ids, self.health, own=self.uav,
+                                  screen=Screen(Plausibility(self.p.vehicle, self.p.reference, self.p.dt_s),
+                                                self.health),
+                                  out=lambda: self.core.removed)
         self.lockstep = self.p.mode == "lockstep"
 
         self.index_pub = self.pub(FdiIndexArray, names.FDI_INDEX, qos.STREAM)

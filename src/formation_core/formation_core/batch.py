@@ -37,8 +37,10 @@ from formation_core.fdi.indices import IndexEntry
 from formation_core.fdi.monitor import Isolation, MonitorCore
 from formation_core.fdi.twin import TwinPool
 from formation_core.graph import StabilityReport, copy_receive_from, stability
+from formation_core.health import Health
 from formation_core.leave import Leave
 from formation_core.links import RADIO_LOSS, LinkReceiver
+from formation_core.plausibility import Plausibility, screen_step
 from formation_core.reference import step_time
 from formation_core.scenario import Scenario
 from formation_core.wind import field as wind_field
@@ -119,6 +121,10 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
     links = {u: LinkReceiver(u, sc.links) for u in ids}
     silent_from: dict[int, int] = {}  # UAV -> the first step its radio is lost
     history: list[dict[int, np.ndarray]] = []  # every step's broadcast states (the links pick from them)
+    bounds = Plausibility(sc.vehicle, agents[ids[0]].reference, sc.dt_s)
+    screened = Health("sim")  # the implausible samples the agents held (the monitors hold the same ones)
+    agent_good: dict[int, np.ndarray] = {}
+    monitor_good: dict[int, dict[int, np.ndarray]] = {u: {} for u in ids}
     every = max(1, n_steps // 20)
     for k in range(n_steps + 1):
         t = float(times[k])
@@ -127,8 +133,12 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
             if f.kind == RADIO_LOSS:
                 silent_from.setdefault(f.uav, k)
         obs = observe(world.states, rng, sc.noise_sigma_m)
-        history.append({u: obs[r] for r, u in enumerate(ids)})
-        obs_map = {u: obs[r] for r, u in enumerate(ids) if u not in silent_from}
+        broadcast = {u: obs[r] for r, u in enumerate(ids)}
+        failing = bounds.failing(k, broadcast)  # none in a healthy flight (formation_core.plausibility)
+        unneeded = set(ids).difference(*(agents[u].needed() for u in ids)) if failing else ()
+        history.append(screen_step(bounds, k, broadcast, agent_good, out=unneeded, failing=failing,
+                                   health=screened))
+        obs_map = {u: x for u, x in history[-1].items() if u not in silent_from}
         for r, u in enumerate(ids):
             if u in silent_from:
                 commands[k, r] = np.nan  # its agent hears nothing, not even its own position: it sends nothing
@@ -147,7 +157,13 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
         for u in ids:
             if u in silent_from:
                 continue
-            step = monitors[u].step(t, obs_map, shared, leaving=leaving)
+            seen = obs_map
+            if failing:  # each monitor holds what it does not believe, as its node does
+                seen = screen_step(bounds, k, {j: broadcast[j] for j in obs_map}, monitor_good[u],
+                                   out=monitors[u].removed, failing=failing)
+            else:
+                monitor_good[u].update(obs_map)
+            step = monitors[u].step(t, seen, shared, leaving=leaving)
             new_shared[u] = (step.epoch, step.entries)
             record.fdi.extend((t, step.epoch, e) for e in step.entries)
             if step.isolation is not None:
@@ -172,6 +188,10 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
             world.step(t, commands[k], sc.dt_s, sc.substeps)
         if progress is not None and k % every == 0:
             progress(t, sc.duration_s)
+    if screened.dropped():
+        record.integrity["implausible"] = dict(screened.counters)
+        record.notes.append(f"{screened.dropped()} implausible states held at the UAV's last good one "
+                            f"(formation_core.plausibility); last: {screened.last_error}")
     record.wall_time_s = time.perf_counter() - wall0
     if sc.links.active:
         record.links = {u: links[u].counts.as_dict() for u in ids}

@@ -20,10 +20,11 @@ injected clock, so every rule is unit-tested without ROS or DDS.
 from __future__ import annotations
 
 import time
-from typing import Callable, Generic, Hashable, Iterator, Optional, Sequence, TypeVar
+from typing import Callable, Collection, Generic, Hashable, Iterator, Optional, Sequence, TypeVar
 
 from formation_core.health import Health
 from formation_core.links import LinkModel, LinkReceiver
+from formation_core.plausibility import Screen
 
 #: how long a participant's writer must stay not alive before it is declared lost [s] (wall clock)
 GONE_GRACE_S = 3.0
@@ -123,8 +124,9 @@ class AgentSteps:
     def __init__(self, uav: int, needed: Callable[[], Sequence[int]], epoch: Callable[[], int],
                  adopt: Callable[[int, Sequence[int]], None], health: Optional[Health] = None,
                  link: Optional[LinkReceiver] = None, sources: Optional[Callable[[], Sequence[int]]] = None,
-                 leave: Optional[Callable[[], None]] = None):
+                 leave: Optional[Callable[[], None]] = None, screen: Optional[Screen] = None):
         self.uav, self.needed, self.epoch, self.adopt = uav, needed, epoch, adopt
+        self.screen = screen
         self.k = 0
         self.odometry: StepInbox = StepInbox(health, "odom")
         self.monitor_epochs: dict[int, int] = {}  # step -> the epoch of the monitor's index array
@@ -146,7 +148,13 @@ class AgentSteps:
 
     def add_odometry(self, uav: int, k: int, state) -> bool:
         """Keep UAV ``uav``'s state of step ``k``; False when it is history (older than any step a
-        link still needs) or a duplicate."""
+        link still needs), a duplicate, or stamped in the future (``screen``: formation_core.plausibility;
+        one out of range is kept as the UAV's last good state; the distance to the slot is checked for the
+        UAVs the agent needs now only)."""
+        if self.screen is not None:
+            state = self.screen.take(uav, k, state, self.k, far=uav in self.needed())
+            if state is None:
+                return False
         return self.odometry.add(uav, k, state, self.floor.get(uav, self.k)) == KEPT
 
     def add_monitor_epoch(self, k: int, epoch: int, leaving: bool = False) -> None:
@@ -239,8 +247,10 @@ class MonitorSteps:
     """
 
     def __init__(self, observed: Sequence[int], monitors: Sequence[int], health: Optional[Health] = None,
-                 own: Optional[int] = None):
+                 own: Optional[int] = None, screen: Optional[Screen] = None,
+                 out: Callable[[], Collection[int]] = tuple):
         self.observed, self.monitors, self.own = tuple(observed), tuple(monitors), own
+        self.screen, self.out = screen, out
         self.k = 0
         self.odometry: StepInbox = StepInbox(health, "odom")
         self.shared: StepInbox = StepInbox(health, "index")
@@ -261,7 +271,13 @@ class MonitorSteps:
         return [u for u in self.monitors if not self.silent(u, k)]
 
     def add_odometry(self, uav: int, k: int, state) -> bool:
-        """Keep UAV ``uav``'s state of step ``k``; False when it is history or a duplicate."""
+        """Keep UAV ``uav``'s state of step ``k``; False when it is history, a duplicate or stamped in the
+        future (``screen``, as the agent's; the distance to the slot is not checked for the UAVs ``out()``
+        of the formation: isolated or gone)."""
+        if self.screen is not None:
+            state = self.screen.take(uav, k, state, self.k, far=uav not in self.out())
+            if state is None:
+                return False
         return self.odometry.add(uav, k, state, self.k) == KEPT
 
     def add_shared(self, owner: int, k: int, value) -> bool:

@@ -31,6 +31,7 @@ from formation_core.consensus import AgentCore
 from formation_core.errors import BadMessage
 from formation_core.links import LinkReceiver
 from formation_core.lockstep import AgentSteps
+from formation_core.plausibility import Plausibility, Screen
 from formation_core.reference import step_time
 from formation_msgs.msg import Adjacency, FdiIndexArray, LockstepAck
 from formation_ros import conversions as cv
@@ -48,7 +49,8 @@ class AgentNode(FormationNode):
         self.link = LinkReceiver(self.uav, a.links)
         self.hears_all = a.links.active and self.p.mode == "lockstep"
         self.steps = AgentSteps(self.uav, self.core.needed, lambda: self.core.epoch, self.adopt, self.health,
-                                link=self.link, sources=self.subscribed, leave=self.on_leave)
+                                link=self.link, sources=self.subscribed, leave=self.on_leave,
+                                screen=Screen(Plausibility(self.p.vehicle, self.p.reference, self.p.dt_s), self.health))
         self.lockstep = self.p.mode == "lockstep"
 
         self.cmd_pub = self.pub(TwistStamped, names.CMD_VEL, qos.STREAM)
