@@ -52,7 +52,8 @@ class MonitorNode(FormationNode):
         self.steps = MonitorSteps(ids, ids, self.health, own=self.uav,
                                   screen=Screen(Plausibility(self.p.vehicle, self.p.reference, self.p.dt_s),
                                                 self.health),
-                                  out=lambda: self.core.removed)
+                                  out=lambda: self.core.removed,
+                                  clock_step=self.clock_step(self.p.dt_s, self.p.mode))
         self.lockstep = self.p.mode == "lockstep"
 
         self.index_pub = self.pub(FdiIndexArray, names.FDI_INDEX, qos.STREAM)

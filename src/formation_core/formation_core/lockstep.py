@@ -119,14 +119,18 @@ class AgentSteps:
     epoch : the agent's current epoch
     adopt : ``adopt(epoch, row)`` makes the agent use ``row`` from now on
     health : counters of the node
+    screen : the check of every state received (formation_core.plausibility), against the node's step:
+        the larger of the step it is at and ``clock_step()`` (real time: the step of its clock, which
+        goes on while a starved node falls behind)
     """
 
     def __init__(self, uav: int, needed: Callable[[], Sequence[int]], epoch: Callable[[], int],
                  adopt: Callable[[int, Sequence[int]], None], health: Optional[Health] = None,
                  link: Optional[LinkReceiver] = None, sources: Optional[Callable[[], Sequence[int]]] = None,
-                 leave: Optional[Callable[[], None]] = None, screen: Optional[Screen] = None):
+                 leave: Optional[Callable[[], None]] = None, screen: Optional[Screen] = None,
+                 clock_step: Callable[[], int] = lambda: 0):
         self.uav, self.needed, self.epoch, self.adopt = uav, needed, epoch, adopt
-        self.screen = screen
+        self.screen, self.clock_step = screen, clock_step
         self.k = 0
         self.odometry: StepInbox = StepInbox(health, "odom")
         self.monitor_epochs: dict[int, int] = {}  # step -> the epoch of the monitor's index array
@@ -152,7 +156,7 @@ class AgentSteps:
         one out of range is kept as the UAV's last good state; the distance to the slot is checked for the
         UAVs the agent needs now only)."""
         if self.screen is not None:
-            state = self.screen.take(uav, k, state, self.k, far=uav in self.needed())
+            state = self.screen.take(uav, k, state, max(self.k, self.clock_step()), far=uav in self.needed())
             if state is None:
                 return False
         return self.odometry.add(uav, k, state, self.floor.get(uav, self.k)) == KEPT
@@ -244,13 +248,15 @@ class MonitorSteps:
     observed : the UAVs whose odometry the monitor needs
     monitors : every monitor whose shared indices it needs
     health : counters of the node
+    screen, clock_step : as the agent's; ``out()``: the UAVs out of the formation (isolated or gone),
+        whose distance to their slot is not checked
     """
 
     def __init__(self, observed: Sequence[int], monitors: Sequence[int], health: Optional[Health] = None,
                  own: Optional[int] = None, screen: Optional[Screen] = None,
-                 out: Callable[[], Collection[int]] = tuple):
+                 out: Callable[[], Collection[int]] = tuple, clock_step: Callable[[], int] = lambda: 0):
         self.observed, self.monitors, self.own = tuple(observed), tuple(monitors), own
-        self.screen, self.out = screen, out
+        self.screen, self.out, self.clock_step = screen, out, clock_step
         self.k = 0
         self.odometry: StepInbox = StepInbox(health, "odom")
         self.shared: StepInbox = StepInbox(health, "index")
@@ -275,7 +281,7 @@ class MonitorSteps:
         future (``screen``, as the agent's; the distance to the slot is not checked for the UAVs ``out()``
         of the formation: isolated or gone)."""
         if self.screen is not None:
-            state = self.screen.take(uav, k, state, self.k, far=uav not in self.out())
+            state = self.screen.take(uav, k, state, max(self.k, self.clock_step()), far=uav not in self.out())
             if state is None:
                 return False
         return self.odometry.add(uav, k, state, self.k) == KEPT

@@ -108,3 +108,14 @@ def test_a_healthy_flight_with_failures_and_noise_meets_no_bound():
     record = batch.run(sc)
     assert "implausible" not in record.integrity
     assert [i.failed for i in record.isolations] == [f.uav for f in sc.failures]
+
+
+def test_in_real_time_the_future_is_judged_by_the_clock_so_a_starved_node_catches_up():
+    now = {"k": 0}
+    health = Health("agent")
+    steps = AgentSteps(1, lambda: [1], lambda: 0, lambda e, r: None, health, screen=Screen(BOUNDS, health),
+                       clock_step=lambda: now["k"])
+    assert not steps.add_odometry(1, 500, at_slot(1, 500))  # the clock says step 0: 25 s ahead
+    now["k"] = 495  # the node slept through 24.75 s; its clock went on
+    assert steps.add_odometry(1, 500, at_slot(1, 500)) and steps.odometry.latest[1][0] == 500
+    assert health.counters == {"dropped_odom_future": 1}

@@ -30,6 +30,7 @@ from rclpy.signals import SignalHandlerOptions
 from formation_core.errors import BadMessage, ParameterError
 from formation_core.health import Health
 from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
+from formation_core.reference import step_index
 from formation_msgs.msg import LockstepAck
 from formation_ros import conversions as cv
 from formation_ros import qos
@@ -294,6 +295,15 @@ class FormationNode(Node):
                 self._report()
             except Exception as exc:  # never let the report stop the teardown
                 self.get_logger().error(f"last health report failed: {exc}")
+
+    def clock_step(self, dt_s: float, mode: str) -> Callable[[], int]:
+        """What the core's screen (formation_core.plausibility) takes as the step this node is at besides
+        its own: in real time the step of its clock (sim time from ``/clock``), which goes on while a
+        starved node falls behind; in lockstep nothing (0): the node's own step alone, so what it drops
+        does not depend on timing."""
+        if mode == "lockstep":
+            return lambda: 0
+        return lambda: step_index(self.get_clock().now().nanoseconds * 1e-9, dt_s)
 
     def drop(self, reason: str, exc: Exception, topic: str = "") -> None:
         """A malformed message: dropped and counted, never a crash."""

@@ -50,7 +50,8 @@ class AgentNode(FormationNode):
         self.hears_all = a.links.active and self.p.mode == "lockstep"
         self.steps = AgentSteps(self.uav, self.core.needed, lambda: self.core.epoch, self.adopt, self.health,
                                 link=self.link, sources=self.subscribed, leave=self.on_leave,
-                                screen=Screen(Plausibility(self.p.vehicle, self.p.reference, self.p.dt_s), self.health))
+                                screen=Screen(Plausibility(self.p.vehicle, self.p.reference, self.p.dt_s), self.health),
+                                clock_step=self.clock_step(self.p.dt_s, self.p.mode))
         self.lockstep = self.p.mode == "lockstep"
 
         self.cmd_pub = self.pub(TwistStamped, names.CMD_VEL, qos.STREAM)
