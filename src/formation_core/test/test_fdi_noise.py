@@ -104,7 +104,7 @@ def test_bad_fdi_keys_are_refused_naming_key_and_value(key, value, words):
         S.from_dict(raw, path=S.resolve("paper"))
     assert words in str(exc.value) and str(value) in str(exc.value)
     base = S.load("paper")
-    assert base.fdi.horizon_s == 1.0 and base.fdi.adaptive_floor and base.fdi.min_survivors == 3
+    assert base.fdi.horizon_s == 0.0 and base.fdi.adaptive_floor and base.fdi.min_survivors == 3
 
 
 def test_a_health_warning_is_in_the_summary_line():

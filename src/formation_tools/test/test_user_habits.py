@@ -175,7 +175,7 @@ def test_the_figures_have_both_runs_the_renewed_links_two_distance_panels_and_th
     # the isolation time is the run's own (its summary), so the figure is checked against the flight it shows
     t_iso = next(d["time_s"] for d in json.loads((fdi / "summary.json").read_text())["detections"] if d["uav"] == 1)
     assert 90.0 <= t_iso <= 92.0  # UAV 1 fails at 85 s: isolated within [T_buffer, T_buffer + 2]
-    assert any(f"UAV 1 fails 85 s, isolated {t_iso:g} s" in t for t in texts), texts
+    assert any(f"UAV 1 fails 85 s, isolated {t_iso:.1f} s" in t for t in texts), texts  # the label has 0.1 s
     plt.close(fig)
     fig = plt.figure()
     healthy, with_failed = figures.distances(fig, run)
