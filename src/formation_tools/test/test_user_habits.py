@@ -183,7 +183,7 @@ def test_the_figures_have_both_runs_the_renewed_links_two_distance_panels_and_th
     assert f"d23 (renewed at {t_iso:.1f} s)" in labels, labels  # Eq. 32's link after UAV 1's isolation
     assert all("1" not in lab.split()[0] for lab in labels if lab.startswith("d"))
     assert with_failed.get_yscale() == "log"
-    assert f"d13 (dropped at {t_iso:g} s)" in [ln.get_label() for ln in with_failed.lines]
+    assert f"d13 (dropped at {t_iso:.1f} s)" in [ln.get_label() for ln in with_failed.lines]
     colours = [ln.get_color() for ln in healthy.lines + with_failed.lines if ln.get_label().startswith("d")]
     assert len(set(map(str, colours))) == len(colours)  # every pair its own colour
     plt.close(fig)
