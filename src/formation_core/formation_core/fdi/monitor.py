@@ -50,7 +50,8 @@ class FdiConfig:
     horizon_s: float = 0.0       #: the residual's velocity horizon [s], off by default (docs/design.md section 8)
     adaptive_floor: bool = True  #: the floor follows the noise the monitor measures (fdi/noise.py)
     min_survivors: int = 3       #: an isolation must leave at least this many UAVs (survivable())
-    #: the measured noise may only raise the floor (real time, where late inputs make errors it does not see)
+    #: the measured noise may only raise the floor (real time, where late inputs make errors it does not see;
+    #: always so with wind_compensation, where gusts do)
     floor_never_under_calibration: bool = False
     carry_suspects: bool = True  #: suspects apart from the isolated UAV keep prediction and timer (section 3)
     thresholds: ThresholdTable = field(default_factory=lambda: ThresholdTable(model="scheduled"))
@@ -290,7 +291,10 @@ class MonitorCore:
         if not self.config.adaptive_floor:
             return table.floor_m
         floor = self.noise.floor_m(table.floor_m)
-        return max(floor, table.floor_m) if self.config.floor_never_under_calibration else floor
+        # in wind the gusts move the UAVs off the prediction slowly, which the second differences do not
+        # see: the measured noise may only raise the floor there (docs/design.md section 9)
+        only_raise = self.config.floor_never_under_calibration or self.config.wind_compensation
+        return max(floor, table.floor_m) if only_raise else floor
 
     def noise_values(self) -> dict[str, str]:
         """The noise estimate as health values (``/diagnostics``)."""
