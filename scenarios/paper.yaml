@@ -48,6 +48,10 @@ fdi:
   settle_s: 10.0           # the turn phase falls back to 0 over this time after a turn
   thresholds_file: paper.thresholds.yaml   # written by `scripts/formation calibrate paper`
   paper_variable: {4: speed, 6: speed}     # Table 2: the wingmen's Eq. 29 uses speed, the others heading
+  ranging_threshold_m: 1.0 # a fix the radio ranges put this far off for buffer_s is isolated (sensor_bias)
+ranging:                   # radio ranging between the UAVs within detect_range_m (the true distances)
+  enabled: true
+  sigma_m: 0.1             # noise of one range [m]
 noise:
   position_sigma_m: 0.0    # standard deviation of the noise on every observed position [m]
   seed: 1

@@ -36,6 +36,21 @@ def test_lockstep_with_wind_and_a_degraded_uav_equals_the_in_process_run(tmp_pat
 
 
 @pytest.mark.timeout(300)
+def test_a_sensor_bias_is_found_by_the_radio_ranges_and_the_lockstep_flight_equals_the_in_process_run(tmp_path):
+    # the broadcast carries the biased fix and the ranges between the true positions; every monitor
+    # estimates the fixes' offsets from them (formation_core.ranging) and all isolate UAV 4 at one step
+    fly, run_dir = start_fly(tmp_path, "--fail", "4@2:sensor_bias", "--noise", "0.1", "--duration", "10")
+    assert fly.wait(timeout_s=240) == 0, fly.log_tail(40)
+    node_logs_are_clean(run_dir)
+    sc = S.load("paper").with_overrides(failures=[S.Failure(4, 2.0, "sensor_bias")], noise_sigma_m=0.1,
+                                        duration_s=10.0)
+    got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
+    # no index convicted it ("by" is empty): the ranging evidence did
+    assert [(d["uav"], d["by"]) for d in got["detections"]] == [(4, [])] and got["false_alarms"] == []
+    assert 5.0 <= got["detections"][0]["delay_s"] <= 7.0
+
+
+@pytest.mark.timeout(300)
 @pytest.mark.parametrize("kind", ["crash", "hang"])
 def test_a_process_fault_isolates_its_uav_and_the_flight_goes_on(tmp_path, kind):
     fly, run_dir = start_fly(tmp_path, "--fail", f"3@3:{kind}", "--duration", "20")

@@ -32,6 +32,7 @@ from formation_core.fdi.indices import IndexArray
 from formation_core.fdi.monitor import STALE_AFTER_S, Isolation, MonitorCore
 from formation_core.lockstep import MonitorSteps
 from formation_core.plausibility import Plausibility, Screen
+from formation_core.ranging import Ranges
 from formation_core.reference import step_time
 from formation_msgs.msg import Adjacency, FailureReport, FdiIndexArray, FormationStates, LeaveNotice, LockstepAck
 from formation_msgs.srv import LeaveFormation
@@ -40,6 +41,8 @@ from formation_ros import names, qos
 from formation_ros.node import FormationNode, run_node
 from formation_ros.params import declare_monitor
 
+#: broadcasts whose ranges wait for their step at most (a flood of future stamps cannot grow the node)
+MAX_PENDING_RANGES = 100
 
 class MonitorNode(FormationNode):
     def __init__(self, **node_kw) -> None:
@@ -55,6 +58,7 @@ class MonitorNode(FormationNode):
         self.core = MonitorCore(self.uav, m.graph, self.p.reference, fdi, self.p.vehicle, self.p.gains,
                                 self.p.dt_s, self.p.substeps)
         self.core.leave_s = m.leave_s
+        self.ranges: dict[int, Ranges] = {}  # step -> the radio ranges of its broadcast
         self.steps = MonitorSteps(ids, ids, self.health, own=self.uav,
                                   screen=Screen(Plausibility(self.p.vehicle, self.p.reference, self.p.dt_s),
                                                 self.health),
@@ -103,9 +107,12 @@ class MonitorNode(FormationNode):
         arrays of different lengths, a stamp off the grid) is dropped and counted whole."""
         try:
             states, k = cv.states_of(msg, self.p.ids), cv.grid_step(msg.header.stamp, self.p.dt_s)
+            ranges = cv.ranges_of(msg, self.p.ids)
         except BadMessage as exc:
             self.drop("states", exc, names.STATES)
             return
+        if k >= self.steps.k and len(self.ranges) < MAX_PENDING_RANGES:
+            self.ranges[k] = ranges  # the step's radio ranges come with its broadcast (formation_core.ranging)
         for u in self.p.ids:
             if u not in states:  # absent from the broadcast: its radio is lost
                 self.steps.mark_absent(u, k)
@@ -196,7 +203,9 @@ class MonitorNode(FormationNode):
         t = step_time(k, self.p.dt_s)
         leaving = [owner for owner, value in shared.items() if len(value) > 2 and value[2]]
         shared = {owner: value[:2] for owner, value in shared.items()}
-        step = self.core.step(t, states, shared, stale, leaving)
+        step = self.core.step(t, states, shared, stale, leaving, ranges=self.ranges.pop(k, None))
+        for old in [j for j in self.ranges if j < k]:
+            del self.ranges[old]
         if step.announces:
             self.leave_pub.publish(cv.leave_notice_msg(self.uav, t))
             self.get_logger().info(f"t={t:.2f} s: UAV {self.uav} leaves the formation")

@@ -41,6 +41,7 @@ from formation_core.health import Health
 from formation_core.leave import Leave
 from formation_core.links import RADIO_LOSS, LinkReceiver
 from formation_core.plausibility import Plausibility, screen_step
+from formation_core.ranging import Ranger
 from formation_core.reference import step_time
 from formation_core.scenario import Scenario
 from formation_core.wind import field as wind_field
@@ -109,6 +110,7 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
     agents = make_agents(sc)
     monitors = make_monitors(sc)
     rng = np.random.default_rng(sc.seed) if sc.noise_sigma_m > 0 else None
+    ranger = Ranger(ids, sc.fdi.detect_range_m, sc.ranging, sc.seed) if sc.ranging.enabled else None
     n_steps = sc.n_steps
     times = np.array([step_time(k, sc.dt_s) for k in range(n_steps + 1)])
     states = np.zeros((n_steps + 1, len(ids), 5))
@@ -133,7 +135,8 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
         for f in world.failed_at(t):
             if f.kind == RADIO_LOSS:
                 silent_from.setdefault(f.uav, k)
-        obs = observe(world.states, rng, sc.noise_sigma_m)
+        obs = observe(world.states, rng, sc.noise_sigma_m, world.fix_offsets(t))
+        ranges = ranger.measure(world.states, tuple(silent_from)) if ranger is not None else None
         broadcast = {u: obs[r] for r, u in enumerate(ids)}
         failing = bounds.failing(k, broadcast)  # none in a healthy flight (formation_core.plausibility)
         unneeded = set(ids).difference(*(agents[u].needed() for u in ids)) if failing else ()
@@ -164,7 +167,7 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
                                    out=monitors[u].removed, failing=failing)
             else:
                 monitor_good[u].update(obs_map)
-            step = monitors[u].step(t, seen, shared, leaving=leaving)
+            step = monitors[u].step(t, seen, shared, leaving=leaving, ranges=ranges)
             new_shared[u] = (step.epoch, step.entries)
             record.fdi.extend((t, step.epoch, e) for e in step.entries)
             if step.isolation is not None:

@@ -35,7 +35,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from formation_core.links import RADIO_LOSS
+from formation_core.links import RADIO_LOSS, SENSOR_BIAS
 from formation_core.reference import step_index
 
 
@@ -153,6 +153,14 @@ FAILURES: dict[str, FailureKind] = {k.name: k for k in (
                 physical="loss of control authority (a weak motor, a sagging battery): both commands scaled by VALUE, "
                 "so the vehicle falls behind its reference until its feedback makes up for it",
                 seen="its residual grows at once, by about (1 - VALUE) x the formation speed", command=_degraded),
+    FailureKind(SENSOR_BIAS, unit="m", default=3.0, lo=0.0, hi=100.0, lo_open=True,
+                value_means="how far east of the true position the UAV reports itself",
+                physical="a GPS fault: from the onset the UAV's position fix is VALUE metres east of the truth; its "
+                "own controller and every observer are fed the wrong position, so its controller moves the real UAV "
+                "VALUE metres west of its slot while the broadcast shows it on the slot",
+                seen="the broadcast jumps VALUE metres at the onset, then looks like a healthy formation again; the "
+                "radio ranges to the UAVs around it disagree with the broadcast positions from the onset on "
+                "(formation_core.ranging): the ranging evidence isolates it"),
     FailureKind("crash", process=True,
                 physical="the agent's process dies (fly: SIGKILL at the onset); its UAV receives no commands and is "
                 "held at zero, as for stop, from the step the simulator loses the agent",
@@ -285,6 +293,17 @@ class World:
             u[k] = f.spec.command(f, t_s, u[k], last)
         return saturate(u, self.vehicle) if failed else u
 
+    def fix_offsets(self, t_s: float) -> Optional[np.ndarray]:
+        """``(n, 2)`` offsets of every UAV's position fix at ``t_s`` from the truth (``sensor_bias``:
+        VALUE metres east from the onset), or None when no fix is offset."""
+        biased = [f for f in self.failed_at(t_s) if f.kind == SENSOR_BIAS]
+        if not biased:
+            return None
+        out = np.zeros((len(self.ids), 2))
+        for f in biased:
+            out[self.ids.index(f.uav), 0] = f.value
+        return out
+
     def step(self, t_s: float, commands: np.ndarray, dt_s: float, substeps: int) -> np.ndarray:
         """Advance from ``t_s`` by ``dt_s`` with ``commands`` held; returns the new states."""
         u = self.applied(t_s, commands)
@@ -312,13 +331,17 @@ def initial_states(ids: Sequence[int], output_points: np.ndarray, heading_rad: f
     return out
 
 
-def observe(states: np.ndarray, rng: np.random.Generator | None, sigma_m: float) -> np.ndarray:
-    """What the UAVs broadcast: the states with Gaussian noise of ``sigma_m`` on every position.
+def observe(states: np.ndarray, rng: np.random.Generator | None, sigma_m: float,
+            offsets: Optional[np.ndarray] = None) -> np.ndarray:
+    """What the UAVs broadcast: the states with Gaussian noise of ``sigma_m`` on every position,
+    plus each fix's ``offsets`` (``World.fix_offsets``: a ``sensor_bias``).
 
     Always draws ``(n, 2)`` samples when ``sigma_m > 0``, so a seeded run is the same
     whatever the topology.
     """
     obs = np.array(states, dtype=float)
+    if offsets is not None:
+        obs[:, :2] += offsets
     if sigma_m > 0:
         assert rng is not None, "a noise sigma needs a seeded generator"
         obs[:, :2] += rng.normal(0.0, sigma_m, size=(len(obs), 2))

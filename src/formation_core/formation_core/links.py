@@ -130,11 +130,13 @@ class LinkReceiver:
 
 
 def separate_ground_truth(noise_sigma_m: float, failure_kinds: Sequence[str]) -> bool:
-    """Does the simulator publish ``/uavN/ground_truth`` apart from the odometry?  With noise (the
-    odometry is not the truth) and with a ``radio_loss`` (a silent UAV's odometry stops; the flight
-    record still needs its true states)."""
-    return noise_sigma_m > 0 or RADIO_LOSS in failure_kinds
+    """Does the simulator publish ``/uavN/ground_truth`` apart from the odometry?  With noise or a
+    ``sensor_bias`` (the odometry is not the truth) and with a ``radio_loss`` (a silent UAV's odometry
+    stops; the flight record still needs its true states)."""
+    return noise_sigma_m > 0 or RADIO_LOSS in failure_kinds or SENSOR_BIAS in failure_kinds
 
 
 #: the failure kind of a UAV whose radio is lost (formation_core.dynamics.FAILURE_KINDS)
 RADIO_LOSS = "radio_loss"
+#: the failure kind of a UAV whose position fix is offset (formation_core.dynamics.SENSOR_BIAS)
+SENSOR_BIAS = "sensor_bias"

@@ -26,6 +26,7 @@ from formation_core.fdi.thresholds import MODELS, VARIABLES, ThresholdTable, loa
 from formation_core.graph import has_spanning_tree, validate_receive_from
 from formation_core.leave import Leave
 from formation_core.links import MAX_DELAY_STEPS, MAX_LOSS, RADIO_LOSS, LinkModel
+from formation_core.ranging import RangingConfig
 from formation_core.reference import FormationReference, Turn
 from formation_core.validation import fail, integer, mapping, number, uav_id, value
 from formation_core.wind import STILL, WindConfig
@@ -105,6 +106,8 @@ class Scenario:
     #: graceful leaves (formation_core.leave)
     leaves: tuple[Leave, ...] = ()
     wind: WindConfig = STILL
+    #: radio ranging between the UAVs (formation_core.ranging), seeded by ``seed``
+    ranging: RangingConfig = field(default_factory=RangingConfig)
 
     @property
     def wind_seed(self) -> int:
@@ -262,6 +265,15 @@ def parse_wind(raw: Any, key: str = "wind") -> WindConfig:
     return check_wind(cfg, key)
 
 
+def parse_ranging(raw: Any, key: str = "ranging") -> RangingConfig:
+    """The ``ranging`` key: ``{enabled, sigma_m}`` (both optional; on, with 0.1 m of noise, when left out)."""
+    r = mapping(raw or {}, key, ("enabled", "sigma_m"))
+    try:
+        return RangingConfig(**r)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
 def load(name_or_path: Optional[str] = None, *, require_thresholds: bool = True) -> Scenario:
     """Load and validate a scenario file (a name in ``scenarios/`` or a path)."""
     path = resolve(name_or_path)
@@ -273,7 +285,7 @@ def load(name_or_path: Optional[str] = None, *, require_thresholds: bool = True)
 
 
 TOP_KEYS = ("name", "description", "uavs", "graph", "gains", "vehicle", "timing", "formation", "initial",
-            "failures", "fdi", "noise", "wind", "duration_s", "links", "leave")
+            "failures", "fdi", "noise", "wind", "duration_s", "links", "leave", "ranging")
 
 
 def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool = True) -> Scenario:
@@ -383,7 +395,8 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
 
     fd = mapping(top.get("fdi", {}), "fdi", ("enabled", "method", "buffer_s", "detect_range_m", "threshold_model",
                                                "settle_s", "thresholds_file", "paper_variable", "silence_s",
-                                               "wind_compensation", "horizon_s", "adaptive_floor", "min_survivors"))
+                                               "wind_compensation", "horizon_s", "adaptive_floor", "min_survivors",
+                                               "ranging_threshold_m"))
     adaptive = fd.get("adaptive_floor", True)
     if not isinstance(adaptive, bool):
         raise fail("fdi.adaptive_floor", adaptive, "true or false")
@@ -424,9 +437,10 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
                       thresholds=ThresholdTable(model=model, settle_s=number(fd, "settle_s", "fdi", 10.0,
                                                                               check=lambda x: x >= 0,
                                                                               allowed="a time >= 0 [s]")),
-                      silence_s=number(fd, "silence_s", "fdi", 1.0, **pos), wind_compensation=compensate),
+                      silence_s=number(fd, "silence_s", "fdi", 1.0, **pos), wind_compensation=compensate,
+                      ranging_threshold_m=number(fd, "ranging_threshold_m", "fdi", 1.0, **pos)),
         links=links, leaves=leaves, noise_sigma_m=sigma, seed=seed, duration_s=duration, thresholds_path=thr_path,
-        paper_variables=paper_var, wind=parse_wind(top.get("wind")))
+        paper_variables=paper_var, wind=parse_wind(top.get("wind")), ranging=parse_ranging(top.get("ranging")))
     if require_thresholds:
         if thr_path is None:
             raise ConfigError(f"fdi.thresholds_file: missing; run `scripts/formation calibrate {path or name}` "

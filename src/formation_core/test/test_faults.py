@@ -156,8 +156,8 @@ def test_adding_wind_leaves_the_noise_samples_of_a_flight_unchanged():
     seen = []
     real_observe = batch.observe
 
-    def spy(states, rng, sigma):
-        obs = real_observe(states, rng, sigma)
+    def spy(states, rng, sigma, offsets=None):
+        obs = real_observe(states, rng, sigma, offsets)
         seen[-1].append(obs - states)
         return obs
 

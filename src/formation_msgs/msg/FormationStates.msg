@@ -14,3 +14,11 @@ float64[] y_m
 float64[] psi_rad
 float64[] v_m_s
 float64[] omega_rad_s
+
+# Radio ranging (formation_core.ranging): the distance measured between UAVs range_a_ids[k] and
+# range_b_ids[k] at this step, range_m[k] [m], for every pair within the radio range (the
+# scenario's fdi.detect_range_m): the true distance plus seeded noise, no position fix in it.
+# Empty with ranging off. A UAV whose radio is lost ranges with nobody.
+uint8[] range_a_ids
+uint8[] range_b_ids
+float64[] range_m

@@ -42,6 +42,7 @@ from formation_core.fdi.monitor import AdjacencyRow, FailureNotice
 from formation_core.graph import StabilityReport
 from formation_core.health import Health
 from formation_core.leave import Leave
+from formation_core.ranging import NO_RANGES, Ranges
 from formation_core.reference import step_index, step_time
 from formation_msgs.msg import (
     Adjacency,
@@ -153,15 +154,38 @@ def state_of(msg: Any, uav: Optional[int] = None) -> np.ndarray:
 
 # -- the positioning broadcast <-> states ----------------------------------------------------------
 def states_msg(ids: Sequence[int], states: np.ndarray, t_s: float,
-               msg: Optional[FormationStates] = None) -> FormationStates:
-    """``formation_msgs/FormationStates`` of the states ``(n, 5)`` of UAVs ``ids`` (in row order) at ``t_s``."""
+               msg: Optional[FormationStates] = None, ranges: Ranges = NO_RANGES) -> FormationStates:
+    """``formation_msgs/FormationStates`` of the states ``(n, 5)`` of UAVs ``ids`` (in row order) at ``t_s``,
+    with the step's radio ``ranges``."""
     msg = FormationStates() if msg is None else msg
     set_stamp(msg.header.stamp, t_s)
     msg.header.frame_id = WORLD_FRAME
     cols = np.asarray(states, dtype=float).reshape(len(ids), 5).T
     msg.uav_ids = [int(u) for u in ids]
     msg.x_m, msg.y_m, msg.psi_rad, msg.v_m_s, msg.omega_rad_s = (c.tolist() for c in cols)
+    msg.range_a_ids, msg.range_b_ids, msg.range_m = list(ranges.a), list(ranges.b), list(ranges.r_m)
     return msg
+
+
+def ranges_of(msg: Any, ids: Optional[Sequence[int]] = None) -> Ranges:
+    """The radio ranges of a ``FormationStates`` (none in a bag recorded before they existed).
+
+    Raises
+    ------
+    BadMessage : arrays of different lengths, an id not among ``ids`` (when given), a pair of one UAV,
+        a range that is negative or not finite
+    """
+    a, b, r = (list(getattr(msg, f, ())) for f in ("range_a_ids", "range_b_ids", "range_m"))
+    if not (len(a) == len(b) == len(r)):
+        raise BadMessage(f"ranges: {len(a)} range_a_ids, {len(b)} range_b_ids and {len(r)} range_m")
+    if ids is not None and any(u not in ids for u in a + b):
+        raise BadMessage(f"ranges between UAVs {sorted(set(a + b) - set(ids))}; allowed: ids among {list(ids)}")
+    if any(x == y for x, y in zip(a, b)):
+        raise BadMessage("a range between a UAV and itself")
+    bad = [x for x in r if not (math.isfinite(x) and x >= 0)]
+    if bad:
+        raise BadMessage(f"ranges must be finite and >= 0 [m], got {bad}")
+    return Ranges(a=tuple(int(x) for x in a), b=tuple(int(x) for x in b), r_m=tuple(float(x) for x in r))
 
 
 def states_of(msg: Any, ids: Optional[Sequence[int]] = None) -> dict[int, np.ndarray]:

@@ -29,6 +29,7 @@ from formation_core.fdi.indices import METHODS
 from formation_core.fdi.monitor import FdiConfig
 from formation_core.fdi.thresholds import MODELS, load_table
 from formation_core.links import MAX_DELAY_STEPS, MAX_LOSS, LinkModel
+from formation_core.ranging import RangingConfig
 from formation_core.reference import FormationReference, Turn
 from formation_core.scenario import Scenario, format_fail_option, parse_fail_option
 from formation_core.wind import RULES as WIND_RULES
@@ -153,6 +154,8 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
         "wind": {"speed_m_s": float(sc.wind.speed_m_s), "direction_deg": float(sc.wind.direction_deg),
                  "gust_sigma_m_s": float(sc.wind.gust_sigma_m_s), "gust_tau_s": float(sc.wind.gust_tau_s),
                  "seed": int(sc.wind_seed)},
+        "ranging": {"enabled": sc.ranging.enabled, "sigma_m": float(sc.ranging.sigma_m),
+                    "range_m": float(sc.fdi.detect_range_m)},
         "duration_s": float(sc.duration_s),
         "wait_for_recorder": True,  # /clock and /formation/markers are volatile: the bag must have them all
         # 51 node processes (25 UAVs) took more than 60 s to start on 2 shared cores (2026-12-15)
@@ -172,7 +175,8 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
                     "silence_s": float(sc.fdi.silence_s),
                     "wind_compensation": sc.fdi.wind_compensation,
                     "horizon_s": sc.fdi.horizon_s, "adaptive_floor": sc.fdi.adaptive_floor,
-                    "min_survivors": sc.fdi.min_survivors},
+                    "min_survivors": sc.fdi.min_survivors,
+                    "ranging_threshold_m": float(sc.fdi.ranging_threshold_m)},
             "leave_s": float(leave[0]) if leave else -1.0}}
     return out
 
@@ -369,7 +373,10 @@ def declare_monitor(node: Any) -> MonitorParams:
                                       "this long is isolated as silent [s]", lo=1e-3, hi=1e4),
                     wind_compensation=declare(node, "fdi.wind_compensation", False, "residual method: predict in "
                                               "the wind estimated from the broadcast and leave the formation's "
-                                              "common displacement out of every residual"))
+                                              "common displacement out of every residual"),
+                    ranging_threshold_m=declare(node, "fdi.ranging_threshold_m", 1.0, "a UAV whose fix the radio "
+                                                "ranges put this far off for buffer_s is isolated [m]",
+                                                lo=1e-3, hi=1e4))
     leave = declare(node, "leave_s", -1.0, "when this monitor's UAV leaves the formation [s] (< 0: never)",
                     lo=-1.0, hi=36000.0)
     return MonitorParams(formation=p, uav=uav, graph=rows, fdi=fdi, leave_s=leave if leave >= 0 else None)
@@ -384,6 +391,8 @@ class SimParams:
     seed: int
     duration_s: float
     wind: WindConfig                   #: with its seed resolved (wind.seed)
+    ranging: RangingConfig
+    range_m: float                     #: the radio range of the ranging (the scenario's fdi.detect_range_m)
     agents: tuple[int, ...]            #: UAVs whose agent takes part (is waited for in lockstep)
     monitors: tuple[int, ...]          #: UAVs whose monitor takes part
     wait_for_recorder: bool
@@ -420,6 +429,11 @@ def declare_sim(node: Any) -> SimParams:
         seed=declare(node, "noise.seed", 1, "noise seed", lo=0, hi=2**31 - 1),
         duration_s=declare(node, "duration_s", 220.0, "flight duration [s]", lo=0.001, hi=36000.0),
         wind=declare_wind(node),
+        ranging=RangingConfig(enabled=declare(node, "ranging.enabled", True, "measure the distances between the "
+                                              "UAVs within range_m (radio ranging)"),
+                              sigma_m=declare(node, "ranging.sigma_m", 0.1, "noise of one range [m]", lo=0.0,
+                                              hi=10.0)),
+        range_m=declare(node, "ranging.range_m", 20.0, "the radio range of the ranging [m]", lo=1e-3, hi=1e6),
         agents=tuple(parse_id_list(declare(node, "agents", format_id_list(ids),
                                            "UAVs whose agent takes part (is waited for in lockstep)"), "agents", ids)),
         monitors=tuple(parse_id_list(declare(node, "monitors", format_id_list(ids),

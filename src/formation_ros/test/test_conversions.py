@@ -76,6 +76,31 @@ def test_a_malformed_positioning_broadcast_is_a_bad_message(change, words):
         cv.states_of(msg, [1, 2, 3])
 
 
+def test_the_radio_ranges_ride_the_broadcast_exactly():
+    from formation_core.ranging import Ranges
+
+    rg = Ranges(a=(1, 1, 2), b=(2, 3, 3), r_m=(12.1, 14.25, 19.999))
+    back = cv.ranges_of(cv.states_msg([1, 2, 3], np.zeros((3, 5)), 0.0, ranges=rg), [1, 2, 3])
+    assert back == rg
+    assert len(cv.ranges_of(cv.states_msg([1, 2, 3], np.zeros((3, 5)), 0.0), [1, 2, 3])) == 0
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda m: setattr(m, "range_m", [1.0]), "2 range_a_ids, 2 range_b_ids and 1 range_m"),
+    (lambda m: setattr(m, "range_b_ids", [2, 9]), "ranges between UAVs \\[9\\]"),
+    (lambda m: setattr(m, "range_b_ids", [1, 3]), "a UAV and itself"),
+    (lambda m: setattr(m, "range_m", [1.0, -2.0]), "finite and >= 0"),
+    (lambda m: setattr(m, "range_m", [math.inf, 2.0]), "finite and >= 0"),
+])
+def test_malformed_ranges_are_a_bad_message(change, words):
+    from formation_core.ranging import Ranges
+
+    msg = cv.states_msg([1, 2, 3], np.zeros((3, 5)), 0.0, ranges=Ranges(a=(1, 2), b=(2, 3), r_m=(10.0, 11.0)))
+    change(msg)
+    with pytest.raises(BadMessage, match=words):
+        cv.ranges_of(msg, [1, 2, 3])
+
+
 @pytest.mark.parametrize("state, uav, words", [
     ([math.nan, 0, 0, 2, 0], 1, "non-finite"),
     ([0, 0, 0, 2, 0], 2, "child_frame_id"),

@@ -25,7 +25,8 @@ from formation_core.scenario import SEED_MAX, Scenario
 
 SLACK_S = DETECTION_SLACK_S  #: allowed delay past buffer_s [s], unless the kind says otherwise
 TAIL_S = 12.0     #: seconds flown after buffer_s + slack, to catch a late wrong isolation
-KIND_ROWS = ("stop", "freeze", "drift", "degraded")  #: the kinds a grid can fly (process faults: as stop)
+#: the kinds a grid can fly (process faults fly as stop)
+KIND_ROWS = ("stop", "freeze", "drift", "degraded", "sensor_bias")
 
 
 def slack_s(kind: str) -> float:

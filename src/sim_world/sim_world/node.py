@@ -39,8 +39,9 @@ from visualization_msgs.msg import MarkerArray
 
 from formation_core.dynamics import Failure, World, observe
 from formation_core.errors import BadMessage
-from formation_core.links import RADIO_LOSS, separate_ground_truth
+from formation_core.links import RADIO_LOSS, SENSOR_BIAS, separate_ground_truth
 from formation_core.lockstep import KEPT, Barrier, StepInbox
+from formation_core.ranging import NO_RANGES, Ranger
 from formation_core.reference import step_time
 from formation_core.wind import field as wind_field
 from formation_msgs.msg import Adjacency, FaultEvent, FdiIndexArray, FormationStates, LockstepAck
@@ -79,6 +80,8 @@ class SimNode(FormationNode):
                            wind=wind_field(s.wind, s.wind.seed, self.p.dt_s))
         self.process_faults = {f.uav: f for f in s.failures if f.spec.process}
         self.rng = np.random.default_rng(s.seed) if self.sigma > 0 else None
+        # radio ranging from the true positions, from the same seed as the in-process run (formation_core.ranging)
+        self.ranger = Ranger(ids, s.range_m, s.ranging, s.seed) if s.ranging.enabled else None
         self.n_steps = int(round(self.duration / self.p.dt_s))
         self.markers_every = max(1, int(round(s.markers_period_s / self.p.dt_s)))
         self.k = 0
@@ -203,9 +206,9 @@ class SimNode(FormationNode):
             if f.spec.process:
                 raise ValueError(f"kind {f.kind!r} is a process fault: the launcher causes it (fly --fail "
                                  f"{f.uav}@TIME:{f.kind}); the simulator cannot stop another process")
-            if f.kind == RADIO_LOSS and not self.truth_pubs:
-                raise ValueError(f"kind {RADIO_LOSS} must be scheduled before the flight (--fail "
-                                 f"UAV@TIME:{RADIO_LOSS}): the flight record needs the ground-truth topics it starts")
+            if f.kind in (RADIO_LOSS, SENSOR_BIAS) and not self.truth_pubs:
+                raise ValueError(f"kind {f.kind} must be scheduled before the flight (--fail "
+                                 f"UAV@TIME:{f.kind}): the flight record needs the ground-truth topics it starts")
         except ValueError as exc:
             resp.accepted, resp.message = False, str(exc)
             return resp
@@ -219,7 +222,7 @@ class SimNode(FormationNode):
     def publish_step(self, k: int) -> None:
         t = step_time(k, self.p.dt_s)
         self.clock_pub.publish(cv.clock_msg(t))
-        obs = observe(self.world.states, self.rng, self.sigma)
+        obs = observe(self.world.states, self.rng, self.sigma, self.world.fix_offsets(t))
         failed = self.world.failed_at(t)
         for f in failed:
             if f.kind == RADIO_LOSS and f.uav not in self.silent:
@@ -233,7 +236,8 @@ class SimNode(FormationNode):
             if u not in self.silent:
                 self.odom_pubs[u].publish(cv.odometry_msg(u, obs[r], t, self.odom_msgs[u]))
         rows = [r for r, u in enumerate(self.ids) if u not in self.silent]
-        self.states_pub.publish(cv.states_msg([self.ids[r] for r in rows], obs[rows], t, self.states_msg))
+        ranges = self.ranger.measure(self.world.states, tuple(self.silent)) if self.ranger is not None else NO_RANGES
+        self.states_pub.publish(cv.states_msg([self.ids[r] for r in rows], obs[rows], t, self.states_msg, ranges))
         for f in failed + [f for f in self.process_faults.values() if f.time_s <= t]:
             if f.uav not in self.announced:
                 self.announced.add(f.uav)

@@ -27,6 +27,7 @@ from formation_core.fdi.thresholds import ThresholdTable
 from formation_core.fdi.twin import FormationTwin, TwinPool, WindEstimate
 from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, stability
 from formation_core.linearisation import output_point
+from formation_core.ranging import Ranges, fix_offsets
 from formation_core.reference import FormationReference, step_index
 
 #: real time: a peer's shared entries older than this (behind the step before the one decided) are
@@ -62,6 +63,9 @@ class FdiConfig:
     #: the formation's common displacement from the prediction (the median over the UAVs in the graph),
     #: what the estimate's error does to all alike.  Off: the paper's still-air prediction, exactly.
     wind_compensation: bool = False
+    #: a UAV whose fix the radio ranges put further than this off its broadcast position for ``buffer_s``
+    #: is isolated (formation_core.ranging; a ``sensor_bias``) [m]
+    ranging_threshold_m: float = 1.0
 
     def __post_init__(self) -> None:
         if not self.silence_s > 0:
@@ -90,7 +94,9 @@ class Isolation:
     report: StabilityReport             #: Sec. 4 check of the gains on the new graph
     before: tuple[int, ...] = ()        #: the UAVs isolated before it, in order
     stale: tuple[int, ...] = ()         #: real time: peers whose entries were stale or missing
-    cause: str = "indices"              #: "indices" (Sec. 5's rule) or "silence" (absent past fdi.silence_s)
+    #: "indices" (Sec. 5's rule), "silence" (absent past fdi.silence_s) or "ranging" (its fix off the radio
+    #: ranges past fdi.ranging_threshold_m: formation_core.ranging)
+    cause: str = "indices"
 
     @property
     def notice(self) -> "FailureNotice":
@@ -187,6 +193,8 @@ class MonitorCore:
         self.noise = NoiseEstimate(config.thresholds.floor_m / FLOOR_SIGMAS)
         self.refused: dict[int, tuple[float, str]] = {}  #: UAV -> (first time, why) of an isolation refused
         self._carry: dict[int, float] = {}  #: suspects carried over the last isolation -> since when over [s]
+        #: the ranging evidence of the last step (formation_core.ranging): UAV -> (fix offset [m], seconds over)
+        self.ranging: dict[int, tuple[float, float]] = {}
 
     @property
     def neighbours(self) -> list[int]:
@@ -222,9 +230,12 @@ class MonitorCore:
             live = [e for owner, (epoch, entries) in sorted(shared.items())
                     if epoch == self.epoch and owner not in self.removed for e in entries]
             failed = isolate(live, self.config.buffer_s, self.removed)
-            if failed is None:
-                return None
-            reporters = tuple(sorted({e.owner for e in live if failed in e.members and e.over}))
+            if failed is not None:
+                reporters = tuple(sorted({e.owner for e in live if failed in e.members and e.over}))
+            else:
+                failed, reporters, cause = self._ranging_suspect(), (), "ranging"
+                if failed is None:
+                    return None
         rows = self._reconnected(failed, states)
         why = survivable(rows, self.config.min_survivors)
         if why:
@@ -238,6 +249,25 @@ class MonitorCore:
         return Isolation(failed=failed, time_s=now_s, epoch=self.epoch, reporters=reporters,
                          receive_from=copy_receive_from(self.rows), report=self.stability(),
                          before=decision.before, stale=decision.stale, cause=cause)
+
+    def _ranging_suspect(self) -> Optional[int]:
+        """The UAV whose fix the ranges have put over ``fdi.ranging_threshold_m`` off for ``T_buffer``, the
+        furthest off of several; None when there is none.  Every monitor computes it from the same
+        broadcast, so all reach it at the same step without sharing it."""
+        due = [(offset, u) for u, (offset, secs) in self.ranging.items()
+               if secs >= self.config.buffer_s - 1e-9 and u not in self.removed]
+        return max(due)[1] if due else None
+
+    def update_ranging(self, now_s: float, states: Mapping[int, np.ndarray], ranges: Optional[Ranges]) -> None:
+        """This step's ranging evidence: each UAV's fix offset estimated from ``ranges`` against the broadcast
+        ``states``, over the UAVs of the graph (formation_core.ranging), and how long it has been over."""
+        if ranges is None or not len(ranges) or not self.config.enabled or self.uav in self.removed:
+            self.ranging = {}
+            return
+        offsets = fix_offsets(ranges, states, [u for u in sorted(self.rows) if u not in self.removed])
+        thr = self.config.ranging_threshold_m
+        self.ranging = {u: (off, self.persistence.update(("ranging", u), off >= thr, now_s))
+                        for u, off in offsets.items()}
 
     def silent(self, now_s: float) -> list[int]:
         """The UAVs of the graph absent from the broadcast for ``fdi.silence_s`` or more (a deadline on
@@ -334,6 +364,7 @@ class MonitorCore:
         self.rows = {u: list(row) for u, row in history[-1].graph} if history else copy_receive_from(self.rows0)
         self.epoch = len(history)
         self.persistence.reset()
+        self.ranging = {}
 
     def entries(self, now_s: float, states: Mapping[int, np.ndarray]) -> tuple[IndexEntry, ...]:
         """This monitor's indices at ``now_s`` on the topology in force."""
@@ -369,7 +400,7 @@ class MonitorCore:
 
     def step(self, now_s: float, states: Mapping[int, np.ndarray],
              shared: Mapping[int, tuple[int, Sequence[IndexEntry]]], stale: Sequence[int] = (),
-             leaving: Sequence[int] = ()) -> MonitorStep:
+             leaving: Sequence[int] = (), ranges: Optional[Ranges] = None) -> MonitorStep:
         """One control period: remove the UAVs whose monitors announced a leave at the last period
         (``leaving``), else decide from last period's shared entries; then compute this period's.
 
@@ -406,7 +437,9 @@ class MonitorCore:
                      and self.uav not in self.removed)
         self.announced = self.announced or announces
         # the flag stays on in every later index array: a real-time peer that missed one still sees it
-        return MonitorStep(entries=self.entries(now_s, states), epoch=self.epoch, isolation=isolation,
+        entries = self.entries(now_s, states)
+        self.update_ranging(now_s, states, ranges)
+        return MonitorStep(entries=entries, epoch=self.epoch, isolation=isolation,
                            leaving=self.announced, announces=announces, left=left)
 
 

@@ -1,0 +1,119 @@
+"""Radio ranging: a measurement of the formation that no position fix enters (ROS-free).
+
+A ``sensor_bias`` (a GPS fault) offsets what a UAV reports of its position.  Its own controller
+absorbs the offset: the real UAV moves off its slot and the broadcast shows it on the slot, a
+healthy formation to every residual and index built on the broadcast.  Real swarms meet this with
+a relative measurement: radio ranging between vehicles.  So the simulator measures, every control
+step, the distance between every pair of UAVs within the detection range ``fdi.detect_range_m``
+(the radio range of Eq. 32), from the *true* positions, plus seeded Gaussian noise of
+``ranging.sigma_m``, and sends the ranges with the positioning broadcast (``Ranger``).  A UAV
+whose radio is lost ranges with nobody.
+
+The monitors check the ranges against the broadcast (``fix_offsets``).  For a pair ``(i, j)`` the
+disagreement ``rho_ij = r_ij - |p_i - p_j|`` (measured range minus the distance of the broadcast
+positions) is, to first order, ``-u_ij . (b_i - b_j)``, with ``b`` each fix's offset and ``u_ij``
+the unit vector from ``j`` to ``i``.  The offsets that explain every disagreement at once are the
+least-squares solution of that linear system; ranges say nothing of a common translation or a
+small common rotation of all fixes, so the solution taken is the one of least norm (which leaves
+those out).  One offset UAV ``j`` then gets about ``(1 - 1/N) |b_j|`` and each other UAV about
+``|b_j| / N``; with the noise of the ranges and of the broadcast the estimate of a healthy UAV stays
+under ``fdi.ranging_threshold_m``.  A UAV whose estimate is over the threshold for ``T_buffer`` is
+isolated, like the residual's evidence (``formation_core.fdi.monitor``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Optional, Sequence
+
+import numpy as np
+
+RANGING_STREAM = 0x52414E47  # "RANG": the ranging noise draws from a generator of its own
+
+
+@dataclass(frozen=True)
+class RangingConfig:
+    """The scenario's ``ranging`` section."""
+
+    enabled: bool = True
+    sigma_m: float = 0.1          #: noise of one measured range [m]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"ranging.enabled: got {self.enabled!r}; allowed: true or false")
+        if not (isinstance(self.sigma_m, (int, float)) and not isinstance(self.sigma_m, bool)
+                and math.isfinite(self.sigma_m) and 0 <= self.sigma_m <= 10):
+            raise ValueError(f"ranging.sigma_m: got {self.sigma_m!r}; allowed: a noise in [0, 10] [m]")
+
+
+@dataclass(frozen=True)
+class Ranges:
+    """The ranges of one step: ``r_m[k]`` measured between UAVs ``a[k]`` and ``b[k]`` (``a < b``)."""
+
+    a: tuple[int, ...] = ()
+    b: tuple[int, ...] = ()
+    r_m: tuple[float, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.r_m)
+
+
+NO_RANGES = Ranges()
+
+
+class Ranger:
+    """The simulator's side: the ranges of every step, seeded.
+
+    It draws one number per pair of UAVs every step, in range or not, so a seeded run is the same
+    whatever the geometry; the draws come from ``[seed, RANGING_STREAM]``, so switching ranging on
+    or off changes no other random number of the flight.
+    """
+
+    def __init__(self, ids: Sequence[int], range_m: float, config: RangingConfig, seed: int):
+        self.ids = tuple(int(u) for u in ids)
+        self.range_m, self.sigma = float(range_m), float(config.sigma_m)
+        self.rng = np.random.default_rng([int(seed), RANGING_STREAM])
+        self.ia, self.ib = np.triu_indices(len(self.ids), k=1)
+
+    def measure(self, states: np.ndarray, silent: Sequence[int] = ()) -> Ranges:
+        """The ranges between the true positions ``states[:, :2]`` (rows in ``ids`` order), leaving out
+        the pairs further apart than the range and those with a ``silent`` UAV."""
+        xy = np.asarray(states, dtype=float)[:, :2]
+        d = np.hypot(*(xy[self.ia] - xy[self.ib]).T)
+        noise = self.rng.normal(0.0, self.sigma, size=len(d)) if self.sigma > 0 else np.zeros(len(d))
+        keep = d <= self.range_m
+        if silent:
+            gone = np.array([u in set(silent) for u in self.ids])
+            keep &= ~gone[self.ia] & ~gone[self.ib]
+        ids = np.array(self.ids)
+        return Ranges(a=tuple(int(u) for u in ids[self.ia[keep]]), b=tuple(int(u) for u in ids[self.ib[keep]]),
+                      r_m=tuple(float(r) for r in (d + noise)[keep]))
+
+
+def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
+                members: Optional[Sequence[int]] = None) -> dict[int, float]:
+    """The least-norm estimate of how far each UAV's broadcast position is off its true one [m], from the
+    disagreement of ``ranges`` with the broadcast ``positions`` (UAV -> (x, y) or a state); only the pairs
+    of two ``members`` (default: every UAV of ``positions``) count.  UAVs without a range are left out."""
+    members = list(positions) if members is None else [u for u in members if u in positions]
+    col = {u: n for n, u in enumerate(members)}
+    rows, rho = [], []
+    for a, b, r in zip(ranges.a, ranges.b, ranges.r_m):
+        if a not in col or b not in col:
+            continue
+        diff = np.asarray(positions[a][:2], dtype=float) - np.asarray(positions[b][:2], dtype=float)
+        dist = math.hypot(diff[0], diff[1])
+        if dist < 1e-9:
+            continue
+        u = diff / dist
+        row = np.zeros(2 * len(members))
+        row[2 * col[a]:2 * col[a] + 2] = -u
+        row[2 * col[b]:2 * col[b] + 2] = u
+        rows.append(row)
+        rho.append(r - dist)
+    if not rows:
+        return {}
+    sol = np.linalg.lstsq(np.array(rows), np.array(rho), rcond=None)[0].reshape(-1, 2)
+    ranged = {u for a, b in zip(ranges.a, ranges.b) if a in col and b in col for u in (a, b)}
+    return {u: float(math.hypot(*sol[col[u]])) for u in members if u in ranged}

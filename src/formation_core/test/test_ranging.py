@@ -1,0 +1,134 @@
+"""Radio ranging (formation_core.ranging) and the sensor_bias it detects."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from formation_core import batch
+from formation_core import scenario as S
+from formation_core.dynamics import FAILURES, World
+from formation_core.errors import ConfigError
+from formation_core.linearisation import output_point
+from formation_core.ranging import Ranger, Ranges, RangingConfig, fix_offsets
+
+SC = S.load("paper")
+
+
+def positions_of(states: np.ndarray, ids=SC.ids) -> dict:
+    return {u: states[r] for r, u in enumerate(ids)}
+
+
+def test_the_ranges_are_the_true_distances_within_the_range_and_none_of_a_silent_uav():
+    st0 = SC.initial_states()
+    rg = Ranger(SC.ids, 20.0, RangingConfig(sigma_m=0.0), seed=1).measure(st0)
+    for a, b, r in zip(rg.a, rg.b, rg.r_m):
+        assert a < b and r == pytest.approx(np.hypot(*(st0[SC.ids.index(a), :2] - st0[SC.ids.index(b), :2])))
+        assert r <= 20.0
+    everyone = {(a, b) for a in SC.ids for b in SC.ids if a < b
+                and np.hypot(*(st0[SC.ids.index(a), :2] - st0[SC.ids.index(b), :2])) <= 20.0}
+    assert set(zip(rg.a, rg.b)) == everyone and len(rg) >= len(SC.ids)
+    quiet = Ranger(SC.ids, 20.0, RangingConfig(sigma_m=0.0), seed=1).measure(st0, silent=(3,))
+    assert set(zip(quiet.a, quiet.b)) == {p for p in everyone if 3 not in p}
+
+
+def test_the_noise_is_seeded_and_does_not_depend_on_which_pairs_are_in_range():
+    st0 = SC.initial_states()
+    far = st0.copy()
+    far[SC.ids.index(6), :2] += 500.0  # UAV 6 out of everyone's range: its pairs are not sent
+    a = Ranger(SC.ids, 20.0, RangingConfig(), seed=7).measure(st0)
+    b = Ranger(SC.ids, 20.0, RangingConfig(), seed=7).measure(far)
+    kept = {(x, y): r for x, y, r in zip(b.a, b.b, b.r_m)}
+    assert kept and all(6 not in p for p in kept)
+    assert all(kept[(x, y)] == r for x, y, r in zip(a.a, a.b, a.r_m) if (x, y) in kept)
+    assert Ranger(SC.ids, 20.0, RangingConfig(), seed=8).measure(st0).r_m != a.r_m
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(6, 10), seed=st.integers(0, 10_000), bias=st.floats(2.0, 6.0),
+       angle=st.floats(0.0, 2 * np.pi), which=st.integers(0, 9))
+def test_one_offset_fix_gets_the_largest_estimate(n, seed, bias, angle, which):
+    # a formation of n UAVs on a 12 m grid, jittered by up to 3 m, each ranging its neighbours within 30 m (at
+    # least three, not in a line: what observes a fix in both directions; docs/design.md, "Sensor bias")
+    rng = np.random.default_rng(seed)
+    ids = tuple(range(1, n + 1))
+    side = int(np.ceil(np.sqrt(n)))
+    states = np.zeros((n, 5))
+    states[:, :2] = 12.0 * np.array([(k % side, k // side) for k in range(n)]) + rng.uniform(-3.0, 3.0, (n, 2))
+    ranges = Ranger(ids, 30.0, RangingConfig(sigma_m=0.0), seed).measure(states)
+    j = ids[which % n]
+    fix = states.copy()
+    fix[ids.index(j), :2] += bias * np.array([np.cos(angle), np.sin(angle)])
+    est = fix_offsets(ranges, positions_of(fix, ids))
+    assert max(est, key=est.get) == j
+    assert est[j] >= 0.45 * bias  # less than the offset: a common shift and turn of all fixes are not seen
+    assert all(est[u] < 0.8 * est[j] for u in ids if u != j)
+
+
+def test_a_common_shift_of_every_fix_is_invisible_to_ranges():
+    st0 = SC.initial_states()
+    ranges = Ranger(SC.ids, 20.0, RangingConfig(sigma_m=0.0), 1).measure(st0)
+    shifted = st0.copy()
+    shifted[:, :2] += [7.0, -3.0]
+    assert max(fix_offsets(ranges, positions_of(shifted)).values()) < 1e-9
+
+
+def test_with_the_calibrated_noise_no_healthy_estimate_comes_near_the_threshold():
+    st0 = SC.initial_states()
+    ranger = Ranger(SC.ids, SC.fdi.detect_range_m, SC.ranging, seed=3)
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(2000):  # 100 s of steps
+        obs = st0.copy()
+        obs[:, :2] += rng.normal(0.0, 0.1, size=(len(SC.ids), 2))
+        worst = max(worst, max(fix_offsets(ranger.measure(st0), positions_of(obs)).values()))
+    assert worst < 0.8 * SC.fdi.ranging_threshold_m
+
+
+def test_only_pairs_of_members_count():
+    rg = Ranges(a=(1, 1), b=(2, 3), r_m=(10.0, 10.0))
+    pos = {1: np.zeros(2), 2: np.array([10.0, 0.0]), 3: np.array([0.0, 14.0])}
+    assert set(fix_offsets(rg, pos, members=[1, 2])) == {1, 2}
+    assert fix_offsets(rg, pos, members=[2, 3]) == {}
+
+
+def test_a_sensor_bias_offsets_the_broadcast_not_the_vehicle():
+    kind = FAILURES["sensor_bias"]
+    assert kind.command is None and kind.default == 3.0 and kind.unit == "m"
+    w = World(SC.ids, SC.initial_states(), SC.vehicle, [S.Failure(2, 1.0, "sensor_bias", 4.0)])
+    assert w.fix_offsets(0.95) is None
+    off = w.fix_offsets(1.0)
+    assert off[SC.ids.index(2)].tolist() == [4.0, 0.0] and np.count_nonzero(off) == 1
+
+
+@pytest.mark.parametrize("uav, t", [(1, 2.0), (3, 6.0), (6, 10.0)])
+def test_a_sensor_bias_is_isolated_by_the_ranges_in_time(uav, t):
+    sc = SC.with_overrides(noise_sigma_m=0.1, failures=[S.Failure(uav, t, "sensor_bias")], duration_s=t + 8)
+    got = batch.run(sc)
+    assert [(i.failed, i.cause) for i in got.isolations] == [(uav, "ranging")]
+    assert sc.fdi.buffer_s <= got.isolations[0].time_s - t <= sc.fdi.buffer_s + 2.0
+
+
+def test_without_ranges_a_sensor_bias_is_never_seen():
+    sc = SC.with_overrides(noise_sigma_m=0.1, failures=[S.Failure(2, 2.0, "sensor_bias")], duration_s=20.0)
+    blind = batch.run(dataclasses.replace(sc, ranging=RangingConfig(enabled=False)))
+    assert blind.isolations == []  # the broadcast alone shows a healthy formation
+    ref = SC.reference().sample(float(blind.times[-1]))
+    slot = ref.centre + ref.slots[ref.row(2)]
+    true_point = output_point(blind.states[-1, SC.ids.index(2)], SC.vehicle.d_m)[0]
+    # while the real UAV sits the offset west of its slot (its controller put its wrong fix on the slot)
+    np.testing.assert_allclose(true_point - slot, [-FAILURES["sensor_bias"].default, 0.0], atol=0.3)
+
+
+@pytest.mark.parametrize("raw, words", [
+    ({"sigma_m": -1}, "ranging.sigma_m: got -1; allowed: a noise in [0, 10] [m]"),
+    ({"enabled": "yes"}, "ranging.enabled: got 'yes'; allowed: true or false"),
+    ({"range_m": 5}, "range_m"),
+])
+def test_a_bad_ranging_section_names_the_key(raw, words):
+    with pytest.raises(ConfigError, match=words.replace("[", r"\[").replace("]", r"\]")):
+        S.parse_ranging(raw)
