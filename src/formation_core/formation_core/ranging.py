@@ -117,3 +117,20 @@ def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
     sol = np.linalg.lstsq(np.array(rows), np.array(rho), rcond=None)[0].reshape(-1, 2)
     ranged = {u for a, b in zip(ranges.a, ranges.b) if a in col and b in col for u in (a, b)}
     return {u: float(math.hypot(*sol[col[u]])) for u in members if u in ranged}
+
+
+class OffsetPool:
+    """One :func:`fix_offsets` per step for the monitors of one process: in ``sim`` all six compute the same
+    estimate from the same broadcast (the way :class:`formation_core.fdi.twin.TwinPool` shares the twin)."""
+
+    def __init__(self) -> None:
+        self._key: Optional[tuple] = None
+        self._held: tuple = ()
+        self._value: dict[int, float] = {}
+
+    def get(self, ranges: Ranges, positions: Mapping[int, np.ndarray], members: Sequence[int]) -> dict[int, float]:
+        key = (id(ranges), id(positions), tuple(members))
+        if key != self._key:
+            self._key, self._held = key, (ranges, positions)  # held: their ids stay theirs
+            self._value = fix_offsets(ranges, positions, members)
+        return self._value

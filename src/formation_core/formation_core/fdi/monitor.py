@@ -27,7 +27,7 @@ from formation_core.fdi.thresholds import ThresholdTable
 from formation_core.fdi.twin import FormationTwin, TwinPool, WindEstimate
 from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, stability
 from formation_core.linearisation import output_point
-from formation_core.ranging import Ranges, fix_offsets
+from formation_core.ranging import OffsetPool, Ranges
 from formation_core.reference import FormationReference, step_index
 
 #: real time: a peer's shared entries older than this (behind the step before the one decided) are
@@ -161,12 +161,14 @@ class MonitorCore:
         stability re-check after a change)
     dt_s, substeps : control period [s] and physics substeps, as the simulator uses them
     twins : a :class:`TwinPool` to share with other monitors of the same process (optional)
+    offsets : a :class:`formation_core.ranging.OffsetPool` to share likewise (optional)
     """
 
     def __init__(self, uav: int, receive_from: ReceiveFrom, reference: FormationReference, config: FdiConfig,
                  vehicle: VehicleParams, gains: Gains, dt_s: float, substeps: int,
-                 twins: Optional[TwinPool] = None):
+                 twins: Optional[TwinPool] = None, offsets: Optional[OffsetPool] = None):
         self.uav = uav
+        self.offsets = offsets or OffsetPool()
         self.rows0 = copy_receive_from(receive_from)
         self.rows = copy_receive_from(receive_from)
         self.k_def = default_degrees(self.rows)
@@ -264,7 +266,7 @@ class MonitorCore:
         if ranges is None or not len(ranges) or not self.config.enabled or self.uav in self.removed:
             self.ranging = {}
             return
-        offsets = fix_offsets(ranges, states, [u for u in sorted(self.rows) if u not in self.removed])
+        offsets = self.offsets.get(ranges, states, [u for u in sorted(self.rows) if u not in self.removed])
         thr = self.config.ranging_threshold_m
         self.ranging = {u: (off, self.persistence.update(("ranging", u), off >= thr, now_s))
                         for u, off in offsets.items()}
