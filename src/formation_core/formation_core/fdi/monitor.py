@@ -243,7 +243,8 @@ class MonitorCore:
         if why:
             self.refused.setdefault(failed, (now_s, why))
             return None
-        carry = self._carried(live, failed, now_s) if live else {}
+        # carried only in still air: DRAG_RATIO was measured there, and in wind the residuals carry its error
+        carry = self._carried(live, failed, now_s) if live and not self.config.wind_compensation else {}
         decision = self._remove(failed, now_s, states, reporters=reporters, stale=tuple(sorted(stale)), rows=rows)
         self._carry = carry
         for j, since in carry.items():
