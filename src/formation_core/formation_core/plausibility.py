@@ -49,6 +49,16 @@ class Plausibility:
     dt_s: float
 
     @property
+    def speed_limit(self) -> float:
+        """The largest plausible |v| [m/s]."""
+        return SPEED_FACTOR * self.vehicle.v_c_max_m_s
+
+    @property
+    def rate_limit(self) -> float:
+        """The largest plausible |omega| [rad/s]."""
+        return SPEED_FACTOR * self.vehicle.omega_c_max_rad_s
+
+    @property
     def ahead_steps(self) -> int:
         """How many steps after the node's own a sample may be stamped."""
         return max(1, round(AHEAD_S / self.dt_s))
@@ -61,7 +71,7 @@ class Plausibility:
             return FUTURE, (f"UAV {uav}: stamp {step_time(k, self.dt_s):.3f} s is more than {AHEAD_S:g} s after "
                             f"this node's step {step_time(node_k, self.dt_s):.3f} s")
         v, w = float(state[3]), float(state[4])
-        v_lim, w_lim = SPEED_FACTOR * self.vehicle.v_c_max_m_s, SPEED_FACTOR * self.vehicle.omega_c_max_rad_s
+        v_lim, w_lim = self.speed_limit, self.rate_limit
         if abs(v) > v_lim:
             return OUT_OF_RANGE, f"UAV {uav}: speed {v:.6g} m/s; allowed: |v| <= {v_lim:g} m/s"
         if abs(w) > w_lim:
@@ -86,8 +96,7 @@ class Plausibility:
         ref = self.reference.sample(step_time(k, self.dt_s))
         rows = [ref.row(u) for u in uavs]
         gap2 = ((arr[:, :2] - (ref.centre + ref.slots[rows])) ** 2).sum(axis=1)
-        if (np.abs(arr[:, 3]).max() <= SPEED_FACTOR * self.vehicle.v_c_max_m_s
-                and np.abs(arr[:, 4]).max() <= SPEED_FACTOR * self.vehicle.omega_c_max_rad_s
+        if (np.abs(arr[:, 3]).max() <= self.speed_limit and np.abs(arr[:, 4]).max() <= self.rate_limit
                 and gap2.max() <= FAR_M * FAR_M):
             return {}
         return {u: why for u in uavs if (why := self.check(u, k, states[u], k)) is not None}

@@ -75,6 +75,7 @@ class Ranger:
         self.range_m, self.sigma = float(range_m), float(config.sigma_m)
         self.rng = np.random.default_rng([int(seed), RANGING_STREAM])
         self.ia, self.ib = np.triu_indices(len(self.ids), k=1)
+        self._ids = np.array(self.ids)
 
     def measure(self, states: np.ndarray, silent: Sequence[int] = ()) -> Ranges:
         """The ranges between the true positions ``states[:, :2]`` (rows in ``ids`` order), leaving out
@@ -84,9 +85,9 @@ class Ranger:
         noise = self.rng.normal(0.0, self.sigma, size=len(d)) if self.sigma > 0 else np.zeros(len(d))
         keep = d <= self.range_m
         if silent:
-            gone = np.array([u in set(silent) for u in self.ids])
+            gone = np.isin(self._ids, list(silent))
             keep &= ~gone[self.ia] & ~gone[self.ib]
-        ids = np.array(self.ids)
+        ids = self._ids
         return Ranges(a=tuple(int(u) for u in ids[self.ia[keep]]), b=tuple(int(u) for u in ids[self.ib[keep]]),
                       r_m=tuple(float(r) for r in (d + noise)[keep]))
 

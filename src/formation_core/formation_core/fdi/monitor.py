@@ -243,8 +243,7 @@ class MonitorCore:
         if why:
             self.refused.setdefault(failed, (now_s, why))
             return None
-        # carried only in still air: DRAG_RATIO was measured there, and in wind the residuals carry its error
-        carry = self._carried(live, failed, now_s) if live and not self.config.wind_compensation else {}
+        carry = self._carried(live, failed, now_s) if live else {}
         decision = self._remove(failed, now_s, states, reporters=reporters, stale=tuple(sorted(stale)), rows=rows)
         self._carry = carry
         for j, since in carry.items():
@@ -303,8 +302,9 @@ class MonitorCore:
         sum of those of the UAVs ``j`` receives from that are over too, ``failed`` included (a UAV a failed
         one drags departs from its prediction about a third as fast as the one dragging it).  Their
         prediction and their timers go on across the new graph; every other timer restarts.
-        Residual method only (a ``paper`` index mixes its members)."""
-        if self.config.method != "residual" or not self.config.carry_suspects:
+        Residual method only (a ``paper`` index mixes its members), and in still air only: DRAG_RATIO was
+        measured there, and with ``wind_compensation`` the residuals carry the wind's error too."""
+        if self.config.method != "residual" or not self.config.carry_suspects or self.config.wind_compensation:
             return {}
         over: dict[int, tuple[float, float]] = {}  # UAV -> (its smallest value, since when over)
         for j in sorted({e.members[0] for e in live} - set(self.removed)):
