@@ -24,7 +24,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from formation_core import batch
-from formation_core.fdi.indices import METHODS
+from formation_core.fdi.indices import CALIBRATED
 from formation_core.fdi.reconnect import after_failures, default_degrees
 from formation_core.fdi.thresholds import ScheduledThreshold, ThresholdTable, wrap_angle
 from formation_core.graph import copy_receive_from
@@ -62,9 +62,9 @@ def calibrate(sc: Scenario, progress: Optional[Callable[[str], None]] = None, co
     ref = sc.reference()
     tops = calibration_topologies(sc)
     # samples[method][uav] -> list of (tau or None, value, heading, speed)
-    samples: dict[str, dict[int, list[tuple]]] = {m: {u: [] for u in sc.ids} for m in METHODS}
+    samples: dict[str, dict[int, list[tuple]]] = {m: {u: [] for u in sc.ids} for m in CALIBRATED}
     for n, (absent, rows) in enumerate(tops):
-        for method in METHODS:
+        for method in CALIBRATED:
             flight = _flight(sc, absent, rows)
             flight = replace(flight, fdi=replace(flight.fdi, method=method))
             if progress:
@@ -81,7 +81,7 @@ def calibrate(sc: Scenario, progress: Optional[Callable[[str], None]] = None, co
                                              wrap_angle(float(s[2])), float(s[3])))
     out: dict = {"scenario": sc.name, "generated_by": command or f"scripts/formation calibrate {sc.name}",
                  "floor_m": FLOOR_M, "margin": MARGIN, "settle_s": settle}
-    for method in METHODS:
+    for method in CALIBRATED:
         sched, paper = {}, {}
         for u in sc.ids:
             rows_u = samples[method][u]

@@ -14,6 +14,7 @@ from typing import Optional, Sequence
 
 from formation_core import scenario as S
 from formation_core.errors import ConfigError
+from formation_core.fdi.indices import METHODS
 from formation_ros import names
 from formation_tools import (
     graph_cli,  # its parsers; it loads rclpy only when a command runs
@@ -31,7 +32,7 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
 def _flight_args(p: argparse.ArgumentParser) -> None:
     _scenario_arg(p)
     p.add_argument("--no-fdi", action="store_true", help="fly without failure detection (Fig. 6, 7, 11)")
-    p.add_argument("--method", choices=("residual", "paper"), help="FDI index method (default: the scenario's)")
+    p.add_argument("--method", choices=METHODS, help="FDI index method (default: the scenario's)")
     p.add_argument("--threshold-model", choices=("scheduled", "paper"),
                    help="thresholds: scheduled (calibrated) or paper (Eq. 28/29, T_min = 0) (default: the scenario's)")
     p.add_argument("--fail", action="append", metavar="UAV@TIME[:KIND[:VALUE]]",

@@ -43,6 +43,8 @@ def share_twins(node: MonitorNode, pools: dict) -> MonitorNode:
     """Give ``node``'s monitor the pod's twin pool for its parameters (the first monitor's own)."""
     own = node.core.twins
     node.core.twins = pools.setdefault(own.signature(), own)
+    if node.core.conformance is not None:
+        node.core.conformance.pool = node.core.twins.predictions
     return node
 
 

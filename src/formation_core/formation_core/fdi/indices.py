@@ -14,6 +14,10 @@ monitor that computed it), a set of members, a value, a threshold and a flag:
   prediction under the known control law (:mod:`formation_core.fdi.twin`), an entry
   with the single member ``j``.  It sees the failed UAV itself instead of the
   shape, so neither a dragged neighbour nor a turn masks it (docs/design.md).
+- ``conformance``: the same single-member entries, each the distance between ``j``'s observed
+  output point and where its vehicle would be had it done what its agent's law asked over the last
+  ``fdi.window_s`` (:mod:`formation_core.fdi.conformance`): a parity check that needs only the
+  2-hop neighbourhood and no threshold schedule.
 """
 
 from __future__ import annotations
@@ -27,7 +31,10 @@ import numpy as np
 from formation_core.graph import ReceiveFrom
 from formation_core.linearisation import output_point
 
-METHODS = ("paper", "residual")
+METHODS = ("paper", "residual", "conformance")
+#: the methods whose thresholds ``scripts/formation calibrate`` writes (``conformance`` needs none: its
+#: residual is the noise of two fixes in every manoeuvre, formation_core.fdi.conformance)
+CALIBRATED = ("paper", "residual")
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ topology now in force, and shares them.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Mapping, Optional, Sequence
 
@@ -19,6 +20,7 @@ import numpy as np
 from formation_core.consensus import Gains
 from formation_core.dynamics import VehicleParams
 from formation_core.fdi.agreement import Agreement, Decision, freeze_graph
+from formation_core.fdi.conformance import FIX_PAIR, Conformance
 from formation_core.fdi.indices import METHODS, IndexEntry, index_members, index_sets, paper_index, residual
 from formation_core.fdi.isolation import Persistence, isolate
 from formation_core.fdi.noise import FLOOR_SIGMAS, NoiseEstimate
@@ -66,6 +68,10 @@ class FdiConfig:
     #: a UAV whose fix the radio ranges put further than this off its broadcast position for ``buffer_s``
     #: is isolated (formation_core.ranging; a ``sensor_bias``) [m]
     ranging_threshold_m: float = 1.0
+    #: conformance method: each UAV's prediction starts from its fix this long ago (fdi/conformance.py) [s]
+    window_s: float = 2.0
+    #: conformance method: the residual is the mean of each UAV's vectors over this long (fdi/conformance.py) [s]
+    smooth_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not self.silence_s > 0:
@@ -80,6 +86,10 @@ class FdiConfig:
             raise ValueError(f"fdi.min_survivors must be an integer >= 1, got {self.min_survivors!r}")
         if not self.detect_range_m > 0:
             raise ValueError(f"fdi.detect_range_m must be > 0, got {self.detect_range_m!r}")
+        if not 0 < self.window_s <= 60:
+            raise ValueError(f"fdi.window_s must be in (0, 60] s, got {self.window_s!r}")
+        if not 0 <= self.smooth_s <= 60:
+            raise ValueError(f"fdi.smooth_s must be in [0, 60] s, got {self.smooth_s!r}")
 
 
 @dataclass(frozen=True)
@@ -197,6 +207,11 @@ class MonitorCore:
         self._carry: dict[int, float] = {}  #: suspects carried over the last isolation -> since when over [s]
         #: the ranging evidence of the last step (formation_core.ranging): UAV -> (fix offset [m], seconds over)
         self.ranging: dict[int, tuple[float, float]] = {}
+        #: conformance method: each judged UAV's obedience to its law (fdi/conformance.py) and this step's vectors
+        self.conformance = (Conformance(reference, gains, vehicle, dt_s, substeps, config.window_s,
+                                        config.smooth_s, wind=config.wind_compensation, pool=self.twins.predictions)
+                            if config.method == "conformance" else None)
+        self._vectors: dict[int, np.ndarray] = {}
 
     @property
     def neighbours(self) -> list[int]:
@@ -304,19 +319,27 @@ class MonitorCore:
         prediction and their timers go on across the new graph; every other timer restarts.
         Residual method only (a ``paper`` index mixes its members), and in still air only: DRAG_RATIO was
         measured there, and with ``wind_compensation`` the residuals carry the wind's error too."""
+        if self.config.method == "conformance" and self.config.carry_suspects:
+            # a UAV that obeys its law is never a suspect, dragged or not: every other one over keeps its timer
+            return {j: since for j, (_value, since) in self._over(live, now_s).items() if j != failed}
         if self.config.method != "residual" or not self.config.carry_suspects or self.config.wind_compensation:
             return {}
-        over: dict[int, tuple[float, float]] = {}  # UAV -> (its smallest value, since when over)
-        for j in sorted({e.members[0] for e in live} - set(self.removed)):
-            mine = [e for e in live if e.members == (j,)]
-            if all(e.over for e in mine):
-                over[j] = (min(e.normalised_m for e in mine), (now_s - self.dt_s) - min(e.seconds_over_s for e in mine))
+        over = self._over(live, now_s)
         out = {}
         for j, (value, since) in over.items():
             upstream = [over[n][0] for n in self.rows.get(j, ()) if n in over]
             if j != failed and value > DRAG_RATIO * sum(upstream):
                 out[j] = since
         return out
+
+    def _over(self, live: Sequence[IndexEntry], now_s: float) -> dict[int, tuple[float, float]]:
+        """UAV -> (its smallest value, since when over) for every UAV all of whose live entries are over."""
+        over: dict[int, tuple[float, float]] = {}
+        for j in sorted({e.members[0] for e in live} - set(self.removed)):
+            mine = [e for e in live if e.members == (j,)]
+            if all(e.over for e in mine):
+                over[j] = (min(e.normalised_m for e in mine), (now_s - self.dt_s) - min(e.seconds_over_s for e in mine))
+        return over
 
     def _floor(self) -> float:
         """The floor of the thresholds now (fdi/noise.py)."""
@@ -381,6 +404,15 @@ class MonitorCore:
         if self.config.method == "paper":
             groups = [(self.uav, members, paper_index(members, states, self.slots0, self.d_m))]
             self.noise.update(step_index(now_s, self.dt_s), observed)
+        elif self.config.method == "conformance":
+            vectors = self._vectors
+            # the residual differences two fixes: the estimate is of one fix's noise (fdi/conformance.py)
+            self.noise.update(step_index(now_s, self.dt_s), {u: v / FIX_PAIR for u, v in vectors.items()})
+            groups = []
+            for j in members:
+                if j in vectors:
+                    mean, n = self.conformance.smoothed(j)
+                    groups.append((j, (j,), math.hypot(mean[0], mean[1]), math.sqrt(n)))
         else:
             twin = self.twin
             assert twin is not None, "step() resets the twin before the first entries"
@@ -391,10 +423,13 @@ class MonitorCore:
             h = self.config.horizon_s
             groups = [(j, (j,), residual(states[j], points[j], self.d_m, vels[j], h)) for j in members]
         floor = self._floor()
-        for key, mem, value in groups:
+        for key, mem, value, *averaged in groups:
             normalised = value / len(mem)  # Eq. 27
             state = states[key]
-            thr = table.with_floor(table.threshold(key, tau, float(state[2]), float(state[3])), floor)
+            if averaged:  # conformance: no schedule, the noise of two fixes averaged over ``n`` steps
+                thr = FIX_PAIR * floor / averaged[0]
+            else:
+                thr = table.with_floor(table.threshold(key, tau, float(state[2]), float(state[3])), floor)
             over = normalised >= thr
             secs = self.persistence.update(mem, over, now_s)
             out.append(IndexEntry(owner=self.uav, members=mem, value_m=value, normalised_m=normalised,
@@ -414,6 +449,7 @@ class MonitorCore:
         self.seen_k.update(dict.fromkeys(states, k))
         if len(states) < len(self.held):
             states = dict(self.held)
+        agents_rows = self.rows  # the graph the agents command on at this step (they adopt a new one at k + 1)
         left = tuple(u for u in sorted(set(leaving)) if u not in self.removed)
         for u in left:
             self._remove(u, now_s, states, left=True)
@@ -436,6 +472,10 @@ class MonitorCore:
             else:
                 self.twin.advance_to(now_s, states)
             self._restart_twin = isolation is not None or bool(left)
+        elif self.conformance is not None:
+            self._carry = {}
+            judged = () if self.uav in self.removed else index_members(self.uav, self.rows)
+            self._vectors = self.conformance.step(k, now_s, states, agents_rows, judged)
         announces = (self.leave_s is not None and not self.announced and now_s >= self.leave_s
                      and self.uav not in self.removed)
         self.announced = self.announced or announces

@@ -18,6 +18,7 @@ import numpy as np
 
 from formation_core.consensus import Gains, formation_commands
 from formation_core.dynamics import VehicleParams, World
+from formation_core.fdi.conformance import PredictionPool
 from formation_core.graph import ReceiveFrom, laplacian
 from formation_core.linearisation import output_point
 from formation_core.reference import FormationReference, step_index, step_time
@@ -150,6 +151,8 @@ class TwinPool:
         self._args = (reference, gains, vehicle, dt_s, substeps)
         self._twins: dict[tuple, FormationTwin] = {}
         self._keep = keep
+        #: the ``conformance`` method's predictions, shared likewise (formation_core.fdi.conformance)
+        self.predictions = PredictionPool()
 
     def signature(self) -> tuple:
         """Equal for two pools that build the same twins (same reference, gains, vehicle and timing)."""

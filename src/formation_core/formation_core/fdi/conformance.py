@@ -1,0 +1,202 @@
+"""The ``conformance`` index: does each UAV obey the control law it is known to run? (ROS-free)
+
+Every agent's command of step ``k`` is a function of the broadcast of step ``k`` alone: the
+consensus law of Eq. 13 through the linearisation of Eq. 5 and 6, on its own state and on those of
+its receive-from set ``N_j`` in the graph in force (docs/design.md, "Information timing").  A
+monitor that hears the same broadcast can therefore recompute it.  Flying the vehicle model of
+Eq. 1 from the state UAV ``j`` broadcast ``W`` steps ago under the commands recomputed since gives
+where ``j`` is now if its vehicle did what its agent asked; the distance of its observed output
+point (Eq. 3) from that prediction is ``j``'s residual (a parity check, docs/design.md section 11):
+
+- a healthy UAV obeys: the residual is the noise of the two fixes (``sqrt(2) sigma`` per axis) in
+  every manoeuvre, with no threshold schedule, whatever its neighbours do (a UAV a failed one drags
+  obeys the law on the failed one's true state, so it is not a suspect);
+- a failed vehicle does not: a ``stop`` or a ``degraded`` one departs by about ``(1 - share) v W``
+  within the window, a ``drift`` by its bias, a ``freeze`` once the law leaves the frozen command;
+- the information is local: ``j``'s residual needs the states of ``j`` and of ``N_j``, so a monitor
+  whose index covers ``{i} U N_i`` needs its 2-hop neighbourhood, never the whole formation.
+
+Wind moves every vehicle alike and only kinematically (Eq. 1 with wind: it adds to the ground
+velocity and changes no heading, speed or turn rate), so the still-air prediction is off by the
+air's displacement over the window, the same for every UAV.  With ``fdi.wind_compensation`` it is
+left out: each UAV in view gives it as its displacement over the window minus what its own air
+velocity ``v [cos psi, sin psi]`` accounts for (trapezoidal rule), and the component-wise median
+over them is subtracted (a failed UAV still obeys Eq. 1, and the median bounds a wrong broadcast).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Mapping, Optional, Sequence
+
+import numpy as np
+
+from formation_core.consensus import Gains, formation_commands
+from formation_core.dynamics import VehicleParams, rk4_step, saturate
+from formation_core.graph import ReceiveFrom, laplacian_row
+from formation_core.linearisation import output_point
+from formation_core.reference import FormationReference
+
+#: the residual differences two fixes: its noise is sqrt(2) times the position noise per axis
+FIX_PAIR = math.sqrt(2.0)
+
+
+class Conformance:
+    """One monitor's predictions of the UAVs it judges, each flown from its fix ``W`` steps ago.
+
+    Parameters
+    ----------
+    reference, gains, vehicle : the shared reference, the gains of Eq. 13 and the vehicle of Eq. 1
+    dt_s, substeps : the control period and the physics substeps, as the simulator integrates
+    window_s : ``W`` in seconds (``fdi.window_s``)
+    wind : leave the air's displacement out (``fdi.wind_compensation``)
+    pool : a :class:`PredictionPool` shared by the monitors of one process (optional)
+    """
+
+    def __init__(self, reference: FormationReference, gains: Gains, vehicle: VehicleParams, dt_s: float,
+                 substeps: int, window_s: float, smooth_s: float = 0.0, wind: bool = False,
+                 pool: Optional["PredictionPool"] = None):
+        self.pool = pool or PredictionPool()
+        #: the residual is the mean of the last ``smooth`` vectors: the noise of independent fixes averages
+        #: down by ``sqrt(smooth)``, a failure's departure (slow against a period) does not
+        self.smooth = max(1, int(round(smooth_s / dt_s)))
+        self._recent: dict[int, deque] = {}
+        self.reference, self.gains, self.vehicle = reference, gains, vehicle
+        self.dt_s, self.substeps = dt_s, substeps
+        self.window = max(1, int(round(window_s / dt_s)))
+        self.wind = wind
+        #: UAV -> (a, 5) predictions started at the last ``a`` steps, oldest first (ages a .. 1)
+        self._tracks: dict[int, np.ndarray] = {}
+        self._k: Optional[int] = None
+        #: UAV -> the last ``W + 1`` (step, fix, accumulated air displacement) of every UAV in view
+        self._fixes: dict[int, deque] = {}
+        self.common = np.zeros(2)  #: the air's displacement over the window left out at the last step [m]
+
+    def reset(self) -> None:
+        """Forget every prediction (the next steps judge from shorter windows until ``W`` is full again)."""
+        self._tracks.clear()
+
+    def step(self, k: int, t_s: float, states: Mapping[int, np.ndarray], rows: ReceiveFrom,
+             judged: Sequence[int]) -> dict[int, np.ndarray]:
+        """Take the broadcast ``states`` of step ``k``: return each judged UAV's residual vector now (observed
+        minus predicted output point, [m]; a UAV first judged now has none), then start its prediction
+        from this fix and fly every prediction one period under the command its agent computes now on
+        ``rows`` (the graph the agents use at this step).  :meth:`smoothed` gives their means."""
+        if self._k is not None and k != self._k + 1:
+            self._tracks.clear()  # a gap in the steps (real time): no prediction spans it
+        self._k = k
+        self._take_fixes(k, states)
+        judged = [j for j in judged if j in states and all(n in states for n in rows.get(j, ()))]
+        out: dict[int, np.ndarray] = {}
+        air = self._air(k) if self.wind else None
+        d = self.vehicle.d_m
+        for j in judged:
+            track = self._tracks.get(j)
+            if track is not None and len(track):
+                predicted = output_point(track[0], d)[0]
+                vec = output_point(states[j], d)[0] - predicted
+                if air is not None:
+                    vec = vec - air(len(track))
+                out[j] = vec
+        for j in list(self._recent):
+            if j not in out:
+                del self._recent[j]
+        for j, vec in out.items():
+            ring = self._recent.setdefault(j, deque(maxlen=self.smooth))
+            if ring and ring[-1][0] != k - 1:
+                ring.clear()
+            ring.append((k, vec))
+        # the next predictions are a function of the last ones and of this broadcast: a pool shares them
+        keys = {j: (id(self._tracks.get(j)), k, self.window, tuple(rows.get(j, ())),
+                    np.array([states[u] for u in (j, *rows.get(j, ()))], dtype=float).tobytes()) for j in judged}
+        missing = [j for j in judged if keys[j] not in self.pool.tracks]
+        if missing:
+            flown = self._fly(t_s, states, rows, missing, [self._restarted(j, states[j]) for j in missing])
+            self.pool.put(k, {keys[j]: x for j, x in zip(missing, flown)})
+        self._tracks = {j: self.pool.tracks[keys[j]] for j in judged}
+        return out
+
+    def smoothed(self, j: int) -> tuple[np.ndarray, int]:
+        """The mean of ``j``'s last residual vectors (up to ``smooth``) and how many were averaged."""
+        ring = self._recent[j]
+        return np.mean(np.array([v for _, v in ring]), axis=0), len(ring)
+
+    def _restarted(self, j: int, fix: np.ndarray) -> np.ndarray:
+        """``j``'s predictions, the oldest dropped once ``W`` old, and a new one from its ``fix``."""
+        track = self._tracks.get(j)
+        start = np.asarray(fix, dtype=float)[None, :]
+        if track is None:
+            return start
+        keep = track[-(self.window - 1):] if self.window > 1 else track[:0]
+        return np.concatenate([keep, start])
+
+    def _fly(self, t_s: float, states: Mapping[int, np.ndarray], rows: ReceiveFrom, judged: Sequence[int],
+             tracks: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """``tracks`` (one per UAV of ``judged``) one period on: each UAV's command from ``states`` (Eq. 5,
+        6, 13), saturated as the vehicle applies it, held over the period (Eq. 1, the simulator's substeps)."""
+        extra = sorted({n for j in judged for n in rows.get(j, ())} - set(judged))
+        order = tuple(judged) + tuple(extra)
+        lap = np.array([laplacian_row(j, rows.get(j, ()), order) for j in judged])
+        stack = np.array([states[u] for u in order], dtype=float)
+        cmd = saturate(formation_commands(t_s, order, stack, lap, self.reference, self.gains, self.vehicle),
+                       self.vehicle)
+        sizes = [len(x) for x in tracks]
+        x = np.concatenate(tracks)
+        u = np.repeat(cmd, sizes, axis=0)
+        h = self.dt_s / self.substeps
+        for _ in range(self.substeps):
+            x = rk4_step(x, u, h, self.vehicle)
+        ends = np.cumsum(sizes)
+        return [x[e - n:e] for n, e in zip(sizes, ends)]
+
+    def _take_fixes(self, k: int, states: Mapping[int, np.ndarray]) -> None:
+        if not self.wind:
+            return
+        for u, s in states.items():
+            s = np.asarray(s, dtype=float)
+            ring = self._fixes.setdefault(u, deque(maxlen=self.window + 1))
+            if ring and ring[-1][0] != k - 1:
+                ring.clear()
+            if ring and ring[-1][0] == k:
+                continue
+            acc = np.zeros(2)
+            if ring:
+                _, p, a = ring[-1]
+                acc = a + 0.5 * self.dt_s * (p[3] * np.array([math.cos(p[2]), math.sin(p[2])])
+                                             + s[3] * np.array([math.cos(s[2]), math.sin(s[2])]))
+            ring.append((k, s, acc))
+
+    def _air(self, k: int):
+        """The air's displacement over the last ``a`` periods, as a function of ``a`` (the median over the
+        UAVs in view of fix displacement minus air-velocity displacement)."""
+        rings = [r for r in self._fixes.values() if r and r[-1][0] == k]
+
+        def over(a: int) -> np.ndarray:
+            moves = [(r[-1][1][:2] - r[-1 - a][1][:2]) - (r[-1][2] - r[-1 - a][2]) for r in rings if len(r) > a]
+            self.common = np.median(np.array(moves), axis=0) if moves else np.zeros(2)
+            return self.common
+        return over
+
+
+class PredictionPool:
+    """Predictions shared by the monitors of one process (the in-process simulation, a pod).
+
+    Two monitors that judge the same UAV from the same predictions and the same broadcast fly the same
+    next predictions; the pool flies them once.  A prediction is keyed by the one it continues (kept
+    alive here for a step, so its ``id`` is unique), the step, the window, the UAV's receive-from row and
+    the exact states its command is computed from.  A node keeps a pool of its own: the numbers are the
+    same either way.
+    """
+
+    def __init__(self) -> None:
+        self.tracks: dict[tuple, np.ndarray] = {}
+        self._steps: dict[int, list[tuple]] = {}
+
+    def put(self, k: int, tracks: Mapping[tuple, np.ndarray]) -> None:
+        """Keep the predictions flown at step ``k``; those of step ``k - 2`` and before are let go."""
+        self.tracks.update(tracks)
+        self._steps.setdefault(k, []).extend(tracks)
+        for old in [s for s in self._steps if s < k - 1]:
+            for key in self._steps.pop(old):
+                self.tracks.pop(key, None)
