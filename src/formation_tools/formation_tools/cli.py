@@ -617,7 +617,8 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_arg(p)
     p.add_argument("--configs", nargs="+", metavar="METHOD/THRESHOLDS",
                    default=["residual/scheduled", "paper/scheduled", "paper/paper"],
-                   choices=("residual/scheduled", "residual/paper", "paper/scheduled", "paper/paper"),
+                   choices=("residual/scheduled", "residual/paper", "paper/scheduled", "paper/paper",
+                            "conformance/scheduled"),
                    help="index method / threshold model pairs (default: all but residual/paper)")
     p.add_argument("--noise", nargs="+", type=float, default=[0.0, 0.1], metavar="SIGMA_M")
     p.add_argument("--times", nargs="+", type=float, metavar="S", help="failure times [s]")
