@@ -36,6 +36,22 @@ def test_lockstep_with_wind_and_a_degraded_uav_equals_the_in_process_run(tmp_pat
 
 
 @pytest.mark.timeout(300)
+def test_the_conformance_method_in_wind_and_noise_equals_the_in_process_run(tmp_path):
+    # every monitor recomputes each UAV's command from the broadcast, flies it from the fix 2 s ago, and
+    # leaves out the air's displacement: the halved UAV 3 is the only one that disobeys
+    fly, run_dir = start_fly(tmp_path, "--method", "conformance", "--wind", "2,45,0.5,5", "--wind-compensation",
+                             "--noise", "0.1", "--fail", "3@2:degraded", "--duration", "10")
+    assert fly.wait(timeout_s=240) == 0, fly.log_tail(40)
+    node_logs_are_clean(run_dir)
+    sc = S.load("paper").with_overrides(method="conformance", failures=[S.Failure(3, 2.0, "degraded")],
+                                        noise_sigma_m=0.1, duration_s=10.0, wind=WindConfig(2.0, 45.0, 0.5, 5.0),
+                                        wind_compensation=True)
+    got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
+    assert [d["uav"] for d in got["detections"]] == [3] and got["false_alarms"] == []
+    assert 5.0 <= got["detections"][0]["delay_s"] <= 7.0
+
+
+@pytest.mark.timeout(300)
 def test_a_sensor_bias_is_found_by_the_radio_ranges_and_the_lockstep_flight_equals_the_in_process_run(tmp_path):
     # the broadcast carries the biased fix and the ranges between the true positions; every monitor
     # estimates the fixes' offsets from them (formation_core.ranging) and all isolate UAV 4 at one step

@@ -400,7 +400,8 @@ class MonitorCore:
         table = self.config.thresholds
         tau = self.reference.manoeuvre_time(now_s, table.settle_s)
         out = []
-        observed = {u: output_point(states[u], self.d_m)[0] for u in sorted(self.rows)}
+        observed = ({} if self.conformance is not None else
+                    {u: output_point(states[u], self.d_m)[0] for u in sorted(self.rows)})
         if self.config.method == "paper":
             groups = [(self.uav, members, paper_index(members, states, self.slots0, self.d_m))]
             self.noise.update(step_index(now_s, self.dt_s), observed)

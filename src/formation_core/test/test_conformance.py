@@ -1,0 +1,144 @@
+"""The conformance index: each UAV's obedience to its law, from the broadcast alone (fdi/conformance.py)."""
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from formation_core import batch
+from formation_core import scenario as S
+from formation_core.consensus import AgentCore, Gains
+from formation_core.dynamics import Failure, VehicleParams, World, initial_states
+from formation_core.errors import ConfigError
+from formation_core.fdi.conformance import Conformance, PredictionPool
+from formation_core.reference import FormationReference, Turn, step_time
+from formation_core.wind import WindConfig
+from formation_core.wind import field as wind_field
+
+pytestmark = pytest.mark.unit
+SLOTS = {1: (0.0, 6.0), 2: (-6.0, 0.0), 3: (6.0, 0.0), 4: (0.0, -6.0)}
+RF = {1: [2, 3], 2: [1], 3: [1], 4: [2, 3]}
+REF = FormationReference(SLOTS, [Turn(3.0, math.pi / 2, 0.3)], 2.0)
+G, V, DT, SUB = Gains(), VehicleParams(), 0.05, 4
+IDS = [1, 2, 3, 4]
+
+
+def fly(failures=(), steps=300, wind=None, compensate=False, window_s=2.0):
+    """The residual vectors' norms (steps, 4) a monitor judging every UAV computes, noise-free."""
+    pts = np.array([SLOTS[u] for u in IDS])
+    world = World(IDS, initial_states(IDS, pts, math.pi / 2, 2.0, V.d_m), V, failures, wind=wind)
+    agents = {u: AgentCore(u, RF[u], REF, G, V) for u in IDS}
+    conf = Conformance(REF, G, V, DT, SUB, window_s, wind=compensate)
+    out = np.full((steps, len(IDS)), np.nan)
+    for k in range(steps):
+        t = step_time(k, DT)
+        obs = world.state_map()
+        vec = conf.step(k, t, obs, RF, IDS)
+        out[k] = [np.linalg.norm(vec[u]) if u in vec else np.nan for u in IDS]
+        world.step(t, np.array([agents[u].command(t, obs) for u in IDS]), DT, SUB)
+    return out
+
+
+def test_a_healthy_formation_obeys_its_law_through_a_turn_to_rounding():
+    assert np.nanmax(fly()) < 1e-9
+
+
+def test_a_stopped_uav_disobeys_at_once_and_the_uavs_it_drags_do_not():
+    res = fly([Failure(1, 6.0, "stop")])
+    k = int(6.0 / DT)
+    assert np.nanmax(res[:k + 1]) < 1e-9
+    assert res[k + 10, 0] > 0.5  # half a second on, half a metre off what its agent asked
+    assert np.nanmax(res[k:, 1:]) < 1e-9  # 2, 3 and 4 are dragged, and obey their law on 1's true state
+
+
+@pytest.mark.parametrize("kind", ["degraded", "drift", "freeze"])
+def test_every_actuator_failure_disobeys(kind):
+    res = fly([Failure(2, 2.0, kind)], steps=200)  # a turn starts at 3 s: a frozen command shows there
+    assert np.nanmax(res[:41, 1]) < 1e-9
+    assert np.nanmax(res[41:, 1]) > 0.1
+    assert np.nanmax(res[:, [0, 2, 3]]) < 1e-9
+
+
+def test_wind_is_left_out_only_with_the_compensation():
+    def wind():
+        return wind_field(WindConfig(speed_m_s=2.0, direction_deg=45.0, gust_sigma_m_s=0.5, gust_tau_s=5.0), 3, DT)
+    assert np.nanmin(fly(wind=wind())[60:]) > 2.0  # the still-air prediction is off by the air's 2 s of travel
+    assert np.nanmax(fly(wind=wind(), compensate=True)) < 1e-3  # the trapezoid rule's error, millimetres
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), judged=st.sampled_from(IDS))
+def test_a_uavs_residual_needs_only_itself_and_its_receive_from_set(seed, judged):
+    """Moving any UAV outside ``{j} U N_j`` changes nothing of ``j``'s residual (2-hop information)."""
+    rng = np.random.default_rng(seed)
+    base = {u: np.array([*SLOTS[u], math.pi / 2, 2.0, 0.0]) + rng.normal(0, 0.3, 5) for u in IDS}
+    far = [u for u in IDS if u != judged and u not in RF[judged]]
+    runs = []
+    for moved in (False, True):
+        conf = Conformance(REF, G, V, DT, SUB, 1.0)
+        vec = None
+        for k in range(25):
+            states = {u: s + k * DT * np.array([0, 2.0, 0, 0, 0]) for u, s in base.items()}
+            if moved:
+                for u in far:
+                    states[u] = states[u] + rng.normal(0, 5.0, 5)
+            vec = conf.step(k, step_time(k, DT), states, RF, [judged])
+        runs.append(vec[judged])
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_monitors_sharing_a_pool_compute_what_each_computes_alone():
+    states = [{u: np.array([*SLOTS[u], math.pi / 2, 2.0, 0.0]) + 0.01 * k * np.arange(5) for u in IDS}
+              for k in range(30)]
+    shared = PredictionPool()
+    pairs = [(Conformance(REF, G, V, DT, SUB, 0.5, pool=shared), Conformance(REF, G, V, DT, SUB, 0.5)) for _ in (0, 1)]
+    judged = [[1, 2, 3], [2, 4]]
+    for k, s in enumerate(states):
+        for (a, b), j in zip(pairs, judged):
+            va, vb = a.step(k, step_time(k, DT), s, RF, j), b.step(k, step_time(k, DT), s, RF, j)
+            assert va.keys() == vb.keys()
+            for u in va:
+                np.testing.assert_array_equal(va[u], vb[u])
+
+
+def test_the_paper_scenario_isolates_both_failures_and_nothing_else():
+    sc = S.load("paper").with_overrides(method="conformance", noise_sigma_m=0.1)
+    rec = batch.run(sc)
+    assert [i.failed for i in rec.isolations] == [1, 5]
+    for iso, onset in zip(rec.isolations, (85.0, 135.0)):
+        assert 5.0 <= iso.time_s - onset <= 7.0
+
+
+@pytest.mark.parametrize("key, value, words", [("window_s", 0, "a time in (0, 60]"),
+                                               ("smooth_s", -1, "a time in [0, 60]")])
+def test_a_bad_conformance_key_is_named(key, value, words):
+    doc = yaml.safe_load(S.resolve("paper").read_text())
+    doc["fdi"][key] = value
+    with pytest.raises(ConfigError) as err:
+        S.from_dict(doc, path=S.resolve("paper"))
+    assert str(err.value) == f"fdi.{key}: got {value}; allowed: {words} [s]"
+
+
+def test_the_method_needs_no_threshold_table_only_the_floor():
+    sc = S.load("paper").with_overrides(method="conformance")
+    table = sc.fdi.thresholds
+    assert {table.threshold(u, None, 0.0, 2.0) for u in sc.ids} == {table.floor_m}
+    assert {table.threshold(u, 3.0, 0.0, 2.0) for u in sc.ids} == {table.floor_m}
+
+
+def test_gains_and_vehicle_are_the_agents():
+    """The prediction uses the agents' own gains: other gains disobey at once (the test can fail)."""
+    pts = np.array([SLOTS[u] for u in IDS])
+    world = World(IDS, initial_states(IDS, pts, math.pi / 2, 2.0, V.d_m), V)
+    agents = {u: AgentCore(u, RF[u], REF, G, V) for u in IDS}
+    conf = Conformance(REF, Gains(alpha=G.alpha * 2), V, DT, SUB, 2.0)
+    worst = 0.0
+    for k in range(120):
+        t = step_time(k, DT)
+        obs = world.state_map()
+        worst = max([worst] + [float(np.linalg.norm(v)) for v in conf.step(k, t, obs, RF, IDS).values()])
+        world.step(t, np.array([agents[u].command(t, obs) for u in IDS]), DT, SUB)
+    assert worst > 1e-3
