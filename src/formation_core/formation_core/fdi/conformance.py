@@ -22,6 +22,7 @@ air's displacement over the window, the same for every UAV.  With ``fdi.wind_com
 left out: each UAV in view gives it as its displacement over the window minus what its own air
 velocity ``v [cos psi, sin psi]`` accounts for (trapezoidal rule), and the component-wise median
 over them is subtracted (a failed UAV still obeys Eq. 1, and the median bounds a wrong broadcast).
+"In view" is the judged UAVs and their receive-from sets, the same 2-hop neighbourhood.
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ class Conformance:
         #: down by ``sqrt(smooth)``, a failure's departure (slow against a period) does not
         self.smooth = max(1, int(round(smooth_s / dt_s)))
         self._recent: dict[int, deque] = {}
+        self._laps: dict[tuple, np.ndarray] = {}  #: the Laplacian rows of the judged UAVs, per graph
         self.reference, self.gains, self.vehicle = reference, gains, vehicle
         self.dt_s, self.substeps = dt_s, substeps
         self.window = max(1, int(round(window_s / dt_s)))
@@ -74,26 +76,28 @@ class Conformance:
         self.common = np.zeros(2)  #: the air's displacement over the window left out at the last step [m]
 
     def reset(self) -> None:
-        """Forget every prediction (the next steps judge from shorter windows until ``W`` is full again)."""
+        """Forget every prediction (the next ``W`` steps judge nothing: no window is full)."""
         self._tracks.clear()
 
     def step(self, k: int, t_s: float, states: Mapping[int, np.ndarray], rows: ReceiveFrom,
              judged: Sequence[int]) -> dict[int, np.ndarray]:
         """Take the broadcast ``states`` of step ``k``: return each judged UAV's residual vector now (observed
-        minus predicted output point, [m]; a UAV first judged now has none), then start its prediction
+        minus predicted output point, [m]; a UAV judged for less than ``W`` steps has none yet: a shorter
+        window would show a failure smaller and exonerate it), then start its prediction
         from this fix and fly every prediction one period under the command its agent computes now on
         ``rows`` (the graph the agents use at this step).  :meth:`smoothed` gives their means."""
         if self._k is not None and k != self._k + 1:
             self._tracks.clear()  # a gap in the steps (real time): no prediction spans it
         self._k = k
-        self._take_fixes(k, states)
         judged = [j for j in judged if j in states and all(n in states for n in rows.get(j, ()))]
+        # the UAVs a residual needs, and no other (2-hop information): the air's displacement is theirs too
+        self._take_fixes(k, {u: states[u] for u in sorted({*judged, *(n for j in judged for n in rows.get(j, ()))})})
         out: dict[int, np.ndarray] = {}
         air = self._air(k) if self.wind else None
         d = self.vehicle.d_m
         for j in judged:
             track = self._tracks.get(j)
-            if track is not None and len(track):
+            if track is not None and len(track) == self.window:
                 predicted = output_point(track[0], d)[0]
                 vec = output_point(states[j], d)[0] - predicted
                 if air is not None:
@@ -137,7 +141,10 @@ class Conformance:
         6, 13), saturated as the vehicle applies it, held over the period (Eq. 1, the simulator's substeps)."""
         extra = sorted({n for j in judged for n in rows.get(j, ())} - set(judged))
         order = tuple(judged) + tuple(extra)
-        lap = np.array([laplacian_row(j, rows.get(j, ()), order) for j in judged])
+        key = (order, tuple(tuple(rows.get(j, ())) for j in judged))
+        lap = self._laps.get(key)
+        if lap is None:
+            lap = self._laps[key] = np.array([laplacian_row(j, rows.get(j, ()), order) for j in judged])
         stack = np.array([states[u] for u in order], dtype=float)
         cmd = saturate(formation_commands(t_s, order, stack, lap, self.reference, self.gains, self.vehicle),
                        self.vehicle)
