@@ -38,7 +38,7 @@ failures:
   - {uav: 8, time_s: 104.0, kind: freeze}
 fdi:
   enabled: true
-  method: residual
+  method: conformance
   buffer_s: 5.0
   detect_range_m: 25.0
   threshold_model: scheduled

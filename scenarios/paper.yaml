@@ -41,7 +41,7 @@ failures:
   - {uav: 5, time_s: 135.0, kind: stop}
 fdi:
   enabled: true
-  method: residual         # residual (default) | paper (Eq. 26 to 29 as printed)
+  method: conformance      # conformance (default) | residual (a twin of the formation) | paper (Eq. 26 to 29)
   buffer_s: 5.0            # T_buffer
   detect_range_m: 20.0     # R of Eq. 32
   threshold_model: scheduled   # scheduled (default) | paper (Eq. 28/29 with T_min = 0)

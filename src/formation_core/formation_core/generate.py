@@ -299,7 +299,7 @@ def scenario_text(name, pts, rf, choice: GainChoice, turns, failures, seed, dura
         out.append("failures: []")
     out += ["fdi:",
             "  enabled: true",
-            "  method: residual         # residual (default) | paper (Eq. 26 to 29 as printed)",
+            "  method: conformance      # conformance (default) | residual (a twin) | paper (Eq. 26 to 29)",
             "  buffer_s: 5.0            # T_buffer",
             f"  detect_range_m: {range_m!r}     # R of Eq. 32 ({RANGE_PER_SPACING:g} x the spacing)",
             "  threshold_model: scheduled   # scheduled (default) | paper (Eq. 28/29 with T_min = 0)",

@@ -404,7 +404,7 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
     enabled = fd.get("enabled", True)
     if not isinstance(enabled, bool):
         raise fail("fdi.enabled", enabled, "true or false")
-    method = fd.get("method", "residual")
+    method = fd.get("method", "conformance")
     if method not in METHODS:
         raise fail("fdi.method", method, f"one of {list(METHODS)}")
     model = fd.get("threshold_model", "scheduled")

@@ -23,7 +23,7 @@ def test_the_paper_scenario_is_table_1(paper_raw):
     assert [t.start_s for t in sc.turns] == [50.0, 110.0, 170.0]
     assert all(t.duration_s == pytest.approx(7.5) for t in sc.turns)
     assert sc.vehicle.v_c_max_m_s == 5.0 and sc.vehicle.omega_c_max_rad_s == 1.0
-    assert sc.fdi.buffer_s == 5.0 and sc.fdi.detect_range_m == 20.0 and sc.fdi.method == "residual"
+    assert sc.fdi.buffer_s == 5.0 and sc.fdi.detect_range_m == 20.0 and sc.fdi.method == "conformance"
 
 
 def test_every_shipped_scenario_loads():

@@ -350,7 +350,7 @@ def declare_monitor(node: Any) -> MonitorParams:
                                "the initial receive-from sets of all UAVs, 'i:j,k' separated by spaces"),
                        "graph", p.ids)
     enabled = declare(node, "fdi.enabled", True, "isolate failed UAVs (false: only compute the indices)")
-    method = declare(node, "fdi.method", "residual", "index method", choices=METHODS)
+    method = declare(node, "fdi.method", "conformance", "index method", choices=METHODS)
     model = declare(node, "fdi.threshold_model", "scheduled", "threshold model", choices=MODELS)
     settle = declare(node, "fdi.settle_s", 10.0, "manoeuvre settle time after a turn [s]", lo=0.0, hi=1e4)
     path = declare(node, "fdi.thresholds_file", Parameter.Type.STRING,

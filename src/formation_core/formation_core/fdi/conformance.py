@@ -70,6 +70,7 @@ class Conformance:
         self.wind = wind
         #: UAV -> (a, 5) predictions started at the last ``a`` steps, oldest first (ages a .. 1)
         self._tracks: dict[int, np.ndarray] = {}
+        self._keys: dict[int, tuple] = {}  #: UAV -> the key of its predictions asked of the pool last step
         self._k: Optional[int] = None
         #: UAV -> the last ``W + 1`` (step, fix, accumulated air displacement) of every UAV in view
         self._fixes: dict[int, deque] = {}
@@ -77,7 +78,7 @@ class Conformance:
 
     def reset(self) -> None:
         """Forget every prediction (the next ``W`` steps judge nothing: no window is full)."""
-        self._tracks.clear()
+        self._keys = {}
 
     def step(self, k: int, t_s: float, states: Mapping[int, np.ndarray], rows: ReceiveFrom,
              judged: Sequence[int]) -> dict[int, np.ndarray]:
@@ -87,8 +88,9 @@ class Conformance:
         from this fix and fly every prediction one period under the command its agent computes now on
         ``rows`` (the graph the agents use at this step).  :meth:`smoothed` gives their means."""
         if self._k is not None and k != self._k + 1:
-            self._tracks.clear()  # a gap in the steps (real time): no prediction spans it
+            self._keys = {}  # a gap in the steps (real time): no prediction spans it
         self._k = k
+        self._tracks = {j: self.pool.get(key, self) for j, key in self._keys.items()}
         judged = [j for j in judged if j in states and all(n in states for n in rows.get(j, ()))]
         # the UAVs a residual needs, and no other (2-hop information): the air's displacement is theirs too
         self._take_fixes(k, {u: states[u] for u in sorted({*judged, *(n for j in judged for n in rows.get(j, ()))})})
@@ -111,16 +113,17 @@ class Conformance:
             if ring and ring[-1][0] != k - 1:
                 ring.clear()
             ring.append((k, vec))
-        # the next predictions are a function of the last ones and of this broadcast: a pool shares them
-        keys = {j: (id(self._tracks.get(j)), k, self.window, tuple(rows.get(j, ())),
-                    np.array([states[u] for u in (j, *rows.get(j, ()))], dtype=float).tobytes()) for j in judged}
-        missing = [j for j in judged if keys[j] not in self.pool.tracks]
-        if missing:
-            flown = self._fly(t_s, states, rows, missing, [self._restarted(j, states[j]) for j in missing])
-            self.pool.put(k, {keys[j]: x for j, x in zip(missing, flown)})
-        self._tracks = {j: self.pool.tracks[keys[j]] for j in judged}
+        # the next predictions are a function of the last ones and of this broadcast: a pool shares them,
+        # and flies all it was asked for at once when the next step first needs them
+        keys = {}
+        for j in judged:
+            row = tuple(sorted(rows.get(j, ())))
+            needed = np.array([states[u] for u in (j, *row)], dtype=float)
+            key = keys[j] = (id(self._tracks.get(j)), k, self.window, row, needed.tobytes())
+            if not self.pool.has(key):
+                self.pool.ask(k, key, self._restarted(j, states[j]), self._command(t_s, j, row, needed))
+        self._keys = keys
         return out
-
     def smoothed(self, j: int) -> tuple[np.ndarray, int]:
         """The mean of ``j``'s last residual vectors (up to ``smooth``) and how many were averaged."""
         ring = self._recent[j]
@@ -135,22 +138,22 @@ class Conformance:
         keep = track[-(self.window - 1):] if self.window > 1 else track[:0]
         return np.concatenate([keep, start])
 
-    def _fly(self, t_s: float, states: Mapping[int, np.ndarray], rows: ReceiveFrom, judged: Sequence[int],
-             tracks: Sequence[np.ndarray]) -> list[np.ndarray]:
-        """``tracks`` (one per UAV of ``judged``) one period on: each UAV's command from ``states`` (Eq. 5,
-        6, 13), saturated as the vehicle applies it, held over the period (Eq. 1, the simulator's substeps)."""
-        extra = sorted({n for j in judged for n in rows.get(j, ())} - set(judged))
-        order = tuple(judged) + tuple(extra)
-        key = (order, tuple(tuple(rows.get(j, ())) for j in judged))
-        lap = self._laps.get(key)
+    def _command(self, t_s: float, j: int, row: tuple, needed: np.ndarray) -> np.ndarray:
+        """``j``'s command now, as its agent computes it (:class:`formation_core.consensus.AgentCore`: its own
+        Laplacian row over itself and ``row``, Eq. 5, 6, 13), saturated as the vehicle applies it."""
+        order = (j, *row)
+        lap = self._laps.get(order)
         if lap is None:
-            lap = self._laps[key] = np.array([laplacian_row(j, rows.get(j, ()), order) for j in judged])
-        stack = np.array([states[u] for u in order], dtype=float)
-        cmd = saturate(formation_commands(t_s, order, stack, lap, self.reference, self.gains, self.vehicle),
-                       self.vehicle)
+            lap = self._laps[order] = laplacian_row(j, row, order)[None, :]
+        return saturate(formation_commands(t_s, order, needed, lap, self.reference, self.gains, self.vehicle)[0],
+                        self.vehicle)
+
+    def fly(self, tracks: Sequence[np.ndarray], commands: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """Every one of ``tracks`` one period on under its ``command``, held over the period (Eq. 1, the
+        simulator's substeps; row by row, so how many are flown together changes no number)."""
         sizes = [len(x) for x in tracks]
         x = np.concatenate(tracks)
-        u = np.repeat(cmd, sizes, axis=0)
+        u = np.repeat(np.array(commands), sizes, axis=0)
         h = self.dt_s / self.substeps
         for _ in range(self.substeps):
             x = rk4_step(x, u, h, self.vehicle)
@@ -190,20 +193,35 @@ class PredictionPool:
     """Predictions shared by the monitors of one process (the in-process simulation, a pod).
 
     Two monitors that judge the same UAV from the same predictions and the same broadcast fly the same
-    next predictions; the pool flies them once.  A prediction is keyed by the one it continues (kept
-    alive here for a step, so its ``id`` is unique), the step, the window, the UAV's receive-from row and
-    the exact states its command is computed from.  A node keeps a pool of its own: the numbers are the
-    same either way.
+    next predictions; the pool flies them once, and all that the monitors of a step asked for in one
+    vectorised call when the next step first needs one.  A prediction is keyed by the one it continues
+    (kept alive here for a step, so its ``id`` is unique), the step, the window, the UAV's receive-from
+    row and the exact states its command is computed from.  A node keeps a pool of its own: the numbers
+    are the same either way.
     """
 
     def __init__(self) -> None:
         self.tracks: dict[tuple, np.ndarray] = {}
+        self._asked: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self._steps: dict[int, list[tuple]] = {}
 
-    def put(self, k: int, tracks: Mapping[tuple, np.ndarray]) -> None:
-        """Keep the predictions flown at step ``k``; those of step ``k - 2`` and before are let go."""
-        self.tracks.update(tracks)
-        self._steps.setdefault(k, []).extend(tracks)
+    def has(self, key: tuple) -> bool:
+        return key in self.tracks or key in self._asked
+
+    def ask(self, k: int, key: tuple, track: np.ndarray, command: np.ndarray) -> None:
+        """Fly ``track`` one period under ``command`` (at step ``k``) before it is next asked for."""
+        self._asked[key] = (track, command)
+        self._steps.setdefault(k, []).append(key)
         for old in [s for s in self._steps if s < k - 1]:
-            for key in self._steps.pop(old):
-                self.tracks.pop(key, None)
+            for gone in self._steps.pop(old):
+                self.tracks.pop(gone, None)
+                self._asked.pop(gone, None)
+
+    def get(self, key: tuple, flyer: Conformance) -> np.ndarray:
+        """The predictions of ``key``, flown (with everything else asked) by ``flyer`` if not yet."""
+        if key not in self.tracks:
+            keys = list(self._asked)
+            flown = flyer.fly([self._asked[q][0] for q in keys], [self._asked[q][1] for q in keys])
+            self.tracks.update(zip(keys, flown))
+            self._asked.clear()
+        return self.tracks[key]

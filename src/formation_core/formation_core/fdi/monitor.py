@@ -47,7 +47,7 @@ class FdiConfig:
     """FDI settings of a scenario (the ``fdi`` section)."""
 
     enabled: bool = True
-    method: str = "residual"
+    method: str = "conformance"
     buffer_s: float = 5.0        #: T_buffer [s]
     detect_range_m: float = 20.0  #: detection range R of Eq. 32 [m]
     horizon_s: float = 0.0       #: the residual's velocity horizon [s], off by default (docs/design.md section 8)
@@ -400,15 +400,16 @@ class MonitorCore:
         table = self.config.thresholds
         tau = self.reference.manoeuvre_time(now_s, table.settle_s)
         out = []
-        observed = ({} if self.conformance is not None else
-                    {u: output_point(states[u], self.d_m)[0] for u in sorted(self.rows)})
+        judged = members if self.conformance is not None else sorted(self.rows)  # conformance: local
+        observed = {u: output_point(states[u], self.d_m)[0] for u in judged}
         if self.config.method == "paper":
             groups = [(self.uav, members, paper_index(members, states, self.slots0, self.d_m))]
             self.noise.update(step_index(now_s, self.dt_s), observed)
         elif self.config.method == "conformance":
             vectors = self._vectors
-            # the residual differences two fixes: the estimate is of one fix's noise (fdi/conformance.py)
-            self.noise.update(step_index(now_s, self.dt_s), {u: v / FIX_PAIR for u, v in vectors.items()})
+            # the noise of one fix, from the fixes themselves (as the paper method), from the first step on, so
+            # the floor follows it before any window is full (fdi/conformance.py)
+            self.noise.update(step_index(now_s, self.dt_s), observed)
             groups = []
             for j in members:
                 if j in vectors:
