@@ -142,3 +142,24 @@ def test_gains_and_vehicle_are_the_agents():
         worst = max([worst] + [float(np.linalg.norm(v)) for v in conf.step(k, t, obs, RF, IDS).values()])
         world.step(t, np.array([agents[u].command(t, obs) for u in IDS]), DT, SUB)
     assert worst > 1e-3
+
+
+def test_steps_a_late_monitor_did_not_see_are_flown_on_held_commands_and_never_judged():
+    """Real time: a monitor that skips steps still judges, from the predictions started on fixes it saw."""
+    pts = np.array([SLOTS[u] for u in IDS])
+    world = World(IDS, initial_states(IDS, pts, math.pi / 2, 2.0, V.d_m), V, [Failure(1, 6.0, "stop")])
+    agents = {u: AgentCore(u, RF[u], REF, G, V) for u in IDS}
+    conf = Conformance(REF, G, V, DT, SUB, 2.0)
+    seen = {}
+    for k in range(300):
+        t = step_time(k, DT)
+        obs = world.state_map()
+        if k % 3 != 1:  # one step in three is not seen
+            seen[k] = conf.step(k, t, obs, RF, IDS)
+        world.step(t, np.array([agents[u].command(t, obs) for u in IDS]), DT, SUB)
+    judged = {k: v for k, v in seen.items() if v}
+    assert judged and min(judged) >= 40  # a window of 2 s first
+    before = [np.linalg.norm(v[u]) for k, v in judged.items() if k < 120 for u in v]
+    assert max(before) < 0.05  # healthy: the interpolated commands are close to what the agents computed
+    assert min(np.linalg.norm(v[1]) for k, v in judged.items() if k > 140 and 1 in v) > 0.5  # UAV 1 stopped
+    assert max(np.linalg.norm(v[u]) for k, v in judged.items() if k > 140 for u in v if u != 1) < 0.05

@@ -37,7 +37,7 @@ from formation_core.consensus import Gains, formation_commands
 from formation_core.dynamics import VehicleParams, rk4_step, saturate
 from formation_core.graph import ReceiveFrom, laplacian_row
 from formation_core.linearisation import output_point
-from formation_core.reference import FormationReference
+from formation_core.reference import FormationReference, step_time
 
 #: the residual differences two fixes: its noise is sqrt(2) times the position noise per axis
 FIX_PAIR = math.sqrt(2.0)
@@ -71,6 +71,8 @@ class Conformance:
         #: UAV -> (a, 5) predictions started at the last ``a`` steps, oldest first (ages a .. 1)
         self._tracks: dict[int, np.ndarray] = {}
         self._keys: dict[int, tuple] = {}  #: UAV -> the key of its predictions asked of the pool last step
+        self._valid: dict[int, deque] = {}  #: UAV -> per prediction, oldest first: started on a fix seen
+        self._held: Mapping[int, np.ndarray] = {}  #: the last broadcast seen
         self._k: Optional[int] = None
         #: UAV -> the last ``W + 1`` (step, fix, accumulated air displacement) of every UAV in view
         self._fixes: dict[int, deque] = {}
@@ -86,44 +88,67 @@ class Conformance:
         minus predicted output point, [m]; a UAV judged for less than ``W`` steps has none yet: a shorter
         window would show a failure smaller and exonerate it), then start its prediction
         from this fix and fly every prediction one period under the command its agent computes now on
-        ``rows`` (the graph the agents use at this step).  :meth:`smoothed` gives their means."""
-        if self._k is not None and k != self._k + 1:
-            self._keys = {}  # a gap in the steps (real time): no prediction spans it
+        ``rows`` (the graph the agents use at this step).  :meth:`smoothed` gives their means.
+
+        Real time: steps this monitor did not see (it was late, and takes the newest broadcast) are flown
+        on the commands recomputed from the states interpolated between the broadcasts around them, and a
+        prediction started in one is never judged.  A gap of a whole window or more starts every
+        prediction again."""
+        if self._k is not None and k > self._k + 1:
+            if k - self._k >= self.window:
+                self._keys = {}
+            else:
+                last = self._k
+                for m in range(last + 1, k):
+                    between = interpolate(self._held, states, (m - last) / (k - last))
+                    self._advance(m, step_time(m, self.dt_s), between, rows, list(self._keys), seen=False)
+        elif self._k is not None and k != self._k + 1:
+            self._keys = {}
+        self._held = states
+        return self._advance(k, t_s, states, rows, judged)
+
+    def _advance(self, k: int, t_s: float, states: Mapping[int, np.ndarray], rows: ReceiveFrom,
+                 judged: Sequence[int], seen: bool = True) -> dict[int, np.ndarray]:
+        """One step; not ``seen``: a step between two broadcasts, on interpolated states, judging nothing."""
         self._k = k
         self._tracks = {j: self.pool.get(key, self) for j, key in self._keys.items()}
         judged = [j for j in judged if j in states and all(n in states for n in rows.get(j, ()))]
-        # the UAVs a residual needs, and no other (2-hop information): the air's displacement is theirs too
-        self._take_fixes(k, {u: states[u] for u in sorted({*judged, *(n for j in judged for n in rows.get(j, ()))})})
         out: dict[int, np.ndarray] = {}
-        air = self._air(k) if self.wind else None
-        d = self.vehicle.d_m
-        for j in judged:
-            track = self._tracks.get(j)
-            if track is not None and len(track) == self.window:
-                predicted = output_point(track[0], d)[0]
-                vec = output_point(states[j], d)[0] - predicted
-                if air is not None:
-                    vec = vec - air(len(track))
-                out[j] = vec
-        for j in list(self._recent):
-            if j not in out:
-                del self._recent[j]
-        for j, vec in out.items():
-            ring = self._recent.setdefault(j, deque(maxlen=self.smooth))
-            if ring and ring[-1][0] != k - 1:
-                ring.clear()
-            ring.append((k, vec))
+        if seen:
+            # the UAVs a residual needs, and no other (2-hop information): the air's displacement is theirs too
+            view = sorted({*judged, *(n for j in judged for n in rows.get(j, ()))})
+            self._take_fixes(k, {u: states[u] for u in view})
+            air = self._air(k) if self.wind else None
+            d = self.vehicle.d_m
+            for j in judged:
+                track = self._tracks.get(j)
+                if track is not None and len(track) == self.window and self._valid[j][0]:
+                    vec = output_point(states[j], d)[0] - output_point(track[0], d)[0]
+                    if air is not None:
+                        vec = vec - air(k - len(track))
+                    out[j] = vec
+            for j in list(self._recent):
+                if j not in out:
+                    del self._recent[j]
+            for j, vec in out.items():
+                ring = self._recent.setdefault(j, deque(maxlen=self.smooth))
+                if ring and ring[-1][0] != k - 1:
+                    ring.clear()
+                ring.append((k, vec))
         # the next predictions are a function of the last ones and of this broadcast: a pool shares them,
         # and flies all it was asked for at once when the next step first needs them
-        keys = {}
+        keys, valid = {}, {}
         for j in judged:
             row = tuple(sorted(rows.get(j, ())))
             needed = np.array([states[u] for u in (j, *row)], dtype=float)
-            key = keys[j] = (id(self._tracks.get(j)), k, self.window, row, needed.tobytes())
+            flags = self._valid.get(j, deque()) if j in self._tracks else deque()
+            valid[j] = deque([*flags, seen][-self.window:])
+            key = keys[j] = (id(self._tracks.get(j)), k, self.window, row, seen, needed.tobytes())
             if not self.pool.has(key):
                 self.pool.ask(k, key, self._restarted(j, states[j]), self._command(t_s, j, row, needed))
-        self._keys = keys
+        self._keys, self._valid = keys, valid
         return out
+
     def smoothed(self, j: int) -> tuple[np.ndarray, int]:
         """The mean of ``j``'s last residual vectors (up to ``smooth``) and how many were averaged."""
         ring = self._recent[j]
@@ -161,32 +186,43 @@ class Conformance:
         return [x[e - n:e] for n, e in zip(sizes, ends)]
 
     def _take_fixes(self, k: int, states: Mapping[int, np.ndarray]) -> None:
+        """Each UAV's fix of step ``k`` and its air-velocity displacement accumulated since its first one
+        (trapezoidal rule, over a step not seen too)."""
         if not self.wind:
             return
         for u, s in states.items():
             s = np.asarray(s, dtype=float)
             ring = self._fixes.setdefault(u, deque(maxlen=self.window + 1))
-            if ring and ring[-1][0] != k - 1:
+            if ring and not 0 < k - ring[-1][0] < self.window:
                 ring.clear()
-            if ring and ring[-1][0] == k:
-                continue
             acc = np.zeros(2)
             if ring:
-                _, p, a = ring[-1]
-                acc = a + 0.5 * self.dt_s * (p[3] * np.array([math.cos(p[2]), math.sin(p[2])])
-                                             + s[3] * np.array([math.cos(s[2]), math.sin(s[2])]))
+                m, p, a = ring[-1]
+                acc = a + 0.5 * (k - m) * self.dt_s * (p[3] * np.array([math.cos(p[2]), math.sin(p[2])])
+                                                       + s[3] * np.array([math.cos(s[2]), math.sin(s[2])]))
             ring.append((k, s, acc))
 
     def _air(self, k: int):
-        """The air's displacement over the last ``a`` periods, as a function of ``a`` (the median over the
-        UAVs in view of fix displacement minus air-velocity displacement)."""
-        rings = [r for r in self._fixes.values() if r and r[-1][0] == k]
+        """The air's displacement since step ``start``, as a function of ``start`` (the median over the UAVs
+        in view of fix displacement minus air-velocity displacement)."""
+        rings = [{m: (p, a) for m, p, a in r} for r in self._fixes.values() if r and r[-1][0] == k]
 
-        def over(a: int) -> np.ndarray:
-            moves = [(r[-1][1][:2] - r[-1 - a][1][:2]) - (r[-1][2] - r[-1 - a][2]) for r in rings if len(r) > a]
+        def since(start: int) -> np.ndarray:
+            moves = [(r[k][0][:2] - r[start][0][:2]) - (r[k][1] - r[start][1]) for r in rings if start in r]
             self.common = np.median(np.array(moves), axis=0) if moves else np.zeros(2)
             return self.common
-        return over
+        return since
+
+
+def interpolate(a: Mapping[int, np.ndarray], b: Mapping[int, np.ndarray], w: float) -> dict[int, np.ndarray]:
+    """The states ``w`` of the way from ``a`` to ``b`` (the heading the short way round), UAVs in both."""
+    out = {}
+    for u in a.keys() & b.keys():
+        x, y = np.asarray(a[u], dtype=float), np.asarray(b[u], dtype=float)
+        d = y - x
+        d[2] = (d[2] + math.pi) % (2.0 * math.pi) - math.pi
+        out[u] = x + w * d
+    return out
 
 
 class PredictionPool:
