@@ -116,8 +116,9 @@ def _round(x: float) -> float:
 
 def floor_table(sc: Scenario, command: str = "") -> dict:
     """A thresholds file with the residual method at the floor everywhere: what :func:`calibrate` gives the
-    residual index of a noise-free flight (the twin predicts the turns), for the speed bench's generated
-    scenarios, which measure a step's cost and not detection, without flying 2 (N + 1) calibration flights."""
+    residual index of a noise-free flight (the twin predicts the turns), without flying 2 (N + 1) calibration
+    flights: all the conformance index (the default) reads of it is the floor; the speed bench's generated
+    scenarios and ``scenario new`` without ``--calibrate`` write it."""
     return {"scenario": sc.name, "generated_by": command or "formation_tools.calibrate.floor_table",
             "floor_m": FLOOR_M, "margin": MARGIN, "settle_s": sc.fdi.thresholds.settle_s,
             "residual": {"scheduled": {u: {"straight_m": FLOOR_M, "turn": []} for u in sc.ids},

@@ -68,6 +68,21 @@ def cmd_scenario_new(args: argparse.Namespace) -> int:
     if args.no_calibrate:
         print(f"scenario new: not calibrated; run `scripts/formation calibrate {path}` before flying it")
         return 0
+    if not args.calibrate:
+        import yaml
+
+        from formation_tools.calibrate import floor_table
+
+        sc = S.load(str(path), require_thresholds=False)
+        assert sc.thresholds_path is not None
+        sc.thresholds_path.write_text(
+            "# The floor only: the conformance index (the default) needs no threshold table, only the noise it was\n"
+            f"# set for. `scripts/formation calibrate {path}` flies the calibration the residual and paper\n"
+            "# methods need.\n"
+            + yaml.safe_dump(floor_table(sc, command), sort_keys=False, default_flow_style=None, width=120))
+        print(f"scenario new: wrote {sc.thresholds_path} (the floor, {sc.fdi.thresholds.floor_m:g} m; "
+              "`--calibrate` flies the calibration the residual and paper methods need)")
+        return 0
     from formation_tools import cli
 
     t0 = time.monotonic()
@@ -104,5 +119,8 @@ def add_parsers(sub) -> None:
     c.add_argument("--gains", metavar="ALPHA,BETA,GAMMA", help="check these gains instead of searching")
     c.add_argument("--dir", type=Path, metavar="DIR", help="write into DIR instead of scenarios/")
     c.add_argument("--force", action="store_true", help="overwrite an existing NAME.yaml")
-    c.add_argument("--no-calibrate", action="store_true", help="write the scenario only (calibrate it later)")
+    c.add_argument("--calibrate", action="store_true",
+                   help="fly the threshold calibration (2 (N + 1) flights) the residual and paper methods need; "
+                        "without it the threshold file holds the floor only, all the default conformance method uses")
+    c.add_argument("--no-calibrate", action="store_true", help="write the scenario only, no threshold file")
     c.set_defaults(func=cmd_scenario_new, command_line=None)

@@ -98,7 +98,7 @@ def test_an_explicit_failure_after_the_end_is_still_an_error(capsys):
 
 def test_scenario_new_writes_a_scenario_that_flies_and_refuses_to_overwrite(tmp_path, capsys):
     argv = ["scenario", "new", "gen5", "--uavs", "5", "--shape", "grid", "--neighbours", "2", "--turns", "10:45",
-            "--fail", "2@12", "--duration", "20", "--dir", str(tmp_path)]
+            "--fail", "2@12", "--duration", "20", "--dir", str(tmp_path), "--calibrate"]
     assert cli.main(argv) == 0
     out = capsys.readouterr().out
     assert "stable on all 6 single-failure topologies" in out and "calibrate: wrote" in out
@@ -107,6 +107,14 @@ def test_scenario_new_writes_a_scenario_that_flies_and_refuses_to_overwrite(tmp_
     assert [d["uav"] for d in s["detections"]] == [2] and s["false_alarms"] == []
     assert cli.main(argv) == 2  # exists: nothing is overwritten without --force
     assert "exists; nothing was written. Give --force" in capsys.readouterr().err
+
+
+def test_scenario_new_writes_the_floor_alone_without_calibrate_and_it_loads(tmp_path, capsys):
+    assert cli.main(["scenario", "new", "g8", "--uavs", "8", "--fail", "none", "--dir", str(tmp_path)]) == 0
+    assert "calibrate: wrote" not in capsys.readouterr().out  # nothing was flown
+    sc = S.load(str(tmp_path / "g8.yaml"))
+    assert sc.fdi.method == "conformance" and sc.fdi.thresholds.floor_m == 0.3
+    assert "conformance index" in (tmp_path / "g8.thresholds.yaml").read_text()
 
 
 @pytest.mark.parametrize("option, value, words", [
