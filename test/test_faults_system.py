@@ -31,8 +31,10 @@ def test_lockstep_with_wind_and_a_degraded_uav_equals_the_in_process_run(tmp_pat
     assert {(f["uav"], f["kind"], f["value"]) for f in got["failures"]} == {
         (2, "degraded", 0.4), (5, "drift", FAILURES["drift"].default)}
     assert got["wind"]["speed_m_s"] == 1.0
-    # the monitors, estimating the wind, isolate the degraded UAV; the drift is not due yet
-    assert [d["uav"] for d in got["detections"]] == [2] and got["undecided"] == [5] and got["false_alarms"] == []
+    # the monitors, leaving out the air's displacement, isolate the degraded UAV and then the drifting one: a
+    # heading-rate bias disobeys the recomputed command within seconds (a drift's bound is buffer_s + 22 s)
+    assert [d["uav"] for d in got["detections"]] == [2, 5] and got["false_alarms"] == []
+    assert 5.0 <= got["detections"][0]["delay_s"] <= 7.0 and got["detections"][1]["delay_s"] <= 27.0
 
 
 @pytest.mark.timeout(300)
