@@ -149,10 +149,11 @@ class Conformance:
         self._keys, self._valid = keys, valid
         return out
 
-    def smoothed(self, j: int) -> tuple[np.ndarray, int]:
+    def smoothed(self, j: int) -> tuple[tuple[float, float], int]:
         """The mean of ``j``'s last residual vectors (up to ``smooth``) and how many were averaged."""
         ring = self._recent[j]
-        return np.mean(np.array([v for _, v in ring]), axis=0), len(ring)
+        n = len(ring)
+        return (sum(float(v[0]) for _, v in ring) / n, sum(float(v[1]) for _, v in ring) / n), n
 
     def _restarted(self, j: int, fix: np.ndarray) -> np.ndarray:
         """``j``'s predictions, the oldest dropped once ``W`` old, and a new one from its ``fix``."""
