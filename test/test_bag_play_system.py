@@ -17,8 +17,10 @@ pytestmark = [pytest.mark.system, pytest.mark.slow]
 @pytest.fixture(scope="module")
 def flight_bag(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fly")
+    # the residual index: redetect's tuning test below swaps its threshold table (the default conformance
+    # index has none to swap, only the noise floor)
     proc = RosProcess([sys.executable, "-m", "formation_tools.cli", "fly", "--fail", "2@1", "--duration", "8",
-                       "--no-figures", "--out", str(tmp / "run")], tmp / "fly.log").start()
+                       "--method", "residual", "--no-figures", "--out", str(tmp / "run")], tmp / "fly.log").start()
     assert proc.wait(timeout_s=240) == 0, proc.log_tail(40)
     return tmp / "run" / "bag"
 
