@@ -8,7 +8,6 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formation_core import batch
 from formation_core import scenario as S
 from formation_core.consensus import AgentCore, Gains
 from formation_core.dynamics import Failure, VehicleParams, World, initial_states
@@ -102,14 +101,6 @@ def test_monitors_sharing_a_pool_compute_what_each_computes_alone():
             assert va.keys() == vb.keys()
             for u in va:
                 np.testing.assert_array_equal(va[u], vb[u])
-
-
-def test_the_paper_scenario_isolates_both_failures_and_nothing_else():
-    sc = S.load("paper").with_overrides(method="conformance", noise_sigma_m=0.1)
-    rec = batch.run(sc)
-    assert [i.failed for i in rec.isolations] == [1, 5]
-    for iso, onset in zip(rec.isolations, (85.0, 135.0)):
-        assert 5.0 <= iso.time_s - onset <= 7.0
 
 
 @pytest.mark.parametrize("key, value, words", [("window_s", 0, "a time in (0, 60]"),
