@@ -75,12 +75,13 @@ def cmd_scenario_new(args: argparse.Namespace) -> int:
 
         sc = S.load(str(path), require_thresholds=False)
         assert sc.thresholds_path is not None
+        table = floor_table(sc, command)
         sc.thresholds_path.write_text(
             "# The floor only: the conformance index (the default) needs no threshold table, only the noise it was\n"
             f"# set for. `scripts/formation calibrate {path}` flies the calibration the residual and paper\n"
             "# methods need.\n"
-            + yaml.safe_dump(floor_table(sc, command), sort_keys=False, default_flow_style=None, width=120))
-        print(f"scenario new: wrote {sc.thresholds_path} (the floor, {sc.fdi.thresholds.floor_m:g} m; "
+            + yaml.safe_dump(table, sort_keys=False, default_flow_style=None, width=120))
+        print(f"scenario new: wrote {sc.thresholds_path} (the floor, {table['floor_m']:g} m; "
               "`--calibrate` flies the calibration the residual and paper methods need)")
         return 0
     from formation_tools import cli

@@ -35,6 +35,7 @@ import numpy as np
 
 from formation_core.consensus import Gains, formation_commands
 from formation_core.dynamics import VehicleParams, rk4_step, saturate
+from formation_core.fdi.thresholds import wrap_angle
 from formation_core.graph import ReceiveFrom, laplacian_row
 from formation_core.linearisation import output_point
 from formation_core.reference import FormationReference, step_time
@@ -76,11 +77,6 @@ class Conformance:
         self._k: Optional[int] = None
         #: UAV -> the last ``W + 1`` (step, fix, accumulated air displacement) of every UAV in view
         self._fixes: dict[int, deque] = {}
-        self.common = np.zeros(2)  #: the air's displacement over the window left out at the last step [m]
-
-    def reset(self) -> None:
-        """Forget every prediction (the next ``W`` steps judge nothing: no window is full)."""
-        self._keys = {}
 
     def step(self, k: int, t_s: float, states: Mapping[int, np.ndarray], rows: ReceiveFrom,
              judged: Sequence[int]) -> dict[int, np.ndarray]:
@@ -116,9 +112,11 @@ class Conformance:
         out: dict[int, np.ndarray] = {}
         if seen:
             # the UAVs a residual needs, and no other (2-hop information): the air's displacement is theirs too
-            view = sorted({*judged, *(n for j in judged for n in rows.get(j, ()))})
-            self._take_fixes(k, {u: states[u] for u in view})
-            air = self._air(k) if self.wind else None
+            air = None
+            if self.wind:
+                view = sorted({*judged, *(n for j in judged for n in rows.get(j, ()))})
+                self._take_fixes(k, {u: states[u] for u in view})
+                air = self._air(k)
             d = self.vehicle.d_m
             for j in judged:
                 track = self._tracks.get(j)
@@ -189,8 +187,6 @@ class Conformance:
     def _take_fixes(self, k: int, states: Mapping[int, np.ndarray]) -> None:
         """Each UAV's fix of step ``k`` and its air-velocity displacement accumulated since its first one
         (trapezoidal rule, over a step not seen too)."""
-        if not self.wind:
-            return
         for u, s in states.items():
             s = np.asarray(s, dtype=float)
             ring = self._fixes.setdefault(u, deque(maxlen=self.window + 1))
@@ -210,8 +206,7 @@ class Conformance:
 
         def since(start: int) -> np.ndarray:
             moves = [(r[k][0][:2] - r[start][0][:2]) - (r[k][1] - r[start][1]) for r in rings if start in r]
-            self.common = np.median(np.array(moves), axis=0) if moves else np.zeros(2)
-            return self.common
+            return np.median(np.array(moves), axis=0) if moves else np.zeros(2)
         return since
 
 
@@ -221,7 +216,7 @@ def interpolate(a: Mapping[int, np.ndarray], b: Mapping[int, np.ndarray], w: flo
     for u in a.keys() & b.keys():
         x, y = np.asarray(a[u], dtype=float), np.asarray(b[u], dtype=float)
         d = y - x
-        d[2] = (d[2] + math.pi) % (2.0 * math.pi) - math.pi
+        d[2] = wrap_angle(float(d[2]))
         out[u] = x + w * d
     return out
 

@@ -29,6 +29,8 @@ from formation_core.errors import ConfigError
 from formation_core.validation import fail, mapping, number
 
 MODELS = ("paper", "scheduled")
+#: the top-level keys of a thresholds file (``scripts/formation calibrate`` writes them)
+FILE_KEYS = ("scenario", "generated_by", "floor_m", "margin", "settle_s", "paper", "residual")
 VARIABLES = ("heading", "speed")
 
 
@@ -122,13 +124,12 @@ def load_table(path: Path, method: str, model: str, ids: Sequence[int], settle_s
     if method == "conformance":
         # no table: the conformance residual is the noise of two fixes in every manoeuvre; only the floor
         # (the noise the file was calibrated for) is read (formation_core.fdi.conformance)
-        top = mapping(raw, key, ("scenario", "generated_by", "floor_m", "margin", "settle_s", "paper", "residual"))
+        top = mapping(raw, key, FILE_KEYS)
         floor = number(top, "floor_m", key, 0.3, check=lambda x: x > 0, allowed="a floor > 0 [m]")
         return ThresholdTable(model=model, settle_s=settle_s, floor_m=floor,
                               paper={u: PaperThreshold("heading", floor, floor, 0.0, 0.0) for u in ids},
                               scheduled={u: ScheduledThreshold(floor) for u in ids})
-    top = mapping(raw, key, ("scenario", "generated_by", "floor_m", "margin", "settle_s", "paper", "residual"),
-                  (method,))
+    top = mapping(raw, key, FILE_KEYS, (method,))
     part = mapping(top[method], f"{key}.{method}", MODELS, MODELS)
     table = part[model]
     if not isinstance(table, Mapping) or set(table) != set(ids):
