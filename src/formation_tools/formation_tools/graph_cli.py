@@ -38,8 +38,9 @@ KEEP_ALIVE_S = 0.1
 LIST_WAIT_S = 1.0
 #: ... and then until what they found has not changed for LIST_SETTLE_S, LIST_MAX_WAIT_S at most [s]
 #: (ros2cli asks its daemon, which has been listening all along; a fresh participant on a busy machine
-#: learns of a dozen others over a second or two)
-LIST_SETTLE_S, LIST_MAX_WAIT_S = 2.0, 8.0
+#: learns of a dozen others over a second or two, and of one whose first answer was lost only at its
+#: next announcement: Fast DDS announces every 3 s, so the settling outlasts that period)
+LIST_SETTLE_S, LIST_MAX_WAIT_S = 3.5, 12.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -654,16 +655,29 @@ def publish(topic: str, msg_type: str, values: str = "{}", once: bool = False, r
             if carried and want not in carried:
                 print(f"topic {topic}: carries {', '.join(carried)}, not {want}", file=sys.stderr, flush=True)
                 return 1
-            pub = g.create_publisher(msg_cls, topic, offered_qos([i.qos_profile for i in subs], reliability,
-                                                                 durability))
+            offered = offered_qos([i.qos_profile for i in subs], reliability, durability)
+            pub = g.create_publisher(msg_cls, topic, offered)
             if times:
                 if not subs:
                     print(f"topic {topic}: no subscription on ROS domain {_domain()} within {timeout_s:g} s",
                           file=sys.stderr, flush=True)
                     return 1
-                # every subscription the graph showed, so that each one gets the messages (a writer that
-                # leaves before a late reader matched takes its transient-local history with it)
-                _spin_until(session, lambda: pub.get_subscription_count() >= len(subs), timeout_s)
+                # every subscription the graph shows, so that each one gets the messages (a writer that
+                # leaves before a late reader matched takes its transient-local history with it).  On a
+                # loaded host a subscription may be discovered only now, asking for more than was offered
+                # (the simulator's liveliness lease after the recorder's plain one): then the publisher is
+                # made again with the QoS that suits them all, before anything is sent
+                start = time.monotonic()
+                while time.monotonic() - start < timeout_s:
+                    subs = g.get_subscriptions_info_by_topic(topic)
+                    wanted = offered_qos([i.qos_profile for i in subs], reliability, durability)
+                    if wanted != offered:
+                        g.destroy_publisher(pub)
+                        offered = wanted
+                        pub = g.create_publisher(msg_cls, topic, offered)
+                    if pub.get_subscription_count() >= len(subs):
+                        break
+                    session.executor.spin_once(timeout_sec=0.1)
                 matched = pub.get_subscription_count()
                 if not matched:
                     print(f"topic {topic}: none of its {len(subs)} subscription(s) matched the QoS offered within "
