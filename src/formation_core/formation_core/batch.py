@@ -100,8 +100,15 @@ def make_monitors(sc: Scenario) -> dict[int, MonitorCore]:
     return monitors
 
 
-def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None) -> RunRecord:
-    """Fly ``sc`` in-process; ``progress(t_s, duration_s)`` is called now and then."""
+def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
+        at_step: Optional[Callable[[int, World], bool]] = None) -> RunRecord:
+    """Fly ``sc`` in-process; ``progress(t_s, duration_s)`` is called now and then.
+
+    ``at_step(k, world)`` is called at the top of every step ``k``, before anything of that step is
+    computed; a failure it injects (``world.inject``) from step ``k`` on is flown exactly as the same
+    failure in ``sc.failures`` (nothing before its first step depends on it), which is how
+    ``formation_tools.evaluate`` forks its cases from one flight.  When it returns True the flight
+    ends there: the record holds steps ``0 .. k - 1`` and ``completed`` is False."""
     wall0 = time.perf_counter()
     ids = sc.ids
     # a process fault (crash, hang) is the stop it becomes: its UAV gets no more commands (README, "Failure kinds")
@@ -130,6 +137,10 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None)
     monitor_good: dict[int, dict[int, np.ndarray]] = {u: {} for u in ids}
     every = max(1, n_steps // 20)
     for k in range(n_steps + 1):
+        if at_step is not None and at_step(k, world):
+            record.times, record.states, record.commands = times[:k], states[:k], commands[:k]
+            record.completed, record.stop_reason = False, f"ended at step {k} by at_step"
+            break
         t = float(times[k])
         states[k] = world.states
         for f in world.failed_at(t):

@@ -433,6 +433,21 @@ def _run_from_bag(bag_dir: Path, out: Optional[Path]) -> Path:
     return out
 
 
+def _grid_progress(name: str, every_s: float = 10.0):
+    """``evaluate: NAME: 12 / 79 flights flown (3 min)``, every ``every_s`` and at the end, on stderr."""
+    import time
+
+    start, last = time.monotonic(), [time.monotonic()]
+
+    def show(done: int, total: int) -> None:
+        now = time.monotonic()
+        if done == total or now - last[0] >= every_s:
+            last[0] = now
+            print(f"evaluate: {name}: {done} / {total} flights flown ({(now - start) / 60:.1f} min)",
+                  file=sys.stderr, flush=True)
+    return show
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from formation_core.wind import parse_spec
     from formation_tools import evaluate
@@ -461,7 +476,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                 if cfg.fdi.wind_compensation:
                     name += ", wind compensation"
                 cases = evaluate.grid(cfg, times, workers=args.workers, kinds=kinds, free_flights=args.free,
-                                      failure_free=args.free > 0)
+                                      failure_free=args.free > 0, progress=_grid_progress(name))
                 rows[name] = cases
                 for c in cases:
                     o = c.outcome(sc.fdi.buffer_s)

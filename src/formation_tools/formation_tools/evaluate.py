@@ -12,15 +12,24 @@ grid tests assert.
 
 from __future__ import annotations
 
-import multiprocessing
+import contextlib
+import math
+import os
+import pickle
+import shutil
+import signal
+import tempfile
+import time
+import traceback
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
 from formation_core import batch
 from formation_core.dynamics import FAILURES, Failure
 from formation_core.fdi.isolation import DETECTION_SLACK_S
+from formation_core.reference import step_time
 from formation_core.scenario import SEED_MAX, Scenario
 
 SLACK_S = DETECTION_SLACK_S  #: allowed delay past buffer_s [s], unless the kind says otherwise
@@ -115,33 +124,176 @@ def manifest_time(sc: Scenario, free: "batch.RunRecord", uav: int, onset_s: floa
 
 
 def _fly(args: tuple) -> Case:
+    """One case flown from the start (what :func:`grid` computes from a shared prefix, bit for bit)."""
     sc, uav, t, kind, shown = args
     if uav is None:
         rec = batch.run(sc.with_overrides(failures=[]))
         return Case(None, 0.0, tuple((i.failed, i.time_s) for i in rec.isolations), flown_s=sc.duration_s)
-    dur = min(sc.duration_s, (t if shown is None else shown) + sc.fdi.buffer_s + slack_s(kind) + TAIL_S)
-    rec = batch.run(sc.with_overrides(failures=[Failure(uav, t, kind)], duration_s=max(dur, t)))
-    return Case(uav, t, tuple((i.failed, i.time_s) for i in rec.isolations), kind, max(dur, t), shown)
+    dur = _duration(sc, t, kind, shown)
+    rec = batch.run(sc.with_overrides(failures=[Failure(uav, t, kind)], duration_s=dur))
+    return Case(uav, t, tuple((i.failed, i.time_s) for i in rec.isolations), kind, dur, shown)
+
+
+def _duration(sc: Scenario, t: float, kind: str, shown: Optional[float]) -> float:
+    """How long a case is flown: until ``TAIL_S`` past the latest detection still on time."""
+    return max(min(sc.duration_s, (t if shown is None else shown) + sc.fdi.buffer_s + slack_s(kind) + TAIL_S), t)
+
+
+def first_step(sc: Scenario, t_s: float) -> int:
+    """The first step a failure at ``t_s`` acts on (``World.failed_at``: onset at or before the step's time)."""
+    k = max(0, int(math.floor(t_s / sc.dt_s)) - 1)
+    while step_time(k, sc.dt_s) < t_s:
+        k += 1
+    return k
 
 
 def grid(sc: Scenario, times: Sequence[float], uavs: Optional[Sequence[int]] = None, workers: int = 2,
-         failure_free: bool = True, kinds: Sequence[str] = ("stop",), free_flights: int = 1) -> list[Case]:
+         failure_free: bool = True, kinds: Sequence[str] = ("stop",), free_flights: int = 1,
+         progress: Optional[Callable[[int, int], None]] = None) -> list[Case]:
     """Fly every single failure of ``kinds`` x ``uavs`` x ``times`` (each kind at its default VALUE),
     and ``free_flights`` failure-free flights (seeds ``sc.seed + i``) when ``failure_free``.  A ``freeze``
-    is judged from when it shows (:func:`manifest_time`, from one noise-free flight without detection)."""
+    is judged from when it shows (:func:`manifest_time`, from one noise-free flight without detection).
+
+    The cases share their flight up to their onset: one failure-free flight is flown, and at the first
+    step of each failure time a child process is forked from it (at most ``workers`` at once) that
+    injects the failure and flies on to the case's end, as :func:`_fly` would from the start (a test
+    holds them equal).  The parent flight is the first failure-free flight.  ``progress(done, total)``
+    is called as cases finish."""
     shown: dict[tuple[int, float], Optional[float]] = {}
     if "freeze" in kinds:
         free = batch.run(sc.with_overrides(failures=[], noise_sigma_m=0.0, fdi=False))
         shown = {(u, float(t)): manifest_time(sc, free, u, float(t)) for t in times for u in (uavs or sc.ids)}
     jobs: list[tuple] = [(sc, u, float(t), kind, shown.get((u, float(t))) if kind == "freeze" else None)
                          for kind in kinds for t in times for u in (uavs or sc.ids)]
-    if failure_free:
-        jobs += [(sc.with_overrides(seed=(sc.seed + i) % (SEED_MAX + 1)), None, 0.0, "stop", None)
-                 for i in range(free_flights)]
-    if workers <= 1:
-        return [_fly(j) for j in jobs]
-    with multiprocessing.get_context("fork").Pool(workers) as pool:
-        return pool.map(_fly, jobs, chunksize=1)
+    frees = [(sc.with_overrides(seed=(sc.seed + i) % (SEED_MAX + 1)), None, 0.0, "stop", None)
+             for i in range(free_flights)] if failure_free else []
+    if workers <= 1 or not hasattr(os, "fork"):
+        out = []
+        for j in jobs + frees:
+            out.append(_fly(j))
+            if progress is not None:
+                progress(len(out), len(jobs) + len(frees))
+        return out
+    return _Tree(sc, jobs, frees, workers, progress).fly()
+
+
+class _Tree:
+    """The cases of a grid forked from one failure-free flight (see :func:`grid`)."""
+
+    def __init__(self, sc: Scenario, jobs: list[tuple], frees: list[tuple], workers: int,
+                 progress: Optional[Callable[[int, int], None]]):
+        self.sc, self.jobs, self.frees, self.workers, self.progress = sc, jobs, frees, workers, progress
+        self.starts: dict[int, list[int]] = {}
+        for i, (_, _, t, _, _) in enumerate(jobs):
+            self.starts.setdefault(first_step(sc, t), []).append(i)
+        self.results: dict[int, Case] = {}
+        self.running: dict[int, int] = {}  # pid -> index (jobs, then frees)
+        self.me: Optional[int] = None       # in a child: the index of its case
+        self.end_step = 0
+        self.total = len(jobs) + len(frees)
+
+    def fly(self) -> list[Case]:
+        self.tmp = tempfile.mkdtemp(prefix="formation-evaluate-")
+        try:
+            try:
+                rec = batch.run(self.sc.with_overrides(failures=[]), at_step=self._at_step)
+            except BaseException:
+                if self.me is not None:  # a child never returns into the caller's stack
+                    self._write(self.me, ("error", traceback.format_exc()))
+                    os._exit(1)
+                raise
+            if self.me is not None:
+                sc, uav, t, kind, shown = self.jobs[self.me]
+                case = Case(uav, t, tuple((i.failed, i.time_s) for i in rec.isolations), kind,
+                            _duration(sc, t, kind, shown), shown)
+                self._write(self.me, ("ok", case))
+                os._exit(0)
+            if self.frees:
+                self.results[len(self.jobs)] = Case(None, 0.0, tuple((i.failed, i.time_s) for i in rec.isolations),
+                                                    flown_s=self.sc.duration_s)
+                self._done()
+            for i in range(1, len(self.frees)):
+                self._spawn(len(self.jobs) + i)
+            while self.running:
+                self._reap()
+            return [self.results[i] for i in range(self.total)]
+        finally:
+            if self.me is None:
+                for pid in self.running:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(pid, signal.SIGTERM)
+                for pid in list(self.running):
+                    with contextlib.suppress(ChildProcessError):
+                        os.waitpid(pid, 0)
+                shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def _at_step(self, k: int, world) -> bool:
+        if self.me is not None:
+            return k > self.end_step
+        for i in self.starts.get(k, ()):
+            self._wait_for_slot()
+            pid = os.fork()
+            if pid == 0:  # the child: this case's failure from this step on, to its end
+                self.me, self.running = i, {}
+                _, uav, t, kind, shown = self.jobs[i]
+                world.inject(Failure(uav, t, kind).modelled())
+                self.end_step = int(round(_duration(self.sc, t, kind, shown) / self.sc.dt_s))
+                return False
+            self.running[pid] = i
+        if not self.frees and k > max(self.starts, default=-1):
+            return True
+        return False
+
+    def _spawn(self, i: int) -> None:
+        """A failure-free flight of its own seed, in a child."""
+        self._wait_for_slot()
+        pid = os.fork()
+        if pid == 0:
+            self.me, self.running = i, {}
+            try:
+                self._write(i, ("ok", _fly(self.frees[i - len(self.jobs)])))
+                os._exit(0)
+            except BaseException:
+                self._write(i, ("error", traceback.format_exc()))
+                os._exit(1)
+        self.running[pid] = i
+
+    def _write(self, i: int, what: tuple) -> None:
+        path = os.path.join(self.tmp, f"{i}.pickle")
+        with open(path + ".part", "wb") as f:
+            pickle.dump(what, f)
+        os.replace(path + ".part", path)
+
+    def _wait_for_slot(self) -> None:
+        while len(self.running) >= self.workers:
+            self._reap()
+
+    def _reap(self) -> None:
+        """Wait for one child to end and take its case (a child that failed fails the grid, naming it)."""
+        while True:
+            for pid, i in list(self.running.items()):
+                done, status = os.waitpid(pid, os.WNOHANG)
+                if done:
+                    del self.running[pid]
+                    path = os.path.join(self.tmp, f"{i}.pickle")
+                    job = self.jobs[i] if i < len(self.jobs) else self.frees[i - len(self.jobs)]
+                    what = f"UAV {job[1]} {job[3]} at {job[2]:g} s" if job[1] is not None else \
+                        f"the failure-free flight of seed {job[0].seed}"
+                    if not os.path.exists(path):
+                        raise RuntimeError(f"evaluate: the flight of {what} ended without a result "
+                                           f"(exit status {status})")
+                    with open(path, "rb") as f:
+                        kind, value = pickle.load(f)
+                    if kind != "ok":
+                        raise RuntimeError(f"evaluate: the flight of {what} failed:\n{value}")
+                    self.results[i] = value
+                    self._done()
+                    return
+            time.sleep(0.01)
+
+    def _done(self) -> None:
+        if self.progress is not None:
+            self.progress(len(self.results), self.total)
 
 
 def _counts(cases: list[Case], buffer_s: float) -> tuple[dict[str, int], str, str]:
