@@ -104,7 +104,8 @@ def test_monitors_sharing_a_pool_compute_what_each_computes_alone():
 
 
 @pytest.mark.parametrize("key, value, words", [("window_s", 0, "a time in (0, 60]"),
-                                               ("smooth_s", -1, "a time in [0, 60]")])
+                                               ("smooth_s", -1, "a time in [0, 60]"),
+                                               ("bridge_s", 5.0, "a time in [0, fdi.buffer_s)")])
 def test_a_bad_conformance_key_is_named(key, value, words):
     doc = yaml.safe_load(S.resolve("paper").read_text())
     doc["fdi"][key] = value

@@ -64,6 +64,25 @@ def test_persistence_counts_continuous_time_over_and_restarts_when_under():
     assert p.update("a", True, 20.0) == 0.0
 
 
+
+@given(flags=st.lists(st.booleans(), min_size=1, max_size=60), bridge_steps=st.integers(0, 5))
+def test_a_bridged_timer_restarts_only_after_a_dip_longer_than_the_bridge(flags, bridge_steps):
+    # the reference: the time since the first step of the current run of overs, where a run survives
+    # at most ``bridge_steps`` steps under (and a bridge of 0 is the paper's strict rule)
+    dt = 0.05
+    p = Persistence()
+    start = last = None
+    for k, over in enumerate(flags):
+        now = k * dt
+        if over:
+            start = now if start is None else start
+            last = now
+        elif start is not None and k - round(last / dt) > bridge_steps:
+            start = last = None
+        want = 0.0 if start is None else now - start
+        assert p.update("a", over, now, bridge_steps * dt) == pytest.approx(want)
+    assert (p.update("a", False, len(flags) * dt + (bridge_steps + 1) * dt, bridge_steps * dt)) == 0.0
+
 def entries_for(over_owners, sets=EQ26, secs=5.0):
     return [IndexEntry(owner=o, members=m, value_m=1.0, normalised_m=1.0 if o in over_owners else 0.0,
                        threshold_m=0.5, over=o in over_owners, seconds_over_s=secs if o in over_owners else 0.0)

@@ -177,7 +177,8 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
                     "horizon_s": sc.fdi.horizon_s, "adaptive_floor": sc.fdi.adaptive_floor,
                     "min_survivors": sc.fdi.min_survivors,
                     "ranging_threshold_m": float(sc.fdi.ranging_threshold_m),
-                    "window_s": float(sc.fdi.window_s), "smooth_s": float(sc.fdi.smooth_s)},
+                    "window_s": float(sc.fdi.window_s), "smooth_s": float(sc.fdi.smooth_s),
+                    "bridge_s": float(sc.fdi.bridge_s)},
             "leave_s": float(leave[0]) if leave else -1.0}}
     return out
 
@@ -381,7 +382,9 @@ def declare_monitor(node: Any) -> MonitorParams:
                     window_s=declare(node, "fdi.window_s", 2.0, "conformance method: how far back each UAV's "
                                      "prediction starts [s]", lo=1e-3, hi=60.0),
                     smooth_s=declare(node, "fdi.smooth_s", 0.5, "conformance method: the residual is the mean "
-                                     "over this long [s]", lo=0.0, hi=60.0))
+                                     "over this long [s]", lo=0.0, hi=60.0),
+                    bridge_s=declare(node, "fdi.bridge_s", 0.15, "conformance method: a dip under the threshold "
+                                     "this short does not restart the T_buffer timer [s]", lo=0.0, hi=60.0))
     leave = declare(node, "leave_s", -1.0, "when this monitor's UAV leaves the formation [s] (< 0: never)",
                     lo=-1.0, hi=36000.0)
     return MonitorParams(formation=p, uav=uav, graph=rows, fdi=fdi, leave_s=leave if leave >= 0 else None)

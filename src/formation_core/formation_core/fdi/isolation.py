@@ -30,26 +30,37 @@ _EPS = 1e-9
 DETECTION_SLACK_S = 2.0
 
 class Persistence:
-    """How long each index has been continuously over its threshold (time passed in, never read)."""
+    """How long each index has been continuously over its threshold (time passed in, never read).
+
+    With a ``bridge_s`` (the conformance index's ``fdi.bridge_s``), a dip under the threshold no longer
+    than that does not restart the timer: a residual vector that reverses its direction passes through
+    zero for a step or two while the failure goes on (README, "The conformance index")."""
 
     def __init__(self) -> None:
         self._since: dict[Hashable, float] = {}
+        self._last: dict[Hashable, float] = {}
 
-    def update(self, key: Hashable, over: bool, now_s: float) -> float:
-        """Record the flag of ``key`` at ``now_s``; returns the seconds it has been over (0 when under)."""
-        if not over:
-            self._since.pop(key, None)
-            return 0.0
-        start = self._since.setdefault(key, now_s)
-        return now_s - start
+    def update(self, key: Hashable, over: bool, now_s: float, bridge_s: float = 0.0) -> float:
+        """Record the flag of ``key`` at ``now_s``; returns the seconds it has been over (0 when under, but
+        within ``bridge_s`` of its last step over, when the timer runs on)."""
+        if over:
+            self._last[key] = now_s
+            return now_s - self._since.setdefault(key, now_s)
+        start = self._since.get(key)
+        if start is not None and now_s - self._last[key] <= bridge_s + _EPS:
+            return now_s - start
+        self._since.pop(key, None)
+        self._last.pop(key, None)
+        return 0.0
 
     def reset(self) -> None:
         """Forget every timer (after a topology change)."""
         self._since.clear()
+        self._last.clear()
 
     def seed(self, key: Hashable, since_s: float) -> None:
         """Continue the timer of ``key`` from ``since_s`` (a suspect carried over a topology change)."""
-        self._since[key] = since_s
+        self._since[key] = self._last[key] = since_s
 
 
 def isolate(entries: Sequence[IndexEntry], buffer_s: float, excluded: Iterable[int] = ()) -> Optional[int]:

@@ -72,6 +72,8 @@ class FdiConfig:
     window_s: float = 2.0
     #: conformance method: the residual is the mean of each UAV's vectors over this long (fdi/conformance.py) [s]
     smooth_s: float = 0.5
+    #: conformance method: a dip under the threshold this short does not restart the T_buffer timer [s]
+    bridge_s: float = 0.15
 
     def __post_init__(self) -> None:
         if not self.silence_s > 0:
@@ -90,6 +92,8 @@ class FdiConfig:
             raise ValueError(f"fdi.window_s must be in (0, 60] s, got {self.window_s!r}")
         if not 0 <= self.smooth_s <= 60:
             raise ValueError(f"fdi.smooth_s must be in [0, 60] s, got {self.smooth_s!r}")
+        if not 0 <= self.bridge_s < self.buffer_s:
+            raise ValueError(f"fdi.bridge_s must be in [0, buffer_s = {self.buffer_s!r}) s, got {self.bridge_s!r}")
 
 
 @dataclass(frozen=True)
@@ -433,7 +437,7 @@ class MonitorCore:
             else:
                 thr = table.with_floor(table.threshold(key, tau, float(state[2]), float(state[3])), floor)
             over = normalised >= thr
-            secs = self.persistence.update(mem, over, now_s)
+            secs = self.persistence.update(mem, over, now_s, self.config.bridge_s if averaged else 0.0)
             out.append(IndexEntry(owner=self.uav, members=mem, value_m=value, normalised_m=normalised,
                                   threshold_m=thr, over=over, seconds_over_s=secs))
         return tuple(out)
