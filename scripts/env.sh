@@ -42,6 +42,11 @@ case ":${AMENT_PREFIX_PATH:-}:" in
     *) export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$VIRTUAL_ENV" ;;
 esac
 
+# One BLAS thread per process: the matrices here are small (the ranging least squares: 100 unknowns at
+# 50 UAVs), and OpenBLAS's threads spinning on cores that a flight's other processes need cost more than
+# they give (docs/design.md, "Speed: the levers"). Set OPENBLAS_NUM_THREADS yourself to override.
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
+
 [ "$_formation_had_u" = 1 ] && set -u
 export FORMATION_ROOT="$_formation_root"
 unset _formation_root _formation_had_u _formation_ld _formation_d

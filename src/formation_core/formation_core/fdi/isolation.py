@@ -79,12 +79,15 @@ def isolate(entries: Sequence[IndexEntry], buffer_s: float, excluded: Iterable[i
     """
     excluded = set(excluded)
     exonerated: set[int] = set()
+    by_member: dict[int, list[IndexEntry]] = {}  # each UAV's entries, in the order given (O(entries), not O(N entries))
     for e in entries:
         if not e.over:
             exonerated.update(e.members)
+        for m in e.members:
+            by_member.setdefault(m, []).append(e)
     best: Optional[tuple[float, int]] = None
-    for j in sorted({m for e in entries for m in e.members} - excluded):
-        containing = [e for e in entries if j in e.members]
+    for j in sorted(set(by_member) - excluded):
+        containing = by_member[j]
         if not all(e.over and e.seconds_over_s >= buffer_s - _EPS for e in containing):
             continue
         common = set(containing[0].members).intersection(*(e.members for e in containing[1:])) - exonerated
