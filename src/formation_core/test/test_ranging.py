@@ -113,6 +113,16 @@ def test_a_sensor_bias_is_isolated_by_the_ranges_in_time(uav, t):
     assert sc.fdi.buffer_s <= got.isolations[0].time_s - t <= sc.fdi.buffer_s + 2.0
 
 
+def test_the_ranges_timer_goes_on_over_an_isolation_on_other_evidence():
+    # UAV 2's fix offset from 2 s; UAV 3 silent from 4 s, isolated at 4.95 s on the silence deadline: the
+    # ranges' evidence is not the graph's, so UAV 2 is still isolated T_buffer after its own onset
+    sc = SC.with_overrides(noise_sigma_m=0.1, duration_s=10.0,
+                           failures=[S.Failure(2, 2.0, "sensor_bias"), S.Failure(3, 4.0, "radio_loss")])
+    got = batch.run(sc)
+    assert [(i.failed, i.cause) for i in got.isolations] == [(3, "silence"), (2, "ranging")]
+    assert sc.fdi.buffer_s <= got.isolations[1].time_s - 2.0 <= sc.fdi.buffer_s + 2.0
+
+
 def test_without_ranges_a_sensor_bias_is_never_seen():
     sc = SC.with_overrides(noise_sigma_m=0.1, failures=[S.Failure(2, 2.0, "sensor_bias")], duration_s=20.0)
     blind = batch.run(dataclasses.replace(sc, ranging=RangingConfig(enabled=False)))

@@ -17,7 +17,7 @@ present connectivity starts to operate directly").
 
 from __future__ import annotations
 
-from typing import Hashable, Iterable, Optional, Sequence
+from typing import Callable, Hashable, Iterable, Optional, Sequence
 
 from formation_core.fdi.indices import IndexEntry
 
@@ -53,10 +53,11 @@ class Persistence:
         self._last.pop(key, None)
         return 0.0
 
-    def reset(self) -> None:
-        """Forget every timer (after a topology change)."""
-        self._since.clear()
-        self._last.clear()
+    def reset(self, keep: Optional[Callable[[Hashable], bool]] = None) -> None:
+        """Forget every timer (after a topology change), but those whose key ``keep`` says to keep."""
+        for key in [k for k in self._since if keep is None or not keep(k)]:
+            del self._since[key]
+            self._last.pop(key, None)
 
     def seed(self, key: Hashable, since_s: float) -> None:
         """Continue the timer of ``key`` from ``since_s`` (a suspect carried over a topology change)."""

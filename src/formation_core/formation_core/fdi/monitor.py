@@ -393,7 +393,10 @@ class MonitorCore:
         self.removed = [d.failed for d in history]
         self.rows = {u: list(row) for u, row in history[-1].graph} if history else copy_receive_from(self.rows0)
         self.epoch = len(history)
-        self.persistence.reset()
+        # the ranges' evidence is not the graph's: a fix the ranges put off stays off whatever was isolated,
+        # so its timer goes on (two failures whose evidence shares no index set: each within T_buffer + 2 s)
+        self.persistence.reset(keep=lambda key: isinstance(key, tuple) and len(key) == 2 and key[0] == "ranging"
+                               and key[1] not in self.removed)
         self.ranging = {}
 
     def entries(self, now_s: float, states: Mapping[int, np.ndarray]) -> tuple[IndexEntry, ...]:
