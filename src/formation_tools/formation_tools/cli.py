@@ -639,8 +639,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--times", nargs="+", type=float, metavar="S", help="failure times [s]")
     p.add_argument("--kinds", default="stop", metavar="KIND,...",
                    help="failure kinds to fly, each at its default VALUE, comma-separated: stop, freeze, drift, "
-                        "degraded, sensor_bias (default: stop); with more than stop, one table per condition, a row "
-                        "per kind")
+                        "degraded, sensor_bias, radio_loss (default: stop); with more than stop, one table per "
+                        "condition, a row per kind")
     p.add_argument("--wind", action="append", metavar="SPEED[,DIR[,GUST[,TAU]]]",
                    help="a wind condition (repeatable; as sim --wind, 'none' for still air): one table each")
     p.add_argument("--free", type=int, default=1, metavar="N",

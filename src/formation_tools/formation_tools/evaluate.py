@@ -35,7 +35,14 @@ from formation_core.scenario import SEED_MAX, Scenario
 SLACK_S = DETECTION_SLACK_S  #: allowed delay past buffer_s [s], unless the kind says otherwise
 TAIL_S = 12.0     #: seconds flown after buffer_s + slack, to catch a late wrong isolation
 #: the kinds a grid can fly (process faults fly as stop)
-KIND_ROWS = ("stop", "freeze", "drift", "degraded", "sensor_bias")
+KIND_ROWS = ("stop", "freeze", "drift", "degraded", "sensor_bias", "radio_loss")
+
+
+def earliest_s(sc: Scenario, kind: str) -> Optional[float]:
+    """The earliest on-time delay of ``kind`` when it is not ``buffer_s``: a radio loss is isolated on the
+    deadline of its stream, ``fdi.silence_s`` after its last sample (the step before the onset), not on a
+    persistence timer."""
+    return round(sc.fdi.silence_s - sc.dt_s, 9) if kind == "radio_loss" else None
 
 
 def slack_s(kind: str) -> float:
@@ -74,6 +81,7 @@ class Case:
     kind: str = "stop"
     flown_s: float = 0.0  #: how long the flight was [s] (false alarms per hour)
     manifest_s: Optional[float] = None  #: when the failure first shows (freeze: manifest_time()); None: the onset
+    earliest_s: Optional[float] = None  #: the earliest delay that is on time; None: buffer_s (see earliest_s())
 
     @property
     def delay_s(self) -> Optional[float]:
@@ -96,7 +104,8 @@ class Case:
         if self.delay_s is None:
             return "missed"
         t = self.time_s + self.delay_s
-        ok = t - self.time_s >= buffer_s - 1e-9 and t - self.shown_s <= buffer_s + slack_s(self.kind) + 1e-9
+        earliest = buffer_s if self.earliest_s is None else self.earliest_s
+        ok = t - self.time_s >= earliest - 1e-9 and t - self.shown_s <= buffer_s + slack_s(self.kind) + 1e-9
         return "correct" if ok else "late"
 
 
@@ -131,7 +140,7 @@ def _fly(args: tuple) -> Case:
         return Case(None, 0.0, tuple((i.failed, i.time_s) for i in rec.isolations), flown_s=sc.duration_s)
     dur = _duration(sc, t, kind, shown)
     rec = batch.run(sc.with_overrides(failures=[Failure(uav, t, kind)], duration_s=dur))
-    return Case(uav, t, tuple((i.failed, i.time_s) for i in rec.isolations), kind, dur, shown)
+    return Case(uav, t, tuple((i.failed, i.time_s) for i in rec.isolations), kind, dur, shown, earliest_s(sc, kind))
 
 
 def _duration(sc: Scenario, t: float, kind: str, shown: Optional[float]) -> float:
@@ -205,7 +214,7 @@ class _Tree:
             if self.me is not None:
                 sc, uav, t, kind, shown = self.jobs[self.me]
                 case = Case(uav, t, tuple((i.failed, i.time_s) for i in rec.isolations), kind,
-                            _duration(sc, t, kind, shown), shown)
+                            _duration(sc, t, kind, shown), shown, earliest_s(sc, kind))
                 self._write(self.me, ("ok", case))
                 os._exit(0)
             if self.frees:
@@ -338,7 +347,8 @@ def kind_table(cases: list[Case], buffer_s: float) -> str:
         spec = FAILURES[kind]
         counts, mean, mx = _counts(singles, buffer_s)
         name = kind if not spec.takes_value else f"{kind} ({spec.default:g} {spec.unit})"
-        out.append(f"| {name} | [{buffer_s:g}, {buffer_s + slack_s(kind):g}] | {len(singles)} | {counts['correct']} "
+        low = next((c.earliest_s for c in singles if c.earliest_s is not None), buffer_s)
+        out.append(f"| {name} | [{low:g}, {buffer_s + slack_s(kind):g}] | {len(singles)} | {counts['correct']} "
                    f"| {counts['late']} | {counts['wrong UAV']} | {counts['missed']} | {mean} | {mx} | - |")
     free = [c for c in cases if c.uav is None]
     if free:

@@ -43,3 +43,11 @@ def test_a_case_that_fails_fails_the_grid_naming_it_and_leaves_no_process(monkey
         evaluate.grid(sc, [2.0], uavs=[3], workers=2, free_flights=2)
     with pytest.raises(ChildProcessError):
         os.waitpid(-1, os.WNOHANG)  # every child was reaped
+
+
+def test_a_radio_loss_is_on_time_from_the_silence_deadline_not_from_t_buffer():
+    sc = S.load("paper").with_overrides(duration_s=12.0, noise_sigma_m=0.1)
+    cases = evaluate.grid(sc, [2.0], uavs=[1, 4], workers=2, kinds=("radio_loss",), failure_free=False)
+    assert [(c.uav, c.outcome(sc.fdi.buffer_s)) for c in cases] == [(1, "correct"), (4, "correct")]
+    assert all(c.delay_s == pytest.approx(sc.fdi.silence_s - sc.dt_s) for c in cases)
+    assert "| radio_loss | [0.95, 7] | 2 | 2 | 0 | 0 | 0 |" in evaluate.kind_table(cases, sc.fdi.buffer_s)
