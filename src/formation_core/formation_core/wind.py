@@ -85,6 +85,15 @@ class WindField:
         return self.mean + self.gust
 
 
+def air_displacement(before: np.ndarray, after: np.ndarray, span_s: float) -> np.ndarray:
+    """How far a vehicle's air velocity ``v [cos psi, sin psi]`` carried it between two of its states
+    ``span_s`` apart (the trapezoidal rule); its ground displacement minus this is the air's (Eq. 1 with
+    wind: the wind adds to the ground velocity and changes no heading or speed).  The monitors' wind
+    estimates use it (fdi/twin.py, fdi/conformance.py)."""
+    return 0.5 * span_s * (before[3] * np.array([math.cos(before[2]), math.sin(before[2])])
+                           + after[3] * np.array([math.cos(after[2]), math.sin(after[2])]))
+
+
 def field(config: WindConfig, noise_seed: int, dt_s: float) -> Optional[WindField]:
     """The :class:`WindField` of ``config`` (``None`` for still air: Eq. 1 exactly as without wind)."""
     if not config.enabled:

@@ -39,6 +39,7 @@ from formation_core.fdi.thresholds import wrap_angle
 from formation_core.graph import ReceiveFrom, laplacian_row
 from formation_core.linearisation import output_point
 from formation_core.reference import FormationReference, step_time
+from formation_core.wind import air_displacement
 
 #: the residual differences two fixes: its noise is sqrt(2) times the position noise per axis
 FIX_PAIR = math.sqrt(2.0)
@@ -195,8 +196,7 @@ class Conformance:
             acc = np.zeros(2)
             if ring:
                 m, p, a = ring[-1]
-                acc = a + 0.5 * (k - m) * self.dt_s * (p[3] * np.array([math.cos(p[2]), math.sin(p[2])])
-                                                       + s[3] * np.array([math.cos(s[2]), math.sin(s[2])]))
+                acc = a + air_displacement(p, s, (k - m) * self.dt_s)
             ring.append((k, s, acc))
 
     def _air(self, k: int):

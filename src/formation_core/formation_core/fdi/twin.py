@@ -22,6 +22,7 @@ from formation_core.fdi.conformance import PredictionPool
 from formation_core.graph import ReceiveFrom, laplacian
 from formation_core.linearisation import output_point
 from formation_core.reference import FormationReference, step_index, step_time
+from formation_core.wind import air_displacement
 
 #: the wind estimate's low-pass time constant [s]: long against the 0.05 s step (position noise,
 #: differenced, averages out), short against the gusts' correlation time
@@ -56,9 +57,7 @@ class WindEstimate:
                 p = self._prev.get(u)
                 if p is None:
                     continue
-                air = 0.5 * (p[3] * np.array([np.cos(p[2]), np.sin(p[2])])
-                             + s[3] * np.array([np.cos(s[2]), np.sin(s[2])]))
-                raw.append((s[:2] - p[:2]) / self.dt_s - air)
+                raw.append((s[:2] - p[:2] - air_displacement(p, s, self.dt_s)) / self.dt_s)
             if raw:
                 gain = self.dt_s / (WIND_FILTER_S + self.dt_s)
                 self.value = self.value + gain * (np.median(np.array(raw), axis=0) - self.value)
