@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Mapping, Optional, Sequence
+from typing import Mapping, NamedTuple, Optional, Sequence
 
 import numpy as np
 
@@ -94,6 +94,16 @@ class FdiConfig:
             raise ValueError(f"fdi.smooth_s must be in [0, 60] s, got {self.smooth_s!r}")
         if not 0 <= self.bridge_s < self.buffer_s:
             raise ValueError(f"fdi.bridge_s must be in [0, buffer_s = {self.buffer_s!r}) s, got {self.bridge_s!r}")
+
+
+class _Group(NamedTuple):
+    """One index of this step before its threshold: whose (``key``, the UAV its schedule is of), its members,
+    its value, and for the conformance index the square root of how many vectors it averages (else None)."""
+
+    key: int
+    members: tuple[int, ...]
+    value: float
+    sqrt_n: Optional[float] = None
 
 
 @dataclass(frozen=True)
@@ -410,7 +420,7 @@ class MonitorCore:
         judged = members if self.conformance is not None else sorted(self.rows)  # conformance: local
         observed = {u: output_point(states[u], self.d_m)[0] for u in judged}
         if self.config.method == "paper":
-            groups = [(self.uav, members, paper_index(members, states, self.slots0, self.d_m))]
+            groups = [_Group(self.uav, members, paper_index(members, states, self.slots0, self.d_m))]
             self.noise.update(step_index(now_s, self.dt_s), observed)
         elif self.config.method == "conformance":
             vectors = self._vectors
@@ -421,7 +431,7 @@ class MonitorCore:
             for j in members:
                 if j in vectors:
                     mean, n = self.conformance.smoothed(j)
-                    groups.append((j, (j,), math.hypot(mean[0], mean[1]), math.sqrt(n)))
+                    groups.append(_Group(j, (j,), math.hypot(mean[0], mean[1]), math.sqrt(n)))
         else:
             twin = self.twin
             assert twin is not None, "step() resets the twin before the first entries"
@@ -430,17 +440,17 @@ class MonitorCore:
                 points = common_mode_points(points, states, self.d_m)
             self.noise.update(step_index(now_s, self.dt_s), {u: observed[u] - points[u] for u in observed})
             h = self.config.horizon_s
-            groups = [(j, (j,), residual(states[j], points[j], self.d_m, vels[j], h)) for j in members]
+            groups = [_Group(j, (j,), residual(states[j], points[j], self.d_m, vels[j], h)) for j in members]
         floor = self._floor()
-        for key, mem, value, *averaged in groups:
+        for key, mem, value, sqrt_n in groups:
             normalised = value / len(mem)  # Eq. 27
             state = states[key]
-            if averaged:  # conformance: no schedule, the noise of two fixes averaged over ``n`` steps
-                thr = FIX_PAIR * floor / averaged[0]
+            if sqrt_n is not None:  # conformance: no schedule, the noise of two fixes averaged over ``n`` steps
+                thr = FIX_PAIR * floor / sqrt_n
             else:
                 thr = table.with_floor(table.threshold(key, tau, float(state[2]), float(state[3])), floor)
             over = normalised >= thr
-            secs = self.persistence.update(mem, over, now_s, self.config.bridge_s if averaged else 0.0)
+            secs = self.persistence.update(mem, over, now_s, self.config.bridge_s if sqrt_n is not None else 0.0)
             out.append(IndexEntry(owner=self.uav, members=mem, value_m=value, normalised_m=normalised,
                                   threshold_m=thr, over=over, seconds_over_s=secs))
         return tuple(out)
