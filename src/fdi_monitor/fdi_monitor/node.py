@@ -56,7 +56,7 @@ class MonitorNode(FormationNode):
             # horizon would amplify; not measured yet, so real time keeps the floor and the index it had
             fdi = replace(fdi, floor_never_under_calibration=True, horizon_s=0.0)
         self.core = MonitorCore(self.uav, m.graph, self.p.reference, fdi, self.p.vehicle, self.p.gains,
-                                self.p.dt_s, self.p.substeps)
+                                self.p.dt_s, self.p.substeps, delay_steps=m.delay_steps)
         self.core.leave_s = m.leave_s
         self.ranges: dict[int, Ranges] = {}  # step -> the radio ranges of its broadcast
         self.steps = MonitorSteps(ids, ids, self.health, own=self.uav,

@@ -94,7 +94,7 @@ def make_monitors(sc: Scenario) -> dict[int, MonitorCore]:
     ref = sc.reference()
     pool, offsets = TwinPool(ref, sc.gains, sc.vehicle, sc.dt_s, sc.substeps), OffsetPool()
     monitors = {i: MonitorCore(i, sc.receive_from, ref, sc.fdi, sc.vehicle, sc.gains, sc.dt_s, sc.substeps, pool,
-                               offsets) for i in sc.ids}
+                               offsets, delay_steps=sc.links.delay_steps) for i in sc.ids}
     for lv in sc.leaves:
         monitors[lv.uav].leave_s = lv.time_s
     return monitors

@@ -144,14 +144,23 @@ class AgentCore:
         if self.departing:
             return departure_command(states[self.uav], self.reference.sample(t_s).centre, self.vehicle)
         stack = np.array([states[u] for u in order], dtype=float)
-        old = {u: ts for u, ts in (sample_times or {}).items() if u != self.uav and u in order and ts != t_s}
-        if not old:
-            return formation_commands(t_s, order, stack, self._row, self.reference, self.gains, self.vehicle)[0]
-        d = self.vehicle.d_m
-        e, ed, acc = tracking_errors(order, stack, self.reference.sample(t_s), d)
-        for r, u in enumerate(order):
-            if u in old:
-                e_u, ed_u, _ = tracking_errors((u,), stack[r:r + 1], self.reference.sample(old[u]), d)
-                e[r], ed[r] = e_u[0], ed_u[0]
-        mu = consensus_mu(e, ed, acc, self._row, self.gains)
-        return linearising_command(stack[:1], mu, self.vehicle)[0]
+        return agent_command(t_s, order, stack, self._row, self.reference, self.gains, self.vehicle, sample_times)
+
+
+def agent_command(t_s: float, order: Sequence[int], stack: np.ndarray, row: np.ndarray,
+                  reference: FormationReference, gains: Gains, vehicle: VehicleParams,
+                  sample_times: Optional[Mapping[int, float]] = None) -> np.ndarray:
+    """The command of UAV ``order[0]`` (Eq. 5, 6, 13) from the states ``stack`` of ``order`` (itself, then its
+    receive-from set) and its Laplacian ``row`` (1, m): what :meth:`AgentCore.command` computes, and what the
+    conformance index recomputes (fdi/conformance.py).  ``sample_times``: as :meth:`AgentCore.command`."""
+    old = {u: ts for u, ts in (sample_times or {}).items() if u != order[0] and u in order and ts != t_s}
+    if not old:
+        return formation_commands(t_s, order, stack, row, reference, gains, vehicle)[0]
+    d = vehicle.d_m
+    e, ed, acc = tracking_errors(order, stack, reference.sample(t_s), d)
+    for r, u in enumerate(order):
+        if u in old:
+            e_u, ed_u, _ = tracking_errors((u,), stack[r:r + 1], reference.sample(old[u]), d)
+            e[r], ed[r] = e_u[0], ed_u[0]
+    mu = consensus_mu(e, ed, acc, row, gains)
+    return linearising_command(stack[:1], mu, vehicle)[0]

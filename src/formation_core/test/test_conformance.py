@@ -53,6 +53,33 @@ def test_a_stopped_uav_disobeys_at_once_and_the_uavs_it_drags_do_not():
     assert np.nanmax(res[k:, 1:]) < 1e-9  # 2, 3 and 4 are dragged, and obey their law on 1's true state
 
 
+def fly_delayed(delay: int, known: int, steps=200):
+    """As :func:`fly`, healthy, the agents commanding on their neighbours' states of ``delay`` steps ago (the
+    link model of formation_core.links, no loss), the monitor knowing a delay of ``known`` steps."""
+    pts = np.array([SLOTS[u] for u in IDS])
+    world = World(IDS, initial_states(IDS, pts, math.pi / 2, 2.0, V.d_m), V)
+    agents = {u: AgentCore(u, RF[u], REF, G, V) for u in IDS}
+    conf = Conformance(REF, G, V, DT, SUB, 2.0, delay_steps=known)
+    history, out = [], np.full((steps, len(IDS)), np.nan)
+    for k in range(steps):
+        t = step_time(k, DT)
+        history.append(world.state_map())
+        m = max(k - delay, 0)
+        cmds = []
+        for u in IDS:
+            seen = {j: (history[k] if j == u else history[m])[j] for j in agents[u].needed()}
+            cmds.append(agents[u].command(t, seen, {j: step_time(m, DT) for j in RF[u]}))
+        vec = conf.step(k, t, history[k], RF, IDS)
+        out[k] = [np.linalg.norm(vec[u]) if u in vec else np.nan for u in IDS]
+        world.step(t, np.array(cmds), DT, SUB)
+    return out
+
+
+def test_with_delayed_links_the_agents_obey_the_law_on_the_broadcast_of_then_when_the_delay_is_known():
+    assert np.nanmax(fly_delayed(3, known=3)) < 1e-9
+    assert np.nanmax(fly_delayed(3, known=0)) > 0.01  # unknown, the recomputed commands are not theirs
+
+
 @pytest.mark.parametrize("kind", ["degraded", "drift", "freeze"])
 def test_every_actuator_failure_disobeys(kind):
     res = fly([Failure(2, 2.0, kind)], steps=200)  # a turn starts at 3 s: a frozen command shows there

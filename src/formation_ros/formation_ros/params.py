@@ -179,6 +179,8 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
                     "ranging_threshold_m": float(sc.fdi.ranging_threshold_m),
                     "window_s": float(sc.fdi.window_s), "smooth_s": float(sc.fdi.smooth_s),
                     "bridge_s": float(sc.fdi.bridge_s)},
+            # the agents' known latency: the conformance index recomputes their commands on the broadcast of then
+            "links": {"delay_steps": int(sc.links.delay_steps)},
             "leave_s": float(leave[0]) if leave else -1.0}}
     return out
 
@@ -340,6 +342,7 @@ class MonitorParams:
     graph: dict              #: the initial receive-from sets of all UAVs
     fdi: FdiConfig
     leave_s: Optional[float] = None  #: when its UAV leaves the formation (None: it stays)
+    delay_steps: int = 0             #: the agents' neighbour information is this many steps old (links)
 
 
 def declare_monitor(node: Any) -> MonitorParams:
@@ -387,7 +390,10 @@ def declare_monitor(node: Any) -> MonitorParams:
                                      "this short does not restart the T_buffer timer [s]", lo=0.0, hi=60.0))
     leave = declare(node, "leave_s", -1.0, "when this monitor's UAV leaves the formation [s] (< 0: never)",
                     lo=-1.0, hi=36000.0)
-    return MonitorParams(formation=p, uav=uav, graph=rows, fdi=fdi, leave_s=leave if leave >= 0 else None)
+    delay = declare(node, "links.delay_steps", 0, "the agents' neighbour information is this many control steps "
+                    "old (the conformance index recomputes their commands on it)", lo=0, hi=MAX_DELAY_STEPS)
+    return MonitorParams(formation=p, uav=uav, graph=rows, fdi=fdi, leave_s=leave if leave >= 0 else None,
+                         delay_steps=delay)
 
 
 @dataclass(frozen=True)

@@ -461,18 +461,22 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.free < 0:
         raise ConfigError(f"--free: got {args.free}; allowed: a number of failure-free flights >= 0")
     winds = [parse_spec(w) for w in (args.wind or ["none"])]
-    only_stop = kinds == ["stop"] and args.wind is None
+    links = [(d, p) for d in (args.delay or [None]) for p in (args.loss or [None])]
+    for d, p in links:  # a bad value is named before anything is flown
+        sc.with_overrides(delay_steps=d, loss=p)
+    only_stop = kinds == ["stop"] and args.wind is None and args.delay is None and args.loss is None
     rows = {}
     for config in args.configs:
         method, _, model = config.partition("/")
         for noise in args.noise:
-            for wind in winds:
+            for wind, (delay, loss) in ((w, lk) for w in winds for lk in links):
                 name = f"{method} index, {model} thresholds, noise {noise:g} m" + (
-                    "" if args.wind is None else f", wind {wind.describe()}")
+                    "" if args.wind is None else f", wind {wind.describe()}") + (
+                    "" if delay is None else f", delay {delay} steps") + ("" if loss is None else f", loss {loss:g}")
                 n = len(times) * len(sc.ids) * len(kinds)
                 print(f"evaluate: {name}: {n} single failures + {args.free} failure-free flight(s)...", file=sys.stderr)
                 cfg = sc.with_overrides(method=method, threshold_model=model, noise_sigma_m=noise, wind=wind,
-                                        wind_compensation=args.wind_compensation)
+                                        wind_compensation=args.wind_compensation, delay_steps=delay, loss=loss)
                 if cfg.fdi.wind_compensation:
                     name += ", wind compensation"
                 cases = evaluate.grid(cfg, times, workers=args.workers, kinds=kinds, free_flights=args.free,
@@ -643,6 +647,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "condition, a row per kind")
     p.add_argument("--wind", action="append", metavar="SPEED[,DIR[,GUST[,TAU]]]",
                    help="a wind condition (repeatable; as sim --wind, 'none' for still air): one table each")
+    p.add_argument("--delay", nargs="+", type=int, metavar="D",
+                   help="communication delays to fly, in control steps (as sim --delay; links.delay_steps): one "
+                        "table each")
+    p.add_argument("--loss", nargs="+", type=float, metavar="P",
+                   help="message loss probabilities to fly (as sim --loss; links.loss): one table each (with "
+                        "--delay: each pair)")
     p.add_argument("--free", type=int, default=1, metavar="N",
                    help="failure-free flights of the scenario's duration per condition, seeds seed .. seed+N-1 "
                         "(new noise and gusts each), counted as false alarms per flight hour (default 1)")

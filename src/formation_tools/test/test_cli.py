@@ -155,3 +155,15 @@ def test_evaluate_grids_fit_the_flight_paper_times_on_the_paper_turns(tmp_path):
     times = evaluate.default_times(sc)
     assert {30.0, 37.5, 70.0, 75.0} <= set(times)  # the start and end of each turn
     assert max(times) <= sc.duration_s - sc.fdi.buffer_s - evaluate.SLACK_S and min(times) > 0
+
+
+def test_evaluate_flies_a_table_per_link_condition_and_names_a_bad_one(capsys):
+    args = ["evaluate", "--configs", "conformance/scheduled", "--noise", "0.1", "--times", "30", "--free", "0",
+            "--workers", "2"]
+    assert cli.main([*args, "--delay", "2", "--loss", "0.05"]) == 0
+    out, err = capsys.readouterr()
+    assert "### conformance index, scheduled thresholds, noise 0.1 m, delay 2 steps, loss 0.05\n" in out
+    assert "| stop | [5, 7] | 6 | 6 | 0 | 0 | 0 |" in out  # every UAV stopping at 30 s, isolated on time
+    assert "6 / 6 flights flown" in err  # progress
+    assert cli.main([*args, "--delay", "51"]) == 2
+    assert "--delay (links.delay_steps): got 51; allowed:" in capsys.readouterr().err

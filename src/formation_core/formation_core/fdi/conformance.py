@@ -33,7 +33,7 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from formation_core.consensus import Gains, formation_commands
+from formation_core.consensus import Gains, agent_command
 from formation_core.dynamics import VehicleParams, rk4_step, saturate
 from formation_core.fdi.thresholds import wrap_angle
 from formation_core.graph import ReceiveFrom, laplacian_row
@@ -59,8 +59,12 @@ class Conformance:
 
     def __init__(self, reference: FormationReference, gains: Gains, vehicle: VehicleParams, dt_s: float,
                  substeps: int, window_s: float, smooth_s: float = 0.0, wind: bool = False,
-                 pool: Optional["PredictionPool"] = None):
+                 pool: Optional["PredictionPool"] = None, delay_steps: int = 0):
         self.pool = pool or PredictionPool()
+        #: the agents' neighbour information is this many steps old (links.delay_steps, a known latency):
+        #: their commands are recomputed on the broadcast of then (a lost sample, random, is not known)
+        self.delay = int(delay_steps)
+        self._history: deque = deque(maxlen=self.delay + 1)  #: (step, states) of the last D + 1 steps
         #: the residual is the mean of the last ``smooth`` vectors: the noise of independent fixes averages
         #: down by ``sqrt(smooth)``, a failure's departure (slow against a period) does not
         self.smooth = max(1, int(round(smooth_s / dt_s)))
@@ -137,14 +141,20 @@ class Conformance:
         # the next predictions are a function of the last ones and of this broadcast: a pool shares them,
         # and flies all it was asked for at once when the next step first needs them
         keys, valid = {}, {}
+        self._history.append((k, states))
+        # the neighbours' step the agents use (links.LinkModel.source_step without its losses); at the start,
+        # the first step, as the agents
+        target = max(k - self.delay, 0)
+        m, then = next(((s, st) for s, st in self._history if s >= target), (k, states))
         for j in judged:
             row = tuple(sorted(rows.get(j, ())))
-            needed = np.array([states[u] for u in (j, *row)], dtype=float)
+            needed = np.array([states[j], *(then.get(u, states[u]) for u in row)], dtype=float)
             flags = self._valid.get(j, deque()) if j in self._tracks else deque()
             valid[j] = deque([*flags, seen][-self.window:])
-            key = keys[j] = (id(self._tracks.get(j)), k, self.window, row, seen, needed.tobytes())
+            key = keys[j] = (id(self._tracks.get(j)), k, self.window, row, seen, m, needed.tobytes())
             if not self.pool.has(key):
-                self.pool.ask(k, key, self._restarted(j, states[j]), self._command(t_s, j, row, needed))
+                times = {u: step_time(m, self.dt_s) for u in row} if m != k else None
+                self.pool.ask(k, key, self._restarted(j, states[j]), self._command(t_s, j, row, needed, times))
         self._keys, self._valid = keys, valid
         return out
 
@@ -163,15 +173,17 @@ class Conformance:
         keep = track[-(self.window - 1):] if self.window > 1 else track[:0]
         return np.concatenate([keep, start])
 
-    def _command(self, t_s: float, j: int, row: tuple, needed: np.ndarray) -> np.ndarray:
-        """``j``'s command now, as its agent computes it (:class:`formation_core.consensus.AgentCore`: its own
-        Laplacian row over itself and ``row``, Eq. 5, 6, 13), saturated as the vehicle applies it."""
+    def _command(self, t_s: float, j: int, row: tuple, needed: np.ndarray,
+                 sample_times: Optional[Mapping[int, float]] = None) -> np.ndarray:
+        """``j``'s command now, as its agent computes it (:func:`formation_core.consensus.agent_command`: its
+        own Laplacian row over itself and ``row``, Eq. 5, 6, 13; the neighbours' states sampled at
+        ``sample_times`` when delayed), saturated as the vehicle applies it."""
         order = (j, *row)
         lap = self._laps.get(order)
         if lap is None:
             lap = self._laps[order] = laplacian_row(j, row, order)[None, :]
-        return saturate(formation_commands(t_s, order, needed, lap, self.reference, self.gains, self.vehicle)[0],
-                        self.vehicle)
+        return saturate(agent_command(t_s, order, needed, lap, self.reference, self.gains, self.vehicle,
+                                      sample_times), self.vehicle)
 
     def fly(self, tracks: Sequence[np.ndarray], commands: Sequence[np.ndarray]) -> list[np.ndarray]:
         """Every one of ``tracks`` one period on under its ``command``, held over the period (Eq. 1, the

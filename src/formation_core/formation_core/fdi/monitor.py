@@ -190,7 +190,7 @@ class MonitorCore:
 
     def __init__(self, uav: int, receive_from: ReceiveFrom, reference: FormationReference, config: FdiConfig,
                  vehicle: VehicleParams, gains: Gains, dt_s: float, substeps: int,
-                 twins: Optional[TwinPool] = None, offsets: Optional[OffsetPool] = None):
+                 twins: Optional[TwinPool] = None, offsets: Optional[OffsetPool] = None, delay_steps: int = 0):
         self.uav = uav
         self.offsets = offsets or OffsetPool()
         self.rows0 = copy_receive_from(receive_from)
@@ -223,7 +223,8 @@ class MonitorCore:
         self.ranging: dict[int, tuple[float, float]] = {}
         #: conformance method: each judged UAV's obedience to its law (fdi/conformance.py) and this step's vectors
         self.conformance = (Conformance(reference, gains, vehicle, dt_s, substeps, config.window_s,
-                                        config.smooth_s, wind=config.wind_compensation, pool=self.twins.predictions)
+                                        config.smooth_s, wind=config.wind_compensation, pool=self.twins.predictions,
+                                        delay_steps=delay_steps)
                             if config.method == "conformance" else None)
         self._vectors: dict[int, np.ndarray] = {}
 
