@@ -165,16 +165,20 @@ def test_a_real_time_flight_on_a_loaded_machine_isolates_nothing(tmp_path):
     assert s["memory"]["max_growth_mb"] < 10.0  # nothing accumulates (the 10-minute figure is in the README)
 
 
-def test_a_real_time_flight_with_one_failure_isolates_exactly_that_uav_on_one_graph(tmp_path):
+def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_that_uav_on_one_graph(tmp_path):
     from formation_ros import conversions as cv
     from formation_ros import names
     from formation_tools.bags.read import read_messages
 
-    fly, run_dir = start_fly(tmp_path, "--realtime", "--fail", "3@4", "--duration", "15")
+    # the link model in real time too: each agent picks, of what has arrived, the sample its link gives
+    fly, run_dir = start_fly(tmp_path, "--realtime", "--fail", "3@4", "--duration", "15", "--delay", "2",
+                             "--loss", "0.05")
     assert fly.wait(timeout_s=120) == 0, fly.log_tail(40)
     node_logs_are_clean(run_dir)
     s = json.loads((run_dir / "summary.json").read_text())
     assert [d["uav"] for d in s["detections"]] == [3] and s["false_alarms"] == []
+    counts = s["links"]["counts"]
+    assert all(c["lost"] > 0 and c["delivered"] > 10 * c["lost"] for c in counts.values()), counts
     assert 5.0 <= s["detections"][0]["delay_s"] <= 5.0 + 2.0  # T_buffer, plus the real-time slack of evaluate
     assert s["formation_error_m"]["final"] < 1.0  # re-formed: 7 % of the closest spacing
     last = {}

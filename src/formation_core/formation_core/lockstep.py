@@ -224,6 +224,36 @@ class AgentSteps:
             self.odometry.prune_sources(self.floor, self.k)
             self.monitor_epochs.pop(k - 1, None)
 
+    def realtime_links(self) -> Optional[tuple[int, dict, dict]]:
+        """Real time with delay or loss on (formation_core.links): ``(k, states, sample_times)`` for the step
+        of the newest odometry of the UAVs needed, each neighbour's state the sample its link gives at ``k``
+        (``D`` steps old, the last one delivered before a lost one), or, when that sample has not arrived
+        (it is late), the newest one held before it (zero-order hold, as real time does); None while a UAV
+        needed has no sample, or when no newer odometry came since the last command.  The step's deliveries
+        are counted, and what no link can need any more is forgotten."""
+        needed = self.needed()
+        latest = self.odometry.latest
+        if any(u not in latest for u in needed):
+            return None
+        k = max(latest[u][0] for u in needed)
+        if k < self.k:
+            return None
+        picks = self.link.steps(k, needed, self.silent_from)
+        states, times = {}, {}
+        for u, m in picks.items():
+            value = self.odometry.get(u, m)
+            if value is None:  # late: the newest sample held before it, else the newest of all
+                older = [s for (src, s) in self.odometry.by_step if src == u and s <= m]
+                m = max(older) if older else latest[u][0]
+                value = self.odometry.get(u, m) if older else latest[u][1]
+            states[u], times[u] = value, m
+        self.link.count(k, needed, self.silent_from)
+        self.k = k + 1
+        self.floor = self._floors(self.k)
+        self.odometry.prune_sources({u: min(f, latest[u][0]) for u, f in self.floor.items() if u in latest},
+                                    self.k)
+        return k, states, times
+
     def waiting_for(self) -> list[tuple[str, int]]:
         """The inputs step ``k`` lacks, as ``(kind, uav)``: kinds ``odom``, ``fdi_index``, ``adjacency``."""
         k = self.k

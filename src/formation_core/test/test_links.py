@@ -134,6 +134,29 @@ def test_an_agent_holds_a_silent_neighbour_whatever_order_the_notice_comes_in():
     assert [(k, s[2]) for k, s in more] == [(4, "nb2")]
 
 
+@settings(max_examples=50)
+@given(links, st.integers(0, 3))
+def test_in_real_time_the_agent_picks_what_its_link_gives_else_the_newest_sample_before_it(model, late):
+    # every sample arrives, UAV 2's ``late`` steps after UAV 1's: each command uses UAV 2's sample of the
+    # step its link gives (as in lockstep) when it has arrived, else the newest one before it
+    agent = AgentSteps(1, lambda: (1, 2), lambda: 0, lambda e, r: None, Health("a"), link=LinkReceiver(1, model))
+    for k in range(40):
+        agent.add_odometry(1, k, ("own", k))
+        if k - late >= 0:
+            agent.add_odometry(2, k - late, ("nb", k - late))
+        picked = agent.realtime_links()
+        if k - late < 0:
+            assert picked is None  # no sample of UAV 2 yet
+            continue
+        assert picked is not None
+        step, states, steps = picked
+        assert step == k and states[1] == ("own", k) and steps[1] == k
+        want = model.source_step(2, 1, k)
+        assert steps[2] == min(want, k - late) and states[2] == ("nb", steps[2])
+        assert agent.realtime_links() is None  # nothing newer since
+    assert agent.link.counts.delivered + agent.link.counts.lost > 0
+
+
 def test_an_agent_whose_own_radio_is_lost_computes_nothing():
     agent = AgentSteps(1, lambda: (1,), lambda: 0, lambda e, r: None)
     agent.add_silence(1, 1)

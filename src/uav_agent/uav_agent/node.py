@@ -11,9 +11,10 @@ The command is :meth:`formation_core.consensus.AgentCore.command`, what the in-p
 the lockstep rule (when step ``k`` is due) is :class:`formation_core.lockstep.AgentSteps`.  Real
 time: a timer on the ROS clock uses the latest data (zero-order hold).
 
-Communication faults (formation_core.links, lockstep): the agent emulates its links at the receiver.
+Communication faults (formation_core.links): the agent emulates its links at the receiver.
 DDS delivers every sample reliably; the agent's :class:`~formation_core.links.LinkReceiver` picks which
-sample of each neighbour a step uses (delay, loss, the last one held), as ``sim`` does.  With delay or
+sample of each neighbour a step uses (delay, loss, the last one held), as ``sim`` does; in real time
+from what has arrived (a late sample: the newest one before it, ``AgentSteps.realtime_links``).  With delay or
 loss on it subscribes to every UAV's odometry (a link may need an older sample than a new
 subscription would replay).  ``/lockstep/radio_silent`` says from which step a UAV's radio is lost:
 its samples never come, and the agent holds its last one; its own radio lost, it computes nothing.
@@ -47,7 +48,7 @@ class AgentNode(FormationNode):
         self.p, self.uav = a.formation, a.uav
         self.core = AgentCore(self.uav, a.receive_from, self.p.reference, self.p.gains, self.p.vehicle)
         self.link = LinkReceiver(self.uav, a.links)
-        self.hears_all = a.links.active and self.p.mode == "lockstep"
+        self.hears_all = a.links.active
         self.steps = AgentSteps(self.uav, self.core.needed, lambda: self.core.epoch, self.adopt, self.health,
                                 link=self.link, sources=self.subscribed, leave=self.on_leave,
                                 screen=Screen(Plausibility(self.p.vehicle, self.p.reference, self.p.dt_s), self.health),
@@ -162,6 +163,15 @@ class AgentNode(FormationNode):
                 self.publish_command(step_time(k, self.p.dt_s), states, times)
 
     def realtime_tick(self) -> None:
+        if self.link.model.active:  # the link model at the receiver, as in lockstep, on what has arrived
+            picked = self.steps.realtime_links()
+            if picked is None:
+                self.health.count("waiting_for_odometry")
+                return
+            k, states, steps = picked
+            self.publish_command(step_time(k, self.p.dt_s), states,
+                                 {u: step_time(m, self.p.dt_s) for u, m in steps.items()})
+            return
         latest = self.steps.odometry.latest
         if not latest:
             return
