@@ -170,9 +170,10 @@ def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_t
     from formation_ros import names
     from formation_tools.bags.read import read_messages
 
-    # the link model in real time too: each agent picks, of what has arrived, the sample its link gives
+    # the link model in real time too: each agent picks, of what has arrived, the sample its link gives;
+    # and a leave while UAV 3's timer runs, which the monitors agree on and which does not restart it
     fly, run_dir = start_fly(tmp_path, "--realtime", "--fail", "3@4", "--duration", "15", "--delay", "2",
-                             "--loss", "0.05")
+                             "--loss", "0.05", "--leave", "5@8")
     assert fly.wait(timeout_s=120) == 0, fly.log_tail(40)
     node_logs_are_clean(run_dir)
     s = json.loads((run_dir / "summary.json").read_text())
@@ -185,8 +186,9 @@ def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_t
     for _t, _ty, _ns, m in read_messages(run_dir / "bag", topics=[names.adjacency_topic(u) for u in range(1, 7)]):
         row = cv.adjacency_of(m)
         last[row.uav] = row
-    survivors = [u for u in range(1, 7) if u != 3]
-    assert all(last[u].failed == (3,) and last[u].epoch == 1 for u in survivors)
+    assert s["leaves"] == [{"uav": 5, "time_s": 8.0}]
+    survivors = [u for u in range(1, 7) if u not in (3, 5)]
+    assert all(last[u].failed == (3,) and last[u].epoch == 2 for u in survivors)
     # every monitor's own row is its row of the one agreed graph
     assert {str(u): sorted(last[u].receive_from) for u in survivors} == s["topology"][-1]["neighbors"]
 

@@ -247,6 +247,16 @@ def test_a_leave_rewires_the_graph_without_an_alarm_and_the_uav_flies_away(paper
     assert dist[-1] > 4 * dist[int(round(10.0 / sc.dt_s))]
 
 
+@pytest.mark.parametrize("leaver, leave_s", [(5, 8.0), (1, 6.0), (2, 9.0)])
+def test_a_failure_before_a_leave_keeps_its_timer_over_it(paper, leaver, leave_s):
+    # a leave changes no UAV's obedience to its law: UAV 3, stopped at 4 s, is still isolated T_buffer on
+    # (before: its timer restarted at the leave, +9.1 s for a leave at 8 s)
+    sc = short(paper, duration_s=16.0, failures=[S.Failure(3, 4.0)], leaves=[Leave(leaver, leave_s)])
+    rec = batch.run(sc)
+    assert [i.failed for i in rec.isolations] == [3]
+    assert sc.fdi.buffer_s <= rec.isolations[0].time_s - 4.0 <= sc.fdi.buffer_s + 2.0
+
+
 def test_a_departure_heads_away_from_the_centre_at_full_speed(paper):
     v = paper.vehicle
     u = departure_command(np.array([10.0, 0.0, 0.0, 2.0, 0.0]), np.zeros(2), v)

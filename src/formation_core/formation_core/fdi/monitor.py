@@ -259,8 +259,7 @@ class MonitorCore:
         if silent:
             failed, reporters, cause = silent[0], (), "silence"
         else:
-            live = [e for owner, (epoch, entries) in sorted(shared.items())
-                    if epoch == self.epoch and owner not in self.removed for e in entries]
+            live = self._live(shared)
             failed = isolate(live, self.config.buffer_s, self.removed)
             if failed is not None:
                 reporters = tuple(sorted({e.owner for e in live if failed in e.members and e.over}))
@@ -281,6 +280,11 @@ class MonitorCore:
         return Isolation(failed=failed, time_s=now_s, epoch=self.epoch, reporters=reporters,
                          receive_from=copy_receive_from(self.rows), report=self.stability(),
                          before=decision.before, stale=decision.stale, cause=cause)
+
+    def _live(self, shared: Mapping[int, tuple[int, Sequence[IndexEntry]]]) -> list[IndexEntry]:
+        """The shared entries of the epoch in force, of the monitors still in the graph."""
+        return [e for owner, (epoch, entries) in sorted(shared.items())
+                if epoch == self.epoch and owner not in self.removed for e in entries]
 
     def _ranging_suspect(self) -> Optional[int]:
         """The UAV whose fix the ranges have put over ``fdi.ranging_threshold_m`` off for ``T_buffer``, the
@@ -404,10 +408,15 @@ class MonitorCore:
         self.removed = [d.failed for d in history]
         self.rows = {u: list(row) for u, row in history[-1].graph} if history else copy_receive_from(self.rows0)
         self.epoch = len(history)
-        # the ranges' evidence is not the graph's: a fix the ranges put off stays off whatever was isolated,
-        # so its timer goes on (two failures whose evidence shares no index set: each within T_buffer + 2 s)
-        self.persistence.reset(keep=lambda key: isinstance(key, tuple) and len(key) == 2 and key[0] == "ranging"
-                               and key[1] not in self.removed)
+        # Evidence that is not the graph's keeps its timer over a change of it (two failures whose evidence
+        # shares no index set: each within T_buffer + 2 s): a fix the ranges put off stays off whatever was
+        # removed, and so does a UAV that disobeys its law (the conformance index: its law after the change
+        # is recomputed on the new graph, and an isolation, a leave, or one heard of in real time changes no
+        # UAV's obedience; with the strict rule a failure before a leave was isolated at +9.1 s)
+        conformance = self.config.method == "conformance"
+        self.persistence.reset(keep=lambda key: isinstance(key, tuple) and (
+            (len(key) == 2 and key[0] == "ranging" and key[1] not in self.removed)
+            or (conformance and len(key) == 1 and key[0] not in self.removed)))
         self.ranging = {}
 
     def entries(self, now_s: float, states: Mapping[int, np.ndarray]) -> tuple[IndexEntry, ...]:
@@ -471,8 +480,15 @@ class MonitorCore:
             states = dict(self.held)
         agents_rows = self.rows  # the graph the agents command on at this step (they adopt a new one at k + 1)
         left = tuple(u for u in sorted(set(leaving)) if u not in self.removed)
+        # the conformance index: a leave changes no UAV's obedience to its law, so every suspect over its
+        # threshold keeps its timer over it, in a monitor that newly judges it too (as over an isolation)
+        carry = (self._carried(self._live(shared), left[0], now_s)
+                 if left and self.config.enabled and self.config.method == "conformance" else {})
         for u in left:
             self._remove(u, now_s, states, left=True)
+        for j, since in carry.items():
+            if j not in self.removed:
+                self.persistence.seed((j,), since)
         isolation = None if left else self.decide(now_s, shared, states, stale)
         if self.config.method == "residual":
             # The agents adopt a new graph one step after the decision (docs/design.md, information
