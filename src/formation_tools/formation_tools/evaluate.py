@@ -208,15 +208,21 @@ class _Tree:
                 rec = batch.run(self.sc.with_overrides(failures=[]), at_step=self._at_step)
             except BaseException:
                 if self.me is not None:  # a child never returns into the caller's stack
-                    self._write(self.me, ("error", traceback.format_exc()))
-                    os._exit(1)
+                    try:
+                        self._write(self.me, ("error", traceback.format_exc()))
+                    finally:
+                        os._exit(1)
                 raise
             if self.me is not None:
-                sc, uav, t, kind, shown = self.jobs[self.me]
-                case = Case(uav, t, tuple((i.failed, i.time_s) for i in rec.isolations), kind,
-                            _duration(sc, t, kind, shown), shown, earliest_s(sc, kind))
-                self._write(self.me, ("ok", case))
-                os._exit(0)
+                code = 1
+                try:  # whatever happens, a child ends here
+                    sc, uav, t, kind, shown = self.jobs[self.me]
+                    case = Case(uav, t, tuple((i.failed, i.time_s) for i in rec.isolations), kind,
+                                _duration(sc, t, kind, shown), shown, earliest_s(sc, kind))
+                    self._write(self.me, ("ok", case))
+                    code = 0
+                finally:
+                    os._exit(code)
             if self.frees:
                 self.results[len(self.jobs)] = Case(None, 0.0, tuple((i.failed, i.time_s) for i in rec.isolations),
                                                     flown_s=self.sc.duration_s)
@@ -258,13 +264,15 @@ class _Tree:
         self._wait_for_slot()
         pid = os.fork()
         if pid == 0:
-            self.me, self.running = i, {}
+            self.me, self.running, code = i, {}, 1
             try:
                 self._write(i, ("ok", _fly(self.frees[i - len(self.jobs)])))
-                os._exit(0)
+                code = 0
             except BaseException:
-                self._write(i, ("error", traceback.format_exc()))
-                os._exit(1)
+                with contextlib.suppress(BaseException):
+                    self._write(i, ("error", traceback.format_exc()))
+            finally:
+                os._exit(code)
         self.running[pid] = i
 
     def _write(self, i: int, what: tuple) -> None:
