@@ -41,6 +41,8 @@ LIST_WAIT_S = 1.0
 #: learns of a dozen others over a second or two, and of one whose first answer was lost only at its
 #: next announcement: Fast DDS announces every 3 s, so the settling outlasts that period)
 LIST_SETTLE_S, LIST_MAX_WAIT_S = 3.5, 12.0
+#: ``node info`` prints a node's endpoints once they have not changed for this long [s]
+INFO_SETTLE_S = 1.5
 
 
 # ---------------------------------------------------------------------------------------------
@@ -437,15 +439,15 @@ def node_info(node: str, timeout_s: float = DEFAULT_TIMEOUT_S) -> int:
         try:
             if not _wait_for_node(session, node, timeout_s):
                 return _not_found(f"node {node}", timeout_s)
-            # the node is known before all its endpoints are: wait until two looks 0.3 s apart agree
+            # the node is known before all its endpoints are, and on a loaded machine they come in batches
+            # more than 0.3 s apart: wait until they have not changed for INFO_SETTLE_S
             deadline = time.monotonic() + timeout_s
-            info = _node_endpoints(session, node)
-            while time.monotonic() < deadline:
-                session.spin_for(0.3)
+            info, since = _node_endpoints(session, node), time.monotonic()
+            while time.monotonic() < deadline and time.monotonic() - since < INFO_SETTLE_S:
+                session.spin_for(0.2)
                 again = _node_endpoints(session, node)
-                if again == info:
-                    break
-                info = again
+                if again != info:
+                    info, since = again, time.monotonic()
             if _node_names(session).count(node) > 1:
                 print(f'There are {_node_names(session).count(node)} nodes in the graph with the exact name '
                       f'"{node}". You are seeing information about only one of them.', file=sys.stderr)
