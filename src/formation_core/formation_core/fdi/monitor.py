@@ -275,8 +275,7 @@ class MonitorCore:
         carry = self._carried(live, failed, now_s) if live else {}
         decision = self._remove(failed, now_s, states, reporters=reporters, stale=tuple(sorted(stale)), rows=rows)
         self._carry = carry
-        for j, since in carry.items():
-            self.persistence.seed((j,), since)
+        self._seed(carry)
         return Isolation(failed=failed, time_s=now_s, epoch=self.epoch, reporters=reporters,
                          receive_from=copy_receive_from(self.rows), report=self.stability(),
                          before=decision.before, stale=decision.stale, cause=cause)
@@ -350,6 +349,12 @@ class MonitorCore:
             if j != failed and value > DRAG_RATIO * sum(upstream):
                 out[j] = since
         return out
+
+    def _seed(self, carry: Mapping[int, float]) -> None:
+        """Continue the timer of every carried suspect still in the graph from when it went over."""
+        for j, since in carry.items():
+            if j not in self.removed:
+                self.persistence.seed((j,), since)
 
     def _over(self, live: Sequence[IndexEntry], now_s: float) -> dict[int, tuple[float, float]]:
         """UAV -> (its smallest value, since when over) for every UAV all of whose live entries are over."""
@@ -486,9 +491,7 @@ class MonitorCore:
                  if left and self.config.enabled and self.config.method == "conformance" else {})
         for u in left:
             self._remove(u, now_s, states, left=True)
-        for j, since in carry.items():
-            if j not in self.removed:
-                self.persistence.seed((j,), since)
+        self._seed(carry)
         isolation = None if left else self.decide(now_s, shared, states, stale)
         if self.config.method == "residual":
             # The agents adopt a new graph one step after the decision (docs/design.md, information
