@@ -23,6 +23,7 @@ callbacks and CPU seconds over the measured steps to a JSON file in the output f
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import os
 import shutil
@@ -42,9 +43,10 @@ WARM_UP_STEPS = 10
 class _Meter:
     """Callbacks and CPU seconds of one process over the measured steps."""
 
-    def __init__(self, last_step: int) -> None:
+    def __init__(self, last_step: int, report_path: Optional[Path] = None) -> None:
         self.callbacks = 0
         self.last_step = last_step
+        self.report_path = report_path
         self.cpu0: Optional[float] = None
         self.cpu1: Optional[float] = None
         self.callbacks0 = 0
@@ -55,6 +57,11 @@ class _Meter:
         if k == self.last_step and self.cpu1 is None:
             self.cpu1 = time.process_time()
             self.callbacks_measured = self.callbacks - self.callbacks0
+            self.write()  # now: the figures are final, and a slow teardown must not lose them
+
+    def write(self, extra: Optional[dict] = None) -> None:
+        if self.report_path is not None:
+            self.report_path.write_text(json.dumps({**(extra or {}), **self.report()}) + "\n")
 
     def report(self) -> dict:
         cpu = None if self.cpu0 is None or self.cpu1 is None else self.cpu1 - self.cpu0
@@ -252,7 +259,8 @@ def process_main(argv: Optional[Sequence[str]] = None) -> int:
     g = json.loads(args.graph)
     dt_s, ids, steps = float(g["dt_s"]), [int(u) for u in g["ids"]], int(g["steps"])
     receive_from = {int(u): [int(j) for j in row] for u, row in g["receive_from"].items()}
-    meter = _Meter(steps)
+    meter = _Meter(steps, args.report)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # RosProcess asks for the stacks before SIGKILL
     stop = {"now": False}
     signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
@@ -278,8 +286,7 @@ def process_main(argv: Optional[Sequence[str]] = None) -> int:
             for n in nodes:
                 n.destroy_node()
     finally:
-        report.update(meter.report())
-        args.report.write_text(json.dumps(report) + "\n")
+        meter.write(report)
         context.try_shutdown()
     return 0
 
@@ -300,13 +307,16 @@ def run(sc, layout: str, steps: int, out: Path, broadcast: bool = True, rtt_ms: 
     base = [sys.executable, "-m", "formation_tools.skeleton", "--graph", graph]
     recorder = RosProcess([find_executable("formation_tools", "bag_recorder"), "-a", "-o", str(out / "bag")],
                           out / "bag_recorder.log").start()
+    for stale in out.glob("*.json"):
+        stale.unlink()
     groups = pods(list(sc.ids), layout, os.cpu_count() or 1)
     procs = []
     for i, group in enumerate(groups):
         roles = ",".join(f"{kind}:{u}" for kind, u in group)
         procs.append(RosProcess([*base, "--roles", roles, "--report", str(out / f"nodes-{i}.json")],
-                                out / f"nodes-{i}.log").start())
-    world = RosProcess([*base, "--world", "--report", str(out / "world.json")], out / "world.log").start()
+                                out / f"nodes-{i}.log", stack_dump_on_kill=True).start())
+    world = RosProcess([*base, "--world", "--report", str(out / "world.json")], out / "world.log",
+                       stack_dump_on_kill=True).start()
     try:
         code = world.wait(timeout_s=60.0 + steps * 1.0)
     finally:
@@ -318,6 +328,11 @@ def run(sc, layout: str, steps: int, out: Path, broadcast: bool = True, rtt_ms: 
     if code != 0:
         raise RuntimeError(f"the skeleton's simulator exited {code}; log {out / 'world.log'}:\n{world.log_tail()}\n"
                            f"recorder: {recorder.log_tail(5)}")
+    missing = [i for i in range(len(groups)) if not (out / f"nodes-{i}.json").exists()]
+    if missing:
+        raise RuntimeError(f"the skeleton's processes {missing} wrote no report though the flight ended; "
+                           + "; ".join(f"{out / f'nodes-{i}.log'} (exit {procs[i].returncode}):\n{procs[i].log_tail()}"
+                                       for i in missing))
     reports = [json.loads((out / f"nodes-{i}.json").read_text()) for i in range(len(groups))]
     w = json.loads((out / "world.json").read_text())
     measured = w["step_ms"][WARM_UP_STEPS:]
