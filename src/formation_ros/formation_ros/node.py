@@ -74,23 +74,24 @@ def stop_requested() -> bool:
     return _stop.is_set()
 
 
-def make_executor():
-    """The executor the nodes spin in, by ``FORMATION_EXECUTOR``: ``lean``
+def make_executor(context=None):
+    """The executor the nodes (and the bag recorder) spin in, in ``context`` (default: rclpy's), by
+    ``FORMATION_EXECUTOR``: ``lean``
     (:class:`formation_ros.executor.LeanExecutor`, the default: a step 23 % faster in the bench),
     ``single`` (rclpy's single-threaded one, the reference) or ``events`` (rclpy's experimental
     events executor; under ``rclpy.spin`` it never fires steady-clock timers, in the nodes'
     ``spin_once(timeout_sec=...)`` loops it runs).  docs/design.md, "Speed", has the measurements."""
     kind = os.environ.get("FORMATION_EXECUTOR", "lean")
     if kind == "single":
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
     if kind == "lean":
         from formation_ros.executor import LeanExecutor
 
-        return LeanExecutor()
+        return LeanExecutor(context=context)
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
-        return EventsExecutor()
+        return EventsExecutor(context=context)
     raise ParameterError(f"FORMATION_EXECUTOR: got {kind!r}; allowed: single, lean, events")
 
 

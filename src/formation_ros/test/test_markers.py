@@ -36,3 +36,25 @@ def test_the_marker_array_shows_every_uav_slot_and_link():
     assert len(by_ns["link"]) == sum(len(v) for v in AFTER_1.values())  # one arrow per live link
     dropped = by_ns["dropped"][0]
     assert len(dropped.points) == 2 * sum(v == "dropped" for v in link_states(INITIAL, AFTER_1).values())
+
+
+def test_a_painter_that_keeps_its_markers_paints_what_a_fresh_one_paints():
+    """The simulator's painter reuses its Marker messages: each picture, as a subscriber receives it,
+    must equal one painted afresh, whatever it painted before (links that came and went, a UAV
+    isolated).  Compared after a CDR round trip (colours are float32; the bytes differ in padding)."""
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import deserialize_message, serialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    from formation_ros.markers import MarkerPainter
+
+    ids = [1, 2, 3, 4, 5, 6]
+    rng = np.random.default_rng(3)
+    painter = MarkerPainter()
+    pictures = [(INITIAL, set(), set()), (AFTER_1, {1}, set()), (AFTER_1, {1}, {1}), (INITIAL, set(), set())]
+    for k, (current, failed, isolated) in enumerate(pictures * 2):
+        pos, slots = rng.normal(size=(6, 2)), rng.normal(size=(6, 2))
+        args = (Time(sec=k, nanosec=50 * k), ids, pos, slots, INITIAL, current, failed, isolated)
+        received = deserialize_message(serialize_message(painter.paint(*args)), MarkerArray)
+        assert received == deserialize_message(serialize_message(marker_array(*args)), MarkerArray), k
+        assert len(received.markers) == 1 + 3 * 6 + 1 + sum(len(v) for v in current.values()), k

@@ -48,7 +48,7 @@ from formation_msgs.msg import Adjacency, FaultEvent, FdiIndexArray, FormationSt
 from formation_msgs.srv import InjectFailure
 from formation_ros import conversions as cv
 from formation_ros import names, qos
-from formation_ros.markers import marker_array
+from formation_ros.markers import MarkerPainter
 from formation_ros.node import FormationNode, Stopped, make_executor, run_node, stop_requested
 from formation_ros.params import declare_sim
 
@@ -84,6 +84,7 @@ class SimNode(FormationNode):
         self.ranger = Ranger(ids, s.range_m, s.ranging, s.seed) if s.ranging.enabled else None
         self.n_steps = int(round(self.duration / self.p.dt_s))
         self.markers_every = max(1, int(round(s.markers_period_s / self.p.dt_s)))
+        self.painter = MarkerPainter()
         self.k = 0
         self.lockstep = self.p.mode == "lockstep"
         self.started_at = time.monotonic()
@@ -190,9 +191,9 @@ class SimNode(FormationNode):
         ref = self.p.reference.sample(t)
         isolated = self.isolated
         current = {u: row for u, (_e, row) in self.rows.items() if u not in isolated}
-        self.marker_pub.publish(marker_array(cv.time_msg(t), self.ids, self.world.states[:, :2], ref.centre + ref.slots,
-                                             self.initial_rows, current, {f.uav for f in self.world.failed_at(t)},
-                                             isolated))
+        self.marker_pub.publish(self.painter.paint(cv.time_msg(t), self.ids, self.world.states[:, :2],
+                                                   ref.centre + ref.slots, self.initial_rows, current,
+                                                   {f.uav for f in self.world.failed_at(t)}, isolated))
 
     def on_inject(self, req, resp):
         """``/sim/inject_failure``: an unknown UAV or kind, a time that is not finite, or a UAV that

@@ -24,7 +24,6 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -37,6 +36,7 @@ from rosbags.typesys.store import Typestore
 from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
 from formation_ros.conversions import message_class
 from formation_ros.names import stream_writer
+from formation_ros.node import make_executor
 from formation_tools.bags.qos import SUBSCRIPTION_DEPTH, qos_from_endpoint, subscription_qos
 from formation_tools.bags.typestore import typestore, usable_type
 
@@ -348,7 +348,7 @@ def record_main(argv: Optional[Sequence[str]] = None, prog: str = "bag_recorder"
                signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     recorder = None
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context)  # the nodes' executor: the lean one unless FORMATION_EXECUTOR says
     started = time.monotonic()
     try:
         recorder = BagRecorder(args.output, args.topics, args.all,
