@@ -29,6 +29,7 @@ of Eq. 1 (docs/design.md, "Wind").
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
@@ -49,6 +50,13 @@ class VehicleParams:
     v_c_max_m_s: float = 5.0        #: |v_c| limit, Table 1 [m/s]
     omega_c_max_rad_s: float = 1.0  #: |omega_c| limit ("r_i^c"), Table 1 [rad/s]
 
+    @functools.cached_property
+    def command_limits(self) -> np.ndarray:
+        """``(v_c_max, omega_c_max)``, for :func:`saturate` (read-only)."""
+        lim = np.array([self.v_c_max_m_s, self.omega_c_max_rad_s])
+        lim.flags.writeable = False
+        return lim
+
     def __post_init__(self) -> None:
         for name in ("alpha_v_s", "alpha_w_s", "d_m", "v_c_max_m_s", "omega_c_max_rad_s"):
             value = getattr(self, name)
@@ -59,8 +67,8 @@ class VehicleParams:
 def saturate(command: np.ndarray, params: VehicleParams) -> np.ndarray:
     """Clip ``(v_c, omega_c)`` (shape (2,) or (n, 2)) to Table 1's limits."""
     command = np.asarray(command, dtype=float)
-    lim = np.array([params.v_c_max_m_s, params.omega_c_max_rad_s])
-    return np.clip(command, -lim, lim)
+    lim = params.command_limits
+    return np.minimum(np.maximum(command, -lim), lim)  # np.clip, at a third of its cost on a few rows
 
 
 @dataclass(frozen=True)

@@ -31,8 +31,9 @@ def output_point(state: np.ndarray, d_m: float) -> tuple[np.ndarray, np.ndarray]
         return np.array([x + d_m * c, y + d_m * s]), np.array([v * c - d_m * w * s, v * s + d_m * w * c])
     x, y, psi, v, w = (state[:, k] for k in range(5))
     c, s = np.cos(psi), np.sin(psi)
-    r_f = np.column_stack([x + d_m * c, y + d_m * s])
-    v_f = np.column_stack([v * c - d_m * w * s, v * s + d_m * w * c])
+    r_f, v_f = np.empty((len(state), 2)), np.empty((len(state), 2))  # filled: column_stack costs more than the maths
+    r_f[:, 0], r_f[:, 1] = x + d_m * c, y + d_m * s
+    v_f[:, 0], v_f[:, 1] = v * c - d_m * w * s, v * s + d_m * w * c
     return r_f, v_f
 
 
@@ -47,10 +48,15 @@ def input_matrix(psi: float, params: VehicleParams) -> np.ndarray:
 def drift(state: np.ndarray, params: VehicleParams) -> np.ndarray:
     """``b(psi, v, omega)``: the part of ``r_f''`` that the command does not set (Eq. 6); (5,) or (n, 5)."""
     state = np.asarray(state, dtype=float)
-    psi, v, w = state[..., PSI], state[..., V], state[..., OMEGA]
-    c, s = np.cos(psi), np.sin(psi)
+    psi = state[..., PSI]
+    return _drift(state, np.cos(psi), np.sin(psi), params)
+
+
+def _drift(state: np.ndarray, c: np.ndarray, s: np.ndarray, params: VehicleParams) -> np.ndarray:
+    """:func:`drift` with ``cos psi`` and ``sin psi`` given (the linearisation needs them too)."""
+    v, w = state[..., V], state[..., OMEGA]
     d, av, aw = params.d_m, params.alpha_v_s, params.alpha_w_s
-    out = np.empty(np.shape(psi) + (2,))
+    out = np.empty(np.shape(v) + (2,))
     out[..., 0] = -v / av * c + d / aw * w * s - v * w * s - d * c * w * w
     out[..., 1] = -v / av * s - d / aw * w * c + v * w * c - d * s * w * w
     return out
@@ -63,9 +69,9 @@ def linearising_command(state: np.ndarray, mu: np.ndarray, params: VehicleParams
     in closed form, so a stack of agents is one vector operation.
     """
     state = np.asarray(state, dtype=float)
-    rhs = np.asarray(mu, dtype=float) - drift(state, params)
     psi = state[..., PSI]
     c, s = np.cos(psi), np.sin(psi)
+    rhs = np.asarray(mu, dtype=float) - _drift(state, c, s, params)
     u = np.empty_like(rhs)
     u[..., 0] = params.alpha_v_s * (c * rhs[..., 0] + s * rhs[..., 1])
     u[..., 1] = params.alpha_w_s / params.d_m * (-s * rhs[..., 0] + c * rhs[..., 1])
