@@ -48,6 +48,7 @@ class FoxgloveClient(threading.Thread):
         self.frames: list[tuple[str, int, bytes]] = []
         self.times: list[int] = []
         self.error: Exception | None = None
+        self.resubscribed = 0  # subscriptions made again after an "Unknown channel ID" status
 
     def run(self) -> None:
         import websocket
@@ -85,15 +86,24 @@ class FoxgloveClient(threading.Thread):
         if msg["op"] == "serverInfo":
             self.server_info = msg
         elif msg["op"] == "advertise":
-            subs = []
             for ch in msg["channels"]:
                 self.channels[ch["id"]] = ch
                 if ch["topic"] in self.topics:
-                    sub = len(self.by_sub) + 1
-                    self.by_sub[sub] = ch["topic"]
-                    subs.append({"id": sub, "channelId": ch["id"]})
-            if subs:
-                ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    self._subscribe(ws, ch["id"])
+        elif msg["op"] == "status" and msg.get("level") == 2 and "Unknown channel ID" in msg.get("message", ""):
+            # foxglove-sdk can advertise a new channel to a client a moment before it accepts subscriptions to
+            # it (seen once in CI, a subscription made the instant of the advertisement): subscribe again
+            channel = int(msg["message"].rsplit(":", 1)[1])
+            if channel in self.channels and self.resubscribed < 20:
+                self.resubscribed += 1
+                time.sleep(0.05)
+                self._subscribe(ws, channel)
+
+    def _subscribe(self, ws, channel: int) -> None:
+        """One channel a message: the server reports an unknown one by its id."""
+        sub = len(self.by_sub) + 1
+        self.by_sub[sub] = self.channels[channel]["topic"]
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sub, "channelId": channel}]}))
 
     def received(self, topic: str) -> list[tuple[int, bytes]]:
         return [(t, p) for top, t, p in self.frames if top == topic]

@@ -206,7 +206,10 @@ def scale_scenario(n: int, folder: Path) -> Path:
 def scale_case(formation: Path, n: int, duration: float, out: Path, progress=print) -> dict:
     """``n`` UAVs: the in-process sim and the lockstep ``fly`` (one process per node, the recorder on) of
     a generated scenario: ms a step, real-time factor, CPU a step and resident memory per UAV."""
+    from formation_core import scenario as S
+
     path = scale_scenario(n, out / "scenarios")
+    dt_s = S.load(str(path), require_thresholds=False).dt_s
     progress(f"bench: {n} UAVs: the in-process sim ...")
     sim = in_process(str(path), duration)
     progress(f"bench: {n} UAVs: fly ({2 * n + 1} node processes) ...")
@@ -215,7 +218,7 @@ def scale_case(formation: Path, n: int, duration: float, out: Path, progress=pri
     rss = s.get("memory", {}).get("rss_mb", {})
     per_uav = [sum(rss[f"uav{u}/{k}"][-1] for k in ("uav_agent", "fdi_monitor")) for u in range(1, n + 1)
                if all(f"uav{u}/{k}" in rss for k in ("uav_agent", "fdi_monitor"))]
-    return {"uavs": n, "processes": fly["processes"], "duration_s": duration,
+    return {"uavs": n, "processes": fly["processes"], "duration_s": duration, "dt_s": dt_s,
             "sim_ms_per_step": sim["ms_per_step"], "sim_real_time_factor": sim["real_time_factor"],
             "fly_ms_per_step": fly["ms_per_step"], "fly_real_time_factor": fly["real_time_factor"],
             "fly_cpu_s_per_step": fly["cpu_s_per_step"], "callbacks_per_step": fly["callbacks_per_step"],
@@ -256,6 +259,9 @@ def run_scale(uavs: tuple[int, ...], quick: bool = False, out: Optional[Path] = 
               "python": platform.python_version(), "duration_s": duration, "quick": quick, "scale": cases,
               "load_average": {"before": load_before, "after": [round(x, 2) for x in os.getloadavg()]}}
     (out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+    from formation_tools.figures import scale_curve
+
+    result["figure"] = str(scale_curve(result, out / "scale.png"))
     result["out"] = str(out)
     return result
 

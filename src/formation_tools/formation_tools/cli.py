@@ -326,6 +326,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         return 1
     print(bench.scale_table(result) if args.uavs else bench.table(result))
     print(f"\nbench.json: {Path(result['out']) / 'bench.json'}")
+    if result.get("figure"):
+        print(f"figure:     {result['figure']}")
     return 0
 
 

@@ -387,3 +387,47 @@ def compare(run_a: Path, run_b: Path, out: Path) -> Path:
     fig.savefig(out)
     plt.close(fig)
     return out
+
+
+def scale_curve(result: dict, out: Path) -> Path:
+    """``bench --uavs``: the curve of its cases (``result["scale"]``), drawn into ``out``.
+
+    Left, ms a step against the number of UAVs, log-log: the lockstep ``fly`` (median, with its p95 as a
+    bar) and the in-process ``sim``, with the real-time line (one control period) and a line of slope 2
+    through the smallest ``fly`` case (deliveries growing as ``N^2``).  Right, the resident memory per
+    UAV (its agent's and monitor's processes) and of ``sim_world``."""
+    cases = sorted(result["scale"], key=lambda c: c["uavs"])
+    if not cases:
+        raise ValueError("bench --uavs drew no curve: the result has no cases")
+    n = np.array([c["uavs"] for c in cases], dtype=float)
+    fly = np.array([c["fly_ms_per_step"]["median"] for c in cases])
+    p95 = np.array([c["fly_ms_per_step"]["p95"] for c in cases])
+    sim = np.array([c["sim_ms_per_step"] for c in cases])
+    from matplotlib.ticker import NullFormatter
+
+    period_ms = 1e3 * cases[0]["dt_s"] if "dt_s" in cases[0] else round(  # one control period [ms]
+        cases[0]["fly_ms_per_step"]["median"] * cases[0]["fly_real_time_factor"], 1)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110)
+    left.errorbar(n, fly, yerr=[np.zeros_like(p95), p95 - fly], fmt="o-", color="tab:blue", capsize=3,
+                  label="fly, lockstep, one process per node (median, bar to p95)")
+    left.plot(n, sim, "s-", color="tab:green", label="sim, in-process")
+    left.axhline(period_ms, color="tab:red", ls="--", lw=1, label=f"real time ({period_ms:g} ms a step)")
+    left.plot(n, fly[0] * (n / n[0]) ** 2, ":", color="grey", label="slope 2 (N²) from the smallest fly")
+    left.set(xscale="log", yscale="log", xlabel="UAVs", ylabel="ms a step",
+             title=f"a lockstep step, {result['date']}, nproc {result['nproc']}")
+    left.set_xticks(n, [f"{int(v)}" for v in n])
+    left.xaxis.set_minor_formatter(NullFormatter())
+    left.legend(fontsize=7, loc="upper left")
+    per_uav = [c["rss_mb_per_uav"] for c in cases]
+    world = [c["rss_mb_sim_world"] for c in cases]
+    right.plot(n, per_uav, "o-", color="tab:blue", label="per UAV (agent + monitor processes)")
+    right.plot(n, world, "s-", color="tab:orange", label="sim_world")
+    right.set(xscale="log", xlabel="UAVs", ylabel="resident memory [MB]", title="memory", ylim=(0, None))
+    right.set_xticks(n, [f"{int(v)}" for v in n])
+    right.xaxis.set_minor_formatter(NullFormatter())
+    right.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
