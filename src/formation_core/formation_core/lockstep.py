@@ -244,7 +244,8 @@ class AgentSteps:
             value = self.odometry.get(u, m)
             if value is None:  # late: the newest sample held before it, else the newest of all
                 older = [s for (src, s) in self.odometry.by_step if src == u and s <= m]
-                m, value = (max(older), self.odometry.get(u, max(older))) if older else latest[u]
+                m = max(older) if older else latest[u][0]
+                value = self.odometry.get(u, m) if older else latest[u][1]
             states[u], times[u] = value, m
         self.link.count(k, needed, self.silent_from)
         self.k = k + 1

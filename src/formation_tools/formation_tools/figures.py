@@ -405,8 +405,7 @@ def scale_curve(result: dict, out: Path) -> Path:
     sim = np.array([c["sim_ms_per_step"] for c in cases])
     from matplotlib.ticker import NullFormatter
 
-    period_ms = 1e3 * cases[0]["dt_s"] if "dt_s" in cases[0] else round(  # one control period [ms]
-        cases[0]["fly_ms_per_step"]["median"] * cases[0]["fly_real_time_factor"], 1)
+    period_ms = 1e3 * cases[0]["dt_s"]  # one control period [ms]: real time
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110)
     left.errorbar(n, fly, yerr=[np.zeros_like(p95), p95 - fly], fmt="o-", color="tab:blue", capsize=3,
                   label="fly, lockstep, one process per node (median, bar to p95)")
