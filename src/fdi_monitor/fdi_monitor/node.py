@@ -53,13 +53,18 @@ class MonitorNode(FormationNode):
         fdi = m.fdi
         if self.p.mode != "lockstep":
             # real time: late inputs make errors the noise estimate does not see, and velocity gaps the
-            # horizon would amplify; not measured yet, so real time keeps the floor and the index it had
-            fdi = replace(fdi, floor_never_under_calibration=True, horizon_s=0.0)
+            # horizon would amplify; not measured yet, so real time keeps the floor and the index it had.
+            # Its monitors settle on one history from every monitor's announcements (fdi.agreement), so they
+            # hear every monitor: fdi.local is a lockstep rule
+            fdi = replace(fdi, floor_never_under_calibration=True, horizon_s=0.0, local=False)
         self.core = MonitorCore(self.uav, m.graph, self.p.reference, fdi, self.p.vehicle, self.p.gains,
                                 self.p.dt_s, self.p.substeps, delay_steps=m.delay_steps)
         self.core.leave_s = m.leave_s
         self.ranges: dict[int, Ranges] = {}  # step -> the radio ranges of its broadcast
-        self.steps = MonitorSteps(ids, ids, self.health, own=self.uav,
+        # fdi.local: the states of the UAVs it sees and the indices of the monitors it hears, no more
+        # (formation_core.fdi.neighbourhood); otherwise every UAV and every monitor
+        self.hears = self.core.hears
+        self.steps = MonitorSteps(self.core.sees, (*self.hears, self.uav), self.health, own=self.uav,
                                   screen=Screen(Plausibility(self.p.vehicle, self.p.reference, self.p.dt_s),
                                                 self.health),
                                   out=lambda: self.core.removed,
@@ -73,7 +78,7 @@ class MonitorNode(FormationNode):
         self.create_service(LeaveFormation, names.LEAVE, self.on_leave_request)
         inputs = [self.sub(FormationStates, names.STATES, self.on_states, qos.STREAM)]
         inputs += [self.sub(FdiIndexArray, names.fdi_index_topic(u), lambda m, u=u: self.on_index(u, m), qos.STREAM)
-                   for u in ids if u != self.uav]
+                   for u in self.hears]
         self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS)
         if not self.lockstep:  # real time: follow one agreed history (formation_core.fdi.agreement)
             for u in ids:
@@ -83,8 +88,8 @@ class MonitorNode(FormationNode):
         self.stale_steps = max(1, round(STALE_AFTER_S / self.p.dt_s))
         # said at once: a monitor started alone is otherwise silent until its inputs have publishers
         self.get_logger().info(
-            f"waiting for the positioning broadcast of UAVs {', '.join(map(str, ids))} and the indices of monitors "
-            f"{', '.join(str(u) for u in ids if u != self.uav)} "
+            f"waiting for the positioning broadcast of UAVs {', '.join(map(str, self.core.sees))} and the indices "
+            f"of monitors {', '.join(map(str, self.hears))} "
             f"({', '.join(s.topic_name for s in inputs)}); 'ready' is logged when every one has a publisher"
             + ("; in lockstep the first step also needs sim_world's first broadcast" if self.lockstep else ""))
         self.publish_adjacency(0.0, None)
@@ -113,10 +118,11 @@ class MonitorNode(FormationNode):
             return
         if k >= self.steps.k and len(self.ranges) < MAX_PENDING_RANGES:
             self.ranges[k] = ranges  # the step's radio ranges come with its broadcast (formation_core.ranging)
-        for u in self.p.ids:
+        seen = self.steps.observed
+        for u in seen:
             if u not in states:  # absent from the broadcast: its radio is lost
                 self.steps.mark_absent(u, k)
-        new = [self.steps.add_odometry(u, k, state) for u, state in states.items()]
+        new = [self.steps.add_odometry(u, k, states[u]) for u in seen if u in states]
         if any(new):
             self.try_steps()
 
@@ -133,7 +139,7 @@ class MonitorNode(FormationNode):
         except BadMessage as exc:
             self.drop("fdi_index", exc)
             return
-        if self.steps.add_shared(owner, k, (arr.epoch, arr.entries, arr.leaving)):
+        if self.steps.add_shared(owner, k, (arr.epoch, arr.entries, arr.leaving, arr.receive_from, arr.removed)):
             self.try_steps()
 
     def on_leave_request(self, req, resp):
@@ -166,8 +172,8 @@ class MonitorNode(FormationNode):
 
     def on_dead(self, msg: LockstepAck) -> None:
         participant, step = cv.ack_of(msg)
-        for u in self.p.ids:
-            if participant == names.monitor_name(u) and u != self.uav and self.steps.lose(u):
+        for u in self.hears:
+            if participant == names.monitor_name(u) and self.steps.lose(u):
                 self.get_logger().warn(f"monitor {participant} lost at step {step}: not waiting for it")
         self.try_steps()
 
@@ -201,8 +207,8 @@ class MonitorNode(FormationNode):
 
     def process(self, k: int, states: dict, shared: dict, stale: tuple = ()) -> None:
         t = step_time(k, self.p.dt_s)
-        leaving = [owner for owner, value in shared.items() if len(value) > 2 and value[2]]
-        shared = {owner: value[:2] for owner, value in shared.items()}
+        leaving = [owner for owner, value in shared.items() if value[2]]
+        shared = {owner: (value[0], value[1], value[3], value[4]) for owner, value in shared.items()}
         step = self.core.step(t, states, shared, stale, leaving, ranges=self.ranges.pop(k, None))
         for old in [j for j in self.ranges if j < k]:
             del self.ranges[old]
@@ -210,12 +216,16 @@ class MonitorNode(FormationNode):
             self.leave_pub.publish(cv.leave_notice_msg(self.uav, t))
             self.get_logger().info(f"t={t:.2f} s: UAV {self.uav} leaves the formation")
         self.index_pub.publish(cv.index_array_msg(IndexArray(self.uav, step.epoch, self.core.config.method, t,
-                                                             step.entries, step.leaving)))
-        self.steps.add_shared(self.uav, k, (step.epoch, step.entries, step.leaving))
+                                                             step.entries, step.leaving, step.row, step.removed)))
+        self.steps.add_shared(self.uav, k, (step.epoch, step.entries, step.leaving, step.row, step.removed))
         if step.left:
             self.get_logger().info(f"t={t:.2f} s: UAV(s) {list(step.left)} left the formation; now receive from "
                                    f"{self.core.neighbours}")
-        if step.isolation is not None or step.left:
+        if step.heard:
+            self.health.count("removals_heard", len(step.heard))
+            self.get_logger().info(f"t={t:.2f} s: heard that UAV(s) {list(step.heard)} were removed; now receive "
+                                   f"from {self.core.neighbours}")
+        if step.isolation is not None or step.left or step.heard:
             self.publish_adjacency(t, step.isolation)
         self.health.count("steps")
 

@@ -9,8 +9,8 @@ step k, at ``t_k = k dt``:
 1. the simulator broadcasts the odometry of ``t_k`` (noise added at the source);
 2. every agent computes its command from the odometry of ``t_k`` of itself and
    of the neighbours in the adjacency it holds at the start of the step;
-3. every monitor decides from the entries all monitors shared at step ``k-1``,
-   reconnects if it isolated a UAV, computes and shares its entries of step
+3. every monitor decides from the entries the monitors it hears shared at step
+   ``k-1`` (all of them unless ``fdi.local``), reconnects if it isolated a UAV, computes and shares its entries of step
    ``k``, and publishes its (possibly new) adjacency, which the agents use from
    step ``k+1``;
 4. the simulator applies the commands (failures override them) over
@@ -33,7 +33,6 @@ import numpy as np
 
 from formation_core.consensus import AgentCore
 from formation_core.dynamics import World, observe
-from formation_core.fdi.indices import IndexEntry
 from formation_core.fdi.monitor import Isolation, MonitorCore
 from formation_core.fdi.twin import TwinPool
 from formation_core.graph import StabilityReport, copy_receive_from, stability
@@ -126,7 +125,7 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
     record = RunRecord(scenario=sc, mode="batch", times=times, states=states, commands=commands, fdi=[],
                        isolations=[], topology=[TopologyChange(0.0, rows, stability(rows, ids, sc.gains.alpha,
                                                                                    sc.gains.beta, sc.gains.gamma))])
-    shared: dict[int, tuple[int, tuple[IndexEntry, ...]]] = {}
+    shared: dict[int, tuple] = {}  # owner -> (epoch, entries, row, removed) of the last step (MonitorStep)
     leaving: list[int] = []
     links = {u: LinkReceiver(u, sc.links) for u in ids}
     silent_from: dict[int, int] = {}  # UAV -> the first step its radio is lost
@@ -179,7 +178,7 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
             else:
                 monitor_good[u].update(obs_map)
             step = monitors[u].step(t, seen, shared, leaving=leaving, ranges=ranges)
-            new_shared[u] = (step.epoch, step.entries)
+            new_shared[u] = (step.epoch, step.entries, step.row, step.removed)
             record.fdi.extend((t, step.epoch, e) for e in step.entries)
             if step.isolation is not None:
                 decisions[u] = step.isolation
@@ -245,11 +244,21 @@ def monitor_notes(monitors) -> list[str]:
 
 
 def _record_decisions(record: RunRecord, decisions: dict[int, Isolation], t: float) -> None:
-    """Keep one isolation per decision; every monitor that decided must agree on it."""
-    first = decisions[min(decisions)]
-    for u, iso in decisions.items():
-        if iso.failed != first.failed or iso.receive_from != first.receive_from:
-            record.notes.append(f"t={t:.2f} s: monitor {u} decided {iso.failed} -> {iso.receive_from}, "
-                                f"monitor {min(decisions)} decided {first.failed} -> {first.receive_from}")
-    record.isolations.append(first)
-    record.topology.append(TopologyChange(t, first.receive_from, first.report))
+    """Keep one isolation per UAV isolated; every monitor that decided it must agree on it.  With
+    ``fdi.local`` only the monitors that judge a UAV decide about it, so two UAVs far apart can be
+    isolated at one step, each by its own judges, and a monitor that had another UAV to isolate first
+    decides about one a step later: a UAV isolated already is not recorded again.  Each is recorded as
+    the lowest-numbered monitor that isolated it decided it (its graph is that monitor's view)."""
+    done = {iso.failed for iso in record.isolations}
+    by_failed: dict[int, dict[int, Isolation]] = {}
+    for u, iso in sorted(decisions.items()):
+        if iso.failed not in done:
+            by_failed.setdefault(iso.failed, {})[u] = iso
+    for _failed, mine in sorted(by_failed.items(), key=lambda kv: min(kv[1])):
+        first = mine[min(mine)]
+        for u, iso in mine.items():
+            if iso.receive_from != first.receive_from:
+                record.notes.append(f"t={t:.2f} s: monitor {u} decided {iso.failed} -> {iso.receive_from}, "
+                                    f"monitor {min(mine)} decided {first.failed} -> {first.receive_from}")
+        record.isolations.append(first)
+        record.topology.append(TopologyChange(t, first.receive_from, first.report))

@@ -99,23 +99,23 @@ def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
     of two ``members`` (default: every UAV of ``positions``) count.  UAVs without a range are left out."""
     members = list(positions) if members is None else [u for u in members if u in positions]
     col = {u: n for n, u in enumerate(members)}
-    rows, rho = [], []
-    for a, b, r in zip(ranges.a, ranges.b, ranges.r_m):
-        if a not in col or b not in col:
-            continue
-        diff = np.asarray(positions[a][:2], dtype=float) - np.asarray(positions[b][:2], dtype=float)
-        dist = math.hypot(diff[0], diff[1])
-        if dist < 1e-9:
-            continue
-        u = diff / dist
-        row = np.zeros(2 * len(members))
-        row[2 * col[a]:2 * col[a] + 2] = -u
-        row[2 * col[b]:2 * col[b] + 2] = u
-        rows.append(row)
-        rho.append(r - dist)
-    if not rows:
+    pairs = [(col[a], col[b], r) for a, b, r in zip(ranges.a, ranges.b, ranges.r_m) if a in col and b in col]
+    if not pairs:
         return {}
-    sol = np.linalg.lstsq(np.array(rows), np.array(rho), rcond=None)[0].reshape(-1, 2)
+    ia, ib, r = (np.array(v) for v in zip(*pairs))
+    xy = np.array([np.asarray(positions[u][:2], dtype=float) for u in members])
+    diff = xy[ia] - xy[ib]
+    dist = np.array([math.hypot(dx, dy) for dx, dy in diff.tolist()])
+    keep = dist >= 1e-9
+    if not keep.any():
+        return {}
+    ia, ib, diff, dist = ia[keep], ib[keep], diff[keep], dist[keep]
+    unit = diff / dist[:, None]
+    rows = np.zeros((len(dist), 2 * len(members)))
+    at = np.arange(len(dist))
+    rows[at, 2 * ia], rows[at, 2 * ia + 1] = -unit[:, 0], -unit[:, 1]
+    rows[at, 2 * ib], rows[at, 2 * ib + 1] = unit[:, 0], unit[:, 1]
+    sol = np.linalg.lstsq(rows, r[keep] - dist, rcond=None)[0].reshape(-1, 2)
     ranged = {u for a, b in zip(ranges.a, ranges.b) if a in col and b in col for u in (a, b)}
     return {u: float(math.hypot(*sol[col[u]])) for u in members if u in ranged}
 

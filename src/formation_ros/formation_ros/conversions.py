@@ -266,6 +266,9 @@ def index_array_msg(arr: IndexArray) -> FdiIndexArray:
     msg.header.frame_id = WORLD_FRAME
     msg.owner_id, msg.epoch, msg.method = arr.owner, arr.epoch, arr.method
     msg.leaving = bool(arr.leaving)
+    msg.receive_from = [int(u) for u in arr.receive_from]
+    msg.removed_ids = [int(u) for u, _left in arr.removed]
+    msg.removed_left = [bool(left) for _u, left in arr.removed]
     out = []
     for e in arr.entries:
         m = FdiIndex()
@@ -288,8 +291,12 @@ def index_array_of(msg: Any) -> IndexArray:
                                   value_m=float(m.value_m), normalised_m=float(m.normalised_m),
                                   threshold_m=float(m.threshold_m), over=bool(m.over_threshold),
                                   seconds_over_s=float(m.seconds_over_s)))
+    if len(msg.removed_ids) != len(msg.removed_left):
+        raise BadMessage(f"removed_ids has {len(msg.removed_ids)} ids but removed_left {len(msg.removed_left)} flags")
     return IndexArray(owner=int(msg.owner_id), epoch=int(msg.epoch), method=str(msg.method),
-                      time_s=stamp_s(msg.header.stamp), entries=tuple(entries), leaving=bool(msg.leaving))
+                      time_s=stamp_s(msg.header.stamp), entries=tuple(entries), leaving=bool(msg.leaving),
+                      receive_from=tuple(int(u) for u in msg.receive_from),
+                      removed=tuple((int(u), bool(left)) for u, left in zip(msg.removed_ids, msg.removed_left)))
 
 
 # -- failure reports and fault events ----------------------------------------------------------------

@@ -60,6 +60,9 @@ class IndexArray:
     time_s: float                    #: the step's time [s]
     entries: tuple[IndexEntry, ...]
     leaving: bool = False            #: the monitor's UAV announces its leave (formation_core.leave)
+    #: fdi.local: the owner's receive-from row after the step and the UAVs its monitor removed, (id, left) in order
+    receive_from: tuple[int, ...] = ()
+    removed: tuple[tuple[int, bool], ...] = ()
 
 
 def index_members(uav: int, receive_from: ReceiveFrom) -> tuple[int, ...]:

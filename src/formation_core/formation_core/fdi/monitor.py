@@ -2,11 +2,16 @@
 
 :class:`MonitorCore` is what every ``fdi_monitor`` node and the in-process
 simulation call once per control period.  Information timing (docs/design.md):
-at step ``k`` a monitor first decides from the entries that *all* monitors
-shared at step ``k - 1`` (so every monitor decides on the same data and reaches
-the same decision), reconnects the graph if it isolated a UAV (Eq. 32), then
+at step ``k`` a monitor first decides from the entries the monitors shared at
+step ``k - 1``, reconnects the graph if it isolated a UAV (Eq. 32), then
 computes its own entries of step ``k`` from the odometry of step ``k`` on the
-topology now in force, and shares them.
+topology now in force, and shares them.  With the conformance index (the
+default, ``fdi.local``) it reads only its neighbourhood's entries and decides
+only about the UAVs it judges (itself and its receive-from set): every monitor
+that judges a UAV holds every entry about it, so they all decide alike.  The
+rest of the graph it hears: each monitor shares its own row and the UAVs it
+has removed with its entries (fdi/neighbourhood.py).  Otherwise every monitor
+decides about every UAV from the entries of all.
 """
 
 from __future__ import annotations
@@ -23,11 +28,12 @@ from formation_core.fdi.agreement import Agreement, Decision, freeze_graph
 from formation_core.fdi.conformance import FIX_PAIR, Conformance
 from formation_core.fdi.indices import METHODS, IndexEntry, index_members, index_sets, paper_index, residual
 from formation_core.fdi.isolation import Persistence, isolate
+from formation_core.fdi.neighbourhood import neighbourhood
 from formation_core.fdi.noise import FLOOR_SIGMAS, NoiseEstimate
-from formation_core.fdi.reconnect import default_degrees, reconnect
+from formation_core.fdi.reconnect import default_degrees, reconnect, reconnect_row
 from formation_core.fdi.thresholds import ThresholdTable
 from formation_core.fdi.twin import FormationTwin, TwinPool, WindEstimate
-from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, stability
+from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, remove_uav, stability
 from formation_core.linearisation import output_point
 from formation_core.ranging import OffsetPool, Ranges
 from formation_core.reference import FormationReference, step_index
@@ -74,6 +80,10 @@ class FdiConfig:
     smooth_s: float = 0.5
     #: conformance method: a dip under the threshold this short does not restart the T_buffer timer [s]
     bridge_s: float = 0.15
+    #: conformance method: each monitor decides on what its neighbourhood shares, only about the UAVs it
+    #: judges, and hears the rest (fdi/neighbourhood.py; docs/design.md, "Local information").  Off: every
+    #: monitor decides about every UAV from every monitor's entries.  The other methods are formation-wide.
+    local: bool = True
 
     def __post_init__(self) -> None:
         if not self.silence_s > 0:
@@ -170,6 +180,11 @@ class MonitorStep:
     leaving: bool = False            #: this monitor's UAV has announced its leave (from that step on)
     announces: bool = False          #: ... at this very step (its LeaveNotice is sent now)
     left: tuple[int, ...] = ()       #: the UAVs removed at this step after announcing their leave
+    #: local information (``fdi.local``): this monitor's own receive-from row after the step, the UAVs it has
+    #: removed as (id, left) pairs in order, and those it removed at this step on hearing of them
+    row: tuple[int, ...] = ()
+    removed: tuple[tuple[int, bool], ...] = ()
+    heard: tuple[int, ...] = ()
 
 
 class MonitorCore:
@@ -227,6 +242,13 @@ class MonitorCore:
                                         delay_steps=delay_steps)
                             if config.method == "conformance" else None)
         self._vectors: dict[int, np.ndarray] = {}
+        #: fdi.local: the monitors it hears and the UAVs it sees (fdi/neighbourhood.py); None: all of them
+        self.local = config.local and config.method == "conformance"
+        area = neighbourhood(uav, self.rows0, self.slots0, config.detect_range_m) if self.local else None
+        self.hears: tuple[int, ...] = area.hears if area else tuple(u for u in sorted(self.rows0) if u != uav)
+        self.sees: tuple[int, ...] = area.sees if area else tuple(sorted(self.rows0))
+        self._heard_set = frozenset((*self.hears, uav))
+        self._seen_set = frozenset(self.sees)
 
     @property
     def neighbours(self) -> list[int]:
@@ -245,7 +267,10 @@ class MonitorCore:
 
     def stability(self) -> StabilityReport:
         """The Sec. 4 check of the gains on the graph this monitor holds now."""
-        return stability(self.rows, sorted(self.rows), self.gains.alpha, self.gains.beta, self.gains.gamma)
+        rows = self.rows
+        if self.local:  # a reported row may still name a UAV removed since
+            rows = {u: [j for j in row if j in self.rows] for u, row in self.rows.items()}
+        return stability(rows, sorted(rows), self.gains.alpha, self.gains.beta, self.gains.gamma)
 
     def decide(self, now_s: float, shared: Mapping[int, tuple[int, Sequence[IndexEntry]]],
                states: Mapping[int, np.ndarray], stale: Sequence[int] = ()) -> Optional[Isolation]:
@@ -260,9 +285,11 @@ class MonitorCore:
             failed, reporters, cause = silent[0], (), "silence"
         else:
             live = self._live(shared)
-            failed = isolate(live, self.config.buffer_s, self.removed)
+            judged = self._judged()
+            convicting = live if judged is None else [e for e in live if e.members[0] in judged]
+            failed = isolate(convicting, self.config.buffer_s, self.removed)
             if failed is not None:
-                reporters = tuple(sorted({e.owner for e in live if failed in e.members and e.over}))
+                reporters = tuple(sorted({e.owner for e in convicting if failed in e.members and e.over}))
             else:
                 failed, reporters, cause = self._ranging_suspect(), (), "ranging"
                 if failed is None:
@@ -280,17 +307,27 @@ class MonitorCore:
                          receive_from=copy_receive_from(self.rows), report=self.stability(),
                          before=decision.before, stale=decision.stale, cause=cause)
 
-    def _live(self, shared: Mapping[int, tuple[int, Sequence[IndexEntry]]]) -> list[IndexEntry]:
-        """The shared entries of the epoch in force, of the monitors still in the graph."""
-        return [e for owner, (epoch, entries) in sorted(shared.items())
-                if epoch == self.epoch and owner not in self.removed for e in entries]
+    def _live(self, shared: Mapping[int, tuple]) -> list[IndexEntry]:
+        """The shared entries of the epoch in force, of the monitors still in the graph (``fdi.local``: of
+        every monitor heard, whatever its epoch: the epochs count what each has heard of)."""
+        if self.local:
+            return [e for owner, value in sorted(shared.items()) if owner in self._heard_set
+                    and owner not in self.removed for e in value[1]]
+        return [e for owner, value in sorted(shared.items())
+                if value[0] == self.epoch and owner not in self.removed for e in value[1]]
+
+    def _judged(self) -> Optional[set[int]]:
+        """``fdi.local``: the UAVs this monitor decides about, those it judges (itself and its receive-from
+        set); None: every UAV."""
+        return set(index_members(self.uav, self.rows)) if self.local else None
 
     def _ranging_suspect(self) -> Optional[int]:
         """The UAV whose fix the ranges have put over ``fdi.ranging_threshold_m`` off for ``T_buffer``, the
         furthest off of several; None when there is none.  Every monitor computes it from the same
         broadcast, so all reach it at the same step without sharing it."""
+        judged = self._judged()
         due = [(offset, u) for u, (offset, secs) in self.ranging.items()
-               if secs >= self.config.buffer_s - 1e-9 and u not in self.removed]
+               if secs >= self.config.buffer_s - 1e-9 and u not in self.removed and (judged is None or u in judged)]
         return max(due)[1] if due else None
 
     def update_ranging(self, now_s: float, states: Mapping[int, np.ndarray], ranges: Optional[Ranges]) -> None:
@@ -299,7 +336,8 @@ class MonitorCore:
         if ranges is None or not len(ranges) or not self.config.enabled or self.uav in self.removed:
             self.ranging = {}
             return
-        offsets = self.offsets.get(ranges, states, [u for u in sorted(self.rows) if u not in self.removed])
+        offsets = self.offsets.get(ranges, states, [u for u in sorted(self.rows) if u not in self.removed
+                                                    and u in states])
         thr = self.config.ranging_threshold_m
         self.ranging = {u: (off, self.persistence.update(("ranging", u), off >= thr, now_s))
                         for u, off in offsets.items()}
@@ -309,13 +347,20 @@ class MonitorCore:
         each UAV's stream, counted in control steps), lowest id first."""
         k = step_index(now_s, self.dt_s)
         limit = max(1, round(self.config.silence_s / self.dt_s))
+        judged = self._judged()
         return [u for u in sorted(self.rows) if u not in self.removed and u in self.seen_k
-                and k - self.seen_k[u] >= limit]
+                and k - self.seen_k[u] >= limit and (judged is None or u in judged)]
 
     def _reconnected(self, uav: int, states: Mapping[int, np.ndarray]) -> ReceiveFrom:
         """The graph without ``uav``, rewired by Eq. 32 on the positions of the UAVs still in it."""
         positions = {u: np.asarray(s[:2]) for u, s in states.items() if u not in self.removed}
-        return reconnect(self.rows, uav, self.k_def, positions, self.config.detect_range_m)
+        if not self.local:
+            return reconnect(self.rows, uav, self.k_def, positions, self.config.detect_range_m)
+        # local: the rows of the UAVs it sees rewired as they will rewire them (their own rows come with their
+        # next entries); the others only lose the link
+        after = remove_uav(self.rows, uav)
+        return {a: (reconnect_row(a, self.rows, uav, self.k_def, positions, self.config.detect_range_m, after)
+                    if a in positions else sorted(after[a])) for a in sorted(self.rows) if a != uav}
 
     def _remove(self, uav: int, now_s: float, states: Mapping[int, np.ndarray], reporters: tuple = (),
                 stale: tuple = (), left: bool = False, rows: Optional[ReceiveFrom] = None) -> Decision:
@@ -477,8 +522,19 @@ class MonitorCore:
         (``leaving``), else decide from last period's shared entries; then compute this period's.
 
         ``states`` are the UAVs in this period's broadcast; a UAV absent from it (a silent one) is
-        held at its last state seen, and isolated once absent for ``fdi.silence_s``."""
+        held at its last state seen, and isolated once absent for ``fdi.silence_s``.  ``shared``: owner ->
+        (epoch, entries[, row, removed]) of the last period (the last two with ``fdi.local``: the owner's own
+        receive-from row and the UAVs it has removed, :class:`MonitorStep`).  With ``fdi.local`` only the
+        states of the UAVs it sees and the arrays of the monitors it hears count (given more, it leaves the
+        rest out, so the in-process run, which hands every monitor everything, computes what a node does)."""
         k = step_index(now_s, self.dt_s)
+        heard: tuple[int, ...] = ()
+        if self.local:
+            if not self._seen_set.issuperset(states):  # the same mapping when it holds no more (OffsetPool)
+                states = {u: x for u, x in states.items() if u in self._seen_set}
+            shared = {o: v for o, v in shared.items() if o in self._heard_set}
+            leaving = [u for u in leaving if u in self._heard_set]
+            heard = self._hear(now_s, shared, states)
         self.held.update(states)
         self.seen_k.update(dict.fromkeys(states, k))
         if len(states) < len(self.held):
@@ -522,7 +578,30 @@ class MonitorCore:
         entries = self.entries(now_s, states)
         self.update_ranging(now_s, states, ranges)
         return MonitorStep(entries=entries, epoch=self.epoch, isolation=isolation,
-                           leaving=self.announced, announces=announces, left=left)
+                           leaving=self.announced, announces=announces, left=left,
+                           row=tuple(self.neighbours) if self.local else (),
+                           removed=self.removals() if self.local else (), heard=heard)
+
+    def removals(self) -> tuple[tuple[int, bool], ...]:
+        """The UAVs this monitor has removed, in order, each with whether it left (else it was isolated)."""
+        return tuple((d.failed, d.left) for d in self.agreement.history)
+
+    def _hear(self, now_s: float, shared: Mapping[int, tuple], states: Mapping[int, np.ndarray]) -> tuple[int, ...]:
+        """``fdi.local``: take the rows the monitors heard share as theirs, then remove every UAV one of them
+        has removed that this one has not (Eq. 32 rewires its own row if it received from it): in owner
+        order, each owner's in its order.  Returns those removed."""
+        for owner, value in sorted(shared.items()):
+            if owner != self.uav and len(value) > 3 and owner in self.rows and owner not in self.removed:
+                self.rows[owner] = list(value[2])
+        out: list[int] = []
+        for owner, value in sorted(shared.items()):
+            if owner == self.uav or len(value) < 4:
+                continue
+            for uav, left in value[3]:
+                if uav not in self.removed and uav in self.rows:
+                    self._remove(uav, now_s, states, left=bool(left))
+                    out.append(uav)
+        return tuple(out)
 
 
 def common_mode_points(points: Mapping[int, np.ndarray], states: Mapping[int, np.ndarray],

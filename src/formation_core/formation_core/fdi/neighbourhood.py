@@ -1,0 +1,71 @@
+"""What one monitor needs to hear: the local information of the conformance index (ROS-free).
+
+The conformance index (fdi/conformance.py) judges each UAV ``j`` against its own control law, so monitor
+``m`` computes entries about the UAVs it *judges*, ``J_m = {m} U N_m`` (Eq. 26's members), and every entry
+about ``j`` comes from ``j``'s own monitor and the monitors of the UAVs that receive from it,
+``E_j = {j} U O_j`` with ``O_j = {i : j in N_i}``.  A monitor that decides only about the UAVs it judges
+(docs/design.md, "Local information") therefore needs the entries of the monitors ``E_j`` for every ``j``
+it judges now or may judge after an Eq. 32 reconnection (any UAV within the detection range ``R``), the
+receive-from rows of the UAVs within ``R`` (Eq. 32's ``K_j``; each monitor shares its own row), and the
+states of those UAVs and of the UAVs their laws read (``N_j``).
+
+The subscriptions of a node are made once, so the sets are fixed at the start of the flight from the
+initial graph and the slots (the formation is rigid: the distances of the slots are those of the flight):
+the monitors within ``R`` and the observers of each UAV within ``R``.  None of this grows with the number
+of UAVs: it is set by the range, the slot spacing and the graph's degree.  What it leaves out: an observer
+that a later Eq. 32 link brings to a UAV the monitor judges, when that observer is further than ``R``
+from the monitor.  Its entry about that UAV is then not in the monitor's decision; every observer
+computes the same conformance vector from the same broadcast, and the new observer's timer is the
+youngest, so the monitor decides no later than it would with that entry (docs/design.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+from formation_core.graph import ReceiveFrom
+
+
+@dataclass(frozen=True)
+class Neighbourhood:
+    """Monitor ``uav``'s local information (module docstring)."""
+
+    uav: int
+    hears: tuple[int, ...]  #: the other monitors whose index arrays it needs (its subscriptions)
+    sees: tuple[int, ...]   #: the UAVs whose broadcast states it needs, itself included
+
+
+def observers(receive_from: ReceiveFrom) -> dict[int, tuple[int, ...]]:
+    """``O_j``: for every UAV the UAVs that receive from it."""
+    out: dict[int, set[int]] = {u: set() for u in receive_from}
+    for i, row in receive_from.items():
+        for j in row:
+            out.setdefault(j, set()).add(i)
+    return {j: tuple(sorted(v)) for j, v in sorted(out.items())}
+
+
+def within(uav: int, slots: Mapping[int, Sequence[float]], range_m: float) -> list[int]:
+    """The other UAVs whose slots are within ``range_m`` of ``uav``'s."""
+    x0, y0 = float(slots[uav][0]), float(slots[uav][1])
+    return [u for u in sorted(slots)
+            if u != uav and math.hypot(float(slots[u][0]) - x0, float(slots[u][1]) - y0) <= range_m + 1e-9]
+
+
+def neighbourhood(uav: int, receive_from: ReceiveFrom, slots: Mapping[int, Sequence[float]],
+                  range_m: float) -> Neighbourhood:
+    """Monitor ``uav``'s neighbourhood on the initial graph ``receive_from`` with slots ``slots`` and the
+    detection range ``range_m`` (module docstring)."""
+    obs = observers(receive_from)
+    near = within(uav, slots, range_m)
+    judged = {uav, *receive_from.get(uav, ()), *near}
+    hears = set(near)
+    for j in judged:
+        hears.add(j)
+        hears.update(obs.get(j, ()))
+    hears = (hears & set(receive_from)) - {uav}
+    sees = {uav, *hears}
+    for j in judged:
+        sees.update(receive_from.get(j, ()))
+    return Neighbourhood(uav=uav, hears=tuple(sorted(hears)), sees=tuple(sorted(sees & set(receive_from))))

@@ -1,0 +1,95 @@
+"""Local information (fdi.local): what a monitor hears does not grow with N, holds every entry its
+decisions need, and the local decisions fly the same numbers as the formation-wide ones."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import yaml
+
+from formation_core import batch, generate
+from formation_core import scenario as S
+from formation_core.dynamics import Failure
+from formation_core.fdi.indices import IndexEntry, index_members
+from formation_core.fdi.monitor import MonitorCore
+from formation_core.fdi.neighbourhood import neighbourhood, observers
+
+pytestmark = pytest.mark.unit
+
+SPACING = 14.0
+RANGE = 1.5 * SPACING  # what `scenario new` writes
+
+
+def _formation(n, shape="wedge", k=2):
+    pts = generate.slots(n, shape, SPACING)
+    return pts, generate.receive_from(pts, k)
+
+
+@pytest.mark.parametrize("shape", ["wedge", "grid", "ring"])
+def test_what_a_monitor_hears_and_sees_stays_flat_from_25_to_200_uavs(shape):
+    size = {}
+    for n in (25, 50, 100, 200):
+        pts, rf = _formation(n, shape)
+        areas = [neighbourhood(u, rf, pts, RANGE) for u in rf]
+        size[n] = (max(len(a.hears) for a in areas), max(len(a.sees) for a in areas))
+        assert all(a.uav not in a.hears and a.uav in a.sees and set(a.hears) <= set(a.sees) for a in areas)
+    # set by the range and the degree: the same at 200 UAVs as at 100, and within one of 25's
+    assert size[200] == size[100] and all(a <= b + 1 for a, b in zip(size[200], size[25])), size
+    assert size[200][0] < 20
+
+
+@pytest.mark.parametrize("n", [6, 25, 100])
+def test_every_entry_about_a_uav_a_monitor_judges_comes_from_a_monitor_it_hears(n):
+    pts, rf = _formation(n)
+    members = {i: set(index_members(i, rf)) for i in rf}  # whose entries monitor i computes (Eq. 26's members)
+    for m in rf:
+        area = neighbourhood(m, rf, pts, RANGE)
+        heard = {m, *area.hears}
+        for j in members[m]:
+            owners = {i for i in rf if j in members[i]}
+            assert owners <= heard, (m, j, owners - heard)
+            assert set(rf[j]) <= set(area.sees)  # the law of j reads its neighbours' states
+        near = [u for u in rf if u != m and np.hypot(*np.subtract(pts[u], pts[m])) <= RANGE]
+        assert set(near) <= set(area.hears)  # Eq. 32's candidates: their rows come with their entries
+
+
+def test_observers_are_the_uavs_that_receive_from_each():
+    rf = {1: [2, 3], 2: [1], 3: [1, 2]}
+    assert observers(rf) == {1: (2, 3), 2: (1, 3), 3: (1,)}
+
+
+def _core(sc, uav):
+    return MonitorCore(uav, sc.receive_from, sc.reference(), sc.fdi, sc.vehicle, sc.gains, sc.dt_s, sc.substeps)
+
+
+def test_a_local_monitor_leaves_out_the_entries_and_states_of_the_uavs_it_does_not_hear():
+    pts, rf = _formation(25)
+    text = generate.generate("n25", 25, failures=()).text
+    sc = S.from_dict(yaml.safe_load(text), require_thresholds=False)
+    m = 1
+    core, twin = _core(sc, m), _core(sc, m)
+    far = [u for u in sc.ids if u not in core.sees]
+    assert far and core.hears != tuple(u for u in sc.ids if u != m)
+    states = {u: x for u, x in zip(sc.ids, sc.initial_states())}
+    # a far monitor shouting that a far UAV has been far over its threshold for a minute
+    bogus = IndexEntry(owner=far[0], members=(far[-1],), value_m=50.0, normalised_m=50.0, threshold_m=0.1,
+                       over=True, seconds_over_s=60.0)
+    for k in range(3):
+        t = k * sc.dt_s
+        near = {u: x for u, x in states.items() if u in core.sees}
+        a = core.step(t, states, {far[0]: (0, (bogus,), (), ())} if k else {})
+        b = twin.step(t, near, {})
+        assert a.isolation is None and a.entries == b.entries and a.row == b.row == tuple(rf[m])
+
+
+def test_local_decisions_fly_the_numbers_of_the_formation_wide_ones_on_a_generated_12_uav_flight():
+    text = generate.generate("n12", 12, failures=(Failure(5, 8.0),), duration_s=17.0).text
+    sc = S.from_dict(yaml.safe_load(text), require_thresholds=False)
+    runs = {local: batch.run(replace(sc, fdi=replace(sc.fdi, local=local))) for local in (False, True)}
+    wide, local = runs[False], runs[True]
+    assert [i.failed for i in local.isolations] == [5]
+    assert np.array_equal(wide.states, local.states)
+    assert [(i.failed, i.time_s, i.receive_from) for i in wide.isolations] == \
+        [(i.failed, i.time_s, i.receive_from) for i in local.isolations]
+    hears = {u: _core(sc, u).hears for u in sc.ids}
+    assert min(len(h) for h in hears.values()) < len(sc.ids) - 1  # some monitor does not hear them all
