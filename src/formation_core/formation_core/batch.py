@@ -126,6 +126,7 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
                        isolations=[], topology=[TopologyChange(0.0, rows, stability(rows, ids, sc.gains.alpha,
                                                                                    sc.gains.beta, sc.gains.gamma))])
     shared: dict[int, tuple] = {}  # owner -> (epoch, entries, row, removed) of the last step (MonitorStep)
+    leaves_recorded: set[int] = set()
     leaving: list[int] = []
     links = {u: LinkReceiver(u, sc.links) for u in ids}
     silent_from: dict[int, int] = {}  # UAV -> the first step its radio is lost
@@ -186,7 +187,9 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
                 announced.append(u)
             if step.announces:
                 record.leaves.append(Leave(u, t))
-            if step.left and u == min(obs_map):
+            new_leaves = set(step.left) - leaves_recorded  # by the first monitor that removed them (fdi.local:
+            if new_leaves:                                  # the others hear of it at a later step)
+                leaves_recorded |= new_leaves
                 _record_leave(record, monitors[u], t)
         if decisions:
             _record_decisions(record, decisions, t)

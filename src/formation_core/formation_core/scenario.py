@@ -396,7 +396,7 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
     fd = mapping(top.get("fdi", {}), "fdi", ("enabled", "method", "buffer_s", "detect_range_m", "threshold_model",
                                                "settle_s", "thresholds_file", "paper_variable", "silence_s",
                                                "wind_compensation", "horizon_s", "adaptive_floor", "min_survivors",
-                                               "ranging_threshold_m", "window_s", "smooth_s", "bridge_s"))
+                                               "ranging_threshold_m", "window_s", "smooth_s", "bridge_s", "local"))
     adaptive = fd.get("adaptive_floor", True)
     if not isinstance(adaptive, bool):
         raise fail("fdi.adaptive_floor", adaptive, "true or false")
@@ -410,6 +410,9 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
     model = fd.get("threshold_model", "scheduled")
     if model not in MODELS:
         raise fail("fdi.threshold_model", model, f"one of {list(MODELS)}")
+    local = fd.get("local", True)
+    if not isinstance(local, bool):
+        raise fail("fdi.local", local, "true or false")
     compensate = fd.get("wind_compensation", False)
     if not isinstance(compensate, bool):
         raise fail("fdi.wind_compensation", compensate, "true or false")
@@ -445,7 +448,7 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
                                       allowed="a time in [0, 60] [s]"),
                       bridge_s=number(fd, "bridge_s", "fdi", 0.15,
                                       check=lambda x: 0 <= x < number(fd, "buffer_s", "fdi", 5.0, **pos),
-                                      allowed="a time in [0, fdi.buffer_s) [s]")),
+                                      allowed="a time in [0, fdi.buffer_s) [s]"), local=local),
         links=links, leaves=leaves, noise_sigma_m=sigma, seed=seed, duration_s=duration, thresholds_path=thr_path,
         paper_variables=paper_var, wind=parse_wind(top.get("wind")), ranging=parse_ranging(top.get("ranging")))
     if require_thresholds:

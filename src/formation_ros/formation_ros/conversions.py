@@ -291,12 +291,14 @@ def index_array_of(msg: Any) -> IndexArray:
                                   value_m=float(m.value_m), normalised_m=float(m.normalised_m),
                                   threshold_m=float(m.threshold_m), over=bool(m.over_threshold),
                                   seconds_over_s=float(m.seconds_over_s)))
-    if len(msg.removed_ids) != len(msg.removed_left):
-        raise BadMessage(f"removed_ids has {len(msg.removed_ids)} ids but removed_left {len(msg.removed_left)} flags")
+    # a bag recorded before these fields existed has none of them (its schema is read from the bag)
+    row, ids, left = (getattr(msg, f, ()) for f in ("receive_from", "removed_ids", "removed_left"))
+    if len(ids) != len(left):
+        raise BadMessage(f"removed_ids has {len(ids)} ids but removed_left {len(left)} flags")
     return IndexArray(owner=int(msg.owner_id), epoch=int(msg.epoch), method=str(msg.method),
                       time_s=stamp_s(msg.header.stamp), entries=tuple(entries), leaving=bool(msg.leaving),
-                      receive_from=tuple(int(u) for u in msg.receive_from),
-                      removed=tuple((int(u), bool(left)) for u, left in zip(msg.removed_ids, msg.removed_left)))
+                      receive_from=tuple(int(u) for u in row),
+                      removed=tuple((int(u), bool(f)) for u, f in zip(ids, left)))
 
 
 # -- failure reports and fault events ----------------------------------------------------------------

@@ -178,7 +178,7 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
                     "min_survivors": sc.fdi.min_survivors,
                     "ranging_threshold_m": float(sc.fdi.ranging_threshold_m),
                     "window_s": float(sc.fdi.window_s), "smooth_s": float(sc.fdi.smooth_s),
-                    "bridge_s": float(sc.fdi.bridge_s)},
+                    "bridge_s": float(sc.fdi.bridge_s), "local": bool(sc.fdi.local)},
             # the agents' known latency: the conformance index recomputes their commands on the broadcast of then
             "links": {"delay_steps": int(sc.links.delay_steps)},
             "leave_s": float(leave[0]) if leave else -1.0}}
@@ -387,7 +387,9 @@ def declare_monitor(node: Any) -> MonitorParams:
                     smooth_s=declare(node, "fdi.smooth_s", 0.5, "conformance method: the residual is the mean "
                                      "over this long [s]", lo=0.0, hi=60.0),
                     bridge_s=declare(node, "fdi.bridge_s", 0.15, "conformance method: a dip under the threshold "
-                                     "this short does not restart the T_buffer timer [s]", lo=0.0, hi=60.0))
+                                     "this short does not restart the T_buffer timer [s]", lo=0.0, hi=60.0),
+                    local=declare(node, "fdi.local", True, "conformance method, lockstep: decide only about the UAVs "
+                                  "this monitor judges, on the entries of its neighbourhood (docs/design.md)"))
     leave = declare(node, "leave_s", -1.0, "when this monitor's UAV leaves the formation [s] (< 0: never)",
                     lo=-1.0, hi=36000.0)
     delay = declare(node, "links.delay_steps", 0, "the agents' neighbour information is this many control steps "

@@ -128,7 +128,10 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
 
     # every monitor's decisions, settled by the rule the monitors follow (formation_core.fdi.agreement),
     # the leaves (no failure report: their graph is the monitors' adjacency of the epoch) in between
-    history = _with_leaves(notices, leaves, adjacency, sc.dt_s)
+    if mode == "lockstep" and sc.fdi.local and sc.fdi.method == "conformance":
+        history = _local_history(notices, leaves, adjacency, sc.dt_s)  # as formation_core.batch records it
+    else:
+        history = _with_leaves(notices, leaves, adjacency, sc.dt_s)
     agreed = {outcome(h) for h in history}
     for d, by in sorted(notices.items(), key=lambda kv: (kv[0].epoch, kv[0].time_s)):
         if outcome(d) not in agreed:  # not the same isolation and graph decided a little later
@@ -170,6 +173,32 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
                                 # (start-up imports before the first one left out; the recorder is not in it)
                                 "node_cpu_s": round(sum(b - a for a, b in cpu_by_pid.values()), 3),
                                 **_step_times(health.get(names.SIM_NODE, {}))})
+
+
+def _local_history(notices: dict, leaves: dict, adjacency: dict, dt_s: float) -> list[Decision]:
+    """``fdi.local``: only a UAV's judges decide about it (formation_core.fdi.monitor), so two UAVs far
+    apart can be isolated at one step on the same history, and a judge decides about one a step later
+    than another: each UAV once, as the lowest-numbered monitor that first isolated it decided it, in
+    the order of the steps; the leaves in between, as in :func:`_with_leaves`."""
+    first: dict[int, tuple] = {}
+    for d, by in notices.items():
+        key = (round(d.time_s, 9), min(by))
+        if d.failed not in first or key < first[d.failed][0]:
+            first[d.failed] = (key, d)
+    events: list[tuple] = [(key, 0, d) for key, d in first.values()]
+    events += [((round(lv.time_s + dt_s, 9), 0), -1, lv) for lv in sorted(leaves.values(), key=lambda lv: lv.uav)]
+    events.sort(key=lambda e: e[:2])  # a leave before an isolation of the same step
+    history: list[Decision] = []
+    for _key, kind, item in events:
+        ids = tuple(h.failed for h in history)
+        if kind == -1:  # a leave: removed one step after its announcement, its graph the monitors' rows then
+            rows = {u: list(r.receive_from) for u, r in adjacency.get(len(history) + 1, {}).items()
+                    if u != item.uav and u not in ids}
+            history.append(Decision(failed=item.uav, time_s=round(item.time_s + dt_s, 9), before=ids,
+                                    graph=freeze_graph(rows), left=True))
+        elif item.failed not in ids:
+            history.append(item)
+    return history
 
 
 def _with_leaves(notices: dict, leaves: dict, adjacency: dict, dt_s: float) -> list[Decision]:
