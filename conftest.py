@@ -9,7 +9,7 @@ processes started by the tests inherit both variables through ``os.environ``.
 
 from hypothesis import settings
 
-from formation_tools import domains
+from formation_tools import domains, shm
 
 # Property tests assert what holds, not how fast: on a loaded 2-core machine the first example of a
 # test (imports, first calls) can take longer than hypothesis's default 200 ms deadline.
@@ -18,6 +18,9 @@ settings.load_profile("formation")
 
 ROS_DOMAIN_ID = domains.claim()
 domains.isolate_environment(ROS_DOMAIN_ID, localhost=True)
+# the Fast DDS shared-memory files earlier processes left in /dev/shm, which in hundreds hang the start of
+# a participant (formation_tools.shm)
+shm.clean_stale()
 
 
 def pytest_report_header(config):

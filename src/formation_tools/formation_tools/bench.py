@@ -203,22 +203,33 @@ def scale_scenario(n: int, folder: Path) -> Path:
     return path
 
 
-def scale_case(formation: Path, n: int, duration: float, out: Path, progress=print) -> dict:
-    """``n`` UAVs: the in-process sim and the lockstep ``fly`` (one process per node, the recorder on) of
-    a generated scenario: ms a step, real-time factor, CPU a step and resident memory per UAV."""
+def scale_case(formation: Path, n: int, duration: float, out: Path, progress=print,
+               layout: str = "processes") -> dict:
+    """``n`` UAVs: the in-process sim and the lockstep ``fly`` (in ``layout``, one process per node by default,
+    the recorder on) of a generated scenario: ms a step, real-time factor, CPU a step and resident memory
+    per UAV (in a pod, its share of the pod's processes)."""
     from formation_core import scenario as S
 
     path = scale_scenario(n, out / "scenarios")
     dt_s = S.load(str(path), require_thresholds=False).dt_s
     progress(f"bench: {n} UAVs: the in-process sim ...")
     sim = in_process(str(path), duration)
-    progress(f"bench: {n} UAVs: fly ({2 * n + 1} node processes) ...")
-    fly = fly_case(formation, str(path), "processes", "lean", duration, out / f"fly-{n}uavs", 1.0)
-    s = json.loads((out / f"fly-{n}uavs" / "summary.json").read_text())
+    progress(f"bench: {n} UAVs: fly --layout {layout} ...")
+    folder = out / (f"fly-{n}uavs" if layout == "processes" else f"fly-{n}uavs-{layout}")
+    fly = fly_case(formation, str(path), layout, "lean", duration, folder, 1.0)
+    s = json.loads((folder / "summary.json").read_text())
     rss = s.get("memory", {}).get("rss_mb", {})
-    per_uav = [sum(rss[f"uav{u}/{k}"][-1] for k in ("uav_agent", "fdi_monitor")) for u in range(1, n + 1)
-               if all(f"uav{u}/{k}" in rss for k in ("uav_agent", "fdi_monitor"))]
-    return {"uavs": n, "processes": fly["processes"], "duration_s": duration, "dt_s": dt_s,
+    if layout == "processes":
+        per_uav = [sum(rss[f"uav{u}/{k}"][-1] for k in ("uav_agent", "fdi_monitor")) for u in range(1, n + 1)
+                   if all(f"uav{u}/{k}" in rss for k in ("uav_agent", "fdi_monitor"))]
+    else:  # every node of a pod reports its process's memory: count each process once, shared by its UAVs
+        from formation_tools.fly import pods
+
+        groups = [[f"uav{u}/{kind}" for kind, u in group] for group in pods(list(range(1, n + 1)), layout,
+                                                                              os.cpu_count() or 1)]
+        total = [max(rss[node][-1] for node in g if node in rss) for g in groups if any(node in rss for node in g)]
+        per_uav = [sum(total) / n] if len(total) == len(groups) else []
+    return {"uavs": n, "layout": layout, "processes": fly["processes"], "duration_s": duration, "dt_s": dt_s,
             "sim_ms_per_step": sim["ms_per_step"], "sim_real_time_factor": sim["real_time_factor"],
             "fly_ms_per_step": fly["ms_per_step"], "fly_real_time_factor": fly["real_time_factor"],
             "fly_cpu_s_per_step": fly["cpu_s_per_step"], "callbacks_per_step": fly["callbacks_per_step"],
@@ -230,7 +241,8 @@ def scale_case(formation: Path, n: int, duration: float, out: Path, progress=pri
 def scale_table(result: dict) -> str:
     """``bench --uavs``: one row per formation size."""
     lines = [f"bench --uavs {result['date']} on {result['machine']} (nproc {result['nproc']}), generated scenarios "
-             f"(wedge, 2 neighbours), {result['duration_s']:g} s flights; load average before "
+             f"(wedge, 2 neighbours), {result['duration_s']:g} s flights, --layout "
+             f"{result['scale'][0].get('layout', 'processes') if result['scale'] else ''}; load average before "
              f"{result['load_average']['before']}, after {result['load_average']['after']}", "",
              "| UAVs | processes | sim ms/step | sim x real time | fly ms/step median | p95 | fly x real time "
              "| CPU s/step | callbacks/step | RSS MB per UAV (agent + monitor) | RSS MB sim_world |",
@@ -243,8 +255,9 @@ def scale_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def run_scale(uavs: tuple[int, ...], quick: bool = False, out: Optional[Path] = None, progress=print) -> dict:
-    """``bench --uavs N ...``: :func:`scale_case` for each ``N``, one after another."""
+def run_scale(uavs: tuple[int, ...], quick: bool = False, out: Optional[Path] = None, progress=print,
+              layout: str = "processes") -> dict:
+    """``bench --uavs N ...``: :func:`scale_case` for each ``N``, one after another, flown in ``layout``."""
     from formation_tools import domains, results
     from formation_tools.processes import formation_script
 
@@ -254,7 +267,7 @@ def run_scale(uavs: tuple[int, ...], quick: bool = False, out: Optional[Path] = 
         domains.isolate_environment(domains.claim(), localhost=False)
     duration = 2.0 if quick else SCALE_DURATION_S
     load_before = [round(x, 2) for x in os.getloadavg()]
-    cases = [scale_case(formation_script(), n, duration, out, progress) for n in uavs]
+    cases = [scale_case(formation_script(), n, duration, out, progress, layout) for n in uavs]
     result = {"date": datetime.date.today().isoformat(), "nproc": os.cpu_count(), "machine": platform.machine(),
               "python": platform.python_version(), "duration_s": duration, "quick": quick, "scale": cases,
               "load_average": {"before": load_before, "after": [round(x, 2) for x in os.getloadavg()]}}

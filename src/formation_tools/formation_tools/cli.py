@@ -167,7 +167,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     import os
     import time
 
-    from formation_tools import domains, flight_record, fly, netns, results
+    from formation_tools import domains, flight_record, fly, netns, results, shm
 
     base, sc = _load_flight(args)
     cuts = tuple(netns.parse_cut(c, sc.ids) for c in args.cut_link or ())
@@ -211,6 +211,11 @@ def cmd_fly(args: argparse.Namespace) -> int:
     domains.isolate_environment(domain, localhost=localhost)
     if args.hosts == "netns":
         os.environ.update(netns.environment())
+    # Fast DDS leaves shared-memory files behind, and enough of them hang the creation of participants
+    removed, left = shm.clean_stale()
+    if removed:
+        print(f"fly: removed {len(removed)} stale Fast DDS shared-memory files from /dev/shm (no process maps them; "
+              f"{left} in use are left)", file=sys.stderr)
 
     def on_start() -> None:  # a second terminal's topic and bag commands find the flight through this
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -317,7 +322,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
             raise ConfigError(f"--uavs: got {n}; allowed: integers from 2 to 255")
     try:
         if args.uavs:
-            result = bench.run_scale(tuple(args.uavs), quick=args.quick, out=args.out, progress=progress)
+            if args.layouts and len(args.layouts) > 1:
+                raise ConfigError(f"--layouts: got {' '.join(args.layouts)}; allowed with --uavs: one layout "
+                                  "(default: processes)")
+            result = bench.run_scale(tuple(args.uavs), quick=args.quick, out=args.out, progress=progress,
+                                     layout=(args.layouts or ["processes"])[0])
         else:
             result = bench.run(args.scenario or "paper", layouts, tuple(args.executors or bench.EXECUTORS),
                                quick=args.quick, out=args.out, progress=progress)
@@ -617,7 +626,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", nargs="?", default=None, help="a scenario name or file (default: paper)")
     p.add_argument("--quick", action="store_true", help="2 s flights and 100 round trips (about a minute)")
     p.add_argument("--layouts", nargs="+", choices=LAYOUTS, metavar="LAYOUT",
-                   help=f"the layouts to fly (default: all of {', '.join(LAYOUTS)})")
+                   help=f"the layouts to fly (default: all of {', '.join(LAYOUTS)}; with --uavs one, default "
+                        "processes)")
     p.add_argument("--uavs", nargs="+", type=int, metavar="N",
                    help="instead: generated scenarios of N UAVs each (scenario new's defaults, no failure), the "
                         "in-process sim and a 10 s lockstep fly of each: ms a step, real-time factor, memory per UAV")

@@ -1,0 +1,37 @@
+"""formation_tools.shm: a Fast DDS file no process maps goes, one mapped or just made stays."""
+
+import mmap
+import os
+import time
+
+import pytest
+
+from formation_tools import shm
+
+pytestmark = pytest.mark.unit
+
+
+def _file(folder, name, age_s):
+    path = folder / name
+    path.write_bytes(b"\0" * 4096)
+    then = time.time() - age_s
+    os.utime(path, (then, then))
+    return path
+
+
+def test_only_old_unmapped_fast_dds_files_are_removed(tmp_path):
+    stale = _file(tmp_path, "fastrtps_port91234", 120)
+    stale_mutex = _file(tmp_path, "sem.fastrtps_port91234_mutex", 120)
+    fresh = _file(tmp_path, "fastrtps_port91235", 1)
+    other = _file(tmp_path, "not_fast_dds", 120)
+    in_use = _file(tmp_path, "fastrtps_0123456789abcdef", 120)
+    with open(in_use, "r+b") as f, mmap.mmap(f.fileno(), 4096) as _mapped:
+        assert str(in_use) in shm.mapped_files()
+        removed, left = shm.clean_stale(tmp_path, min_age_s=30)
+    assert removed == sorted([stale.name, stale_mutex.name])
+    assert left == 2 and fresh.exists() and in_use.exists() and other.exists()
+    assert not stale.exists() and not stale_mutex.exists()
+
+
+def test_a_folder_that_is_not_there_removes_nothing(tmp_path):
+    assert shm.clean_stale(tmp_path / "nowhere") == ([], 0)
