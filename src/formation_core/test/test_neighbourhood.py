@@ -93,3 +93,27 @@ def test_local_decisions_fly_the_numbers_of_the_formation_wide_ones_on_a_generat
         [(i.failed, i.time_s, i.receive_from) for i in local.isolations]
     hears = {u: _core(sc, u).hears for u in sc.ids}
     assert min(len(h) for h in hears.values()) < len(sc.ids) - 1  # some monitor does not hear them all
+
+
+@pytest.mark.slow
+def test_a_100_uav_formation_isolates_its_stopped_uav_and_reforms(tmp_path):
+    from formation_core.fdi.isolation import DETECTION_SLACK_S
+    from formation_tools import results
+
+    onset, failed = 20.0, 50
+    text = generate.generate("n100", 100, failures=(Failure(failed, onset),), duration_s=45.0).text
+    sc = S.from_dict(yaml.safe_load(text), require_thresholds=False)
+    assert sc.fdi.local and sc.fdi.method == "conformance"
+    rec = batch.run(sc)
+    assert [i.failed for i in rec.isolations] == [failed]
+    iso = rec.isolations[0]
+    assert sc.fdi.buffer_s <= iso.time_s - onset <= sc.fdi.buffer_s + DETECTION_SLACK_S
+    assert iso.report.stable and failed not in iso.receive_from
+    assert all(failed not in row for row in iso.receive_from.values())
+    lost = [u for u, row in sc.receive_from.items() if failed in row]
+    assert lost and all(iso.receive_from[u] for u in lost)  # every UAV that heard it hears another now
+    errors = results.formation_errors(rec)
+    assert np.isnan(errors[-1, sc.ids.index(failed)])
+    survivors = np.delete(errors[-1], sc.ids.index(failed))
+    assert survivors.max() < 0.5, survivors.max()  # re-formed: every survivor within 0.5 m of its slot
+    assert max(len(_core(sc, u).hears) for u in (1, 50, 100)) <= 15

@@ -75,7 +75,11 @@ def redetect(run_dir: Path, thresholds: Optional[Path], out_dir: Path, timeout_s
                 n = cv.failure_report_of(m)
             except BadMessage:
                 return
-            r = reports.setdefault(n.epoch, {"uav": n.failed, "time_s": n.time_s, "by": list(n.reporters)})
+            # one per UAV isolated, the first report of it (with fdi.local only its judges decide, and two UAVs
+            # far apart can be isolated on one history)
+            r = reports.setdefault(n.failed, {"uav": n.failed, "time_s": n.time_s, "by": list(n.reporters)})
+            if n.time_s < r["time_s"]:
+                r.update(time_s=n.time_s, by=list(n.reporters))
             r.setdefault("decided_by", []).append(u)
 
         node.create_subscription(FailureReport, names.failure_topic(u), on_report, qos.EVENTS)
@@ -114,7 +118,8 @@ def redetect(run_dir: Path, thresholds: Optional[Path], out_dir: Path, timeout_s
         rclpy.try_shutdown(context=ctx)
     result = {"run": str(run_dir), "thresholds": str(thresholds) if thresholds else "as flown",
               "steps": len(steps), "wall_time_s": round(wall, 3),
-              "detections": [{k: v for k, v in r.items() if k != "decided_by"} for _e, r in sorted(reports.items())]}
+              "detections": [{k: v for k, v in r.items() if k != "decided_by"}
+                             for r in sorted(reports.values(), key=lambda r: (r["time_s"], r["uav"]))]}
     (out_dir / "redetect.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
 
