@@ -26,7 +26,7 @@ from formation_core import scenario as S
 #: the SDK's server answers HTTP 400 to that name and speaks the same messages as foxglove.sdk.v1)
 SUBPROTOCOL = "foxglove.sdk.v1"
 OP_MESSAGE_DATA, OP_TIME = 0x01, 0x02
-WATCH = ("/formation/markers", "/uav1/odom", "/uav3/fdi/failure")
+WATCH = ("/formation/markers", "/uav1/odom", "/uav1/fdi/failure")
 
 
 def free_port() -> int:
@@ -205,8 +205,9 @@ def test_a_foxglove_client_watches_the_flight_and_the_flight_computes_the_same(t
         x, y = states[(stamp_s(msg), 1)]
         assert (msg.pose.pose.position.x, msg.pose.pose.position.y) == pytest.approx((x, y), abs=1e-12)
 
-    # the failure report of monitor 3: UAV 2 isolated when the flight's summary says
-    reports = [deserialize_message(p, FailureReport) for _t, p in client.received("/uav3/fdi/failure")]
+    # the failure report of monitor 1, which receives from UAV 2 (only a UAV's judges decide about it): UAV 2
+    # isolated when the flight's summary says
+    reports = [deserialize_message(p, FailureReport) for _t, p in client.received("/uav1/fdi/failure")]
     assert [r.failed_id for r in reports] == [2], reports
     assert reports[0].isolation_time.sec + reports[0].isolation_time.nanosec * 1e-9 == pytest.approx(isolated_at)
     assert client.times and max(client.times) * 1e-9 == pytest.approx(8.0, abs=0.5)  # the server's time: sim time

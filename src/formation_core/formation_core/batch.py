@@ -26,7 +26,7 @@ monitor's entries of step ``L`` and removes the UAV at ``L + 1``.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Optional
 
 import numpy as np
@@ -127,6 +127,8 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
                                                                                    sc.gains.beta, sc.gains.gamma))])
     shared: dict[int, tuple] = {}  # owner -> (epoch, entries, row, removed) of the last step (MonitorStep)
     leaves_recorded: set[int] = set()
+    left_now = False
+    local = sc.fdi.local and sc.fdi.method == "conformance"  # MonitorCore.local
     leaving: list[int] = []
     links = {u: LinkReceiver(u, sc.links) for u in ids}
     silent_from: dict[int, int] = {}  # UAV -> the first step its radio is lost
@@ -190,9 +192,20 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
             new_leaves = set(step.left) - leaves_recorded  # by the first monitor that removed them (fdi.local:
             if new_leaves:                                  # the others hear of it at a later step)
                 leaves_recorded |= new_leaves
-                _record_leave(record, monitors[u], t)
+                left_now = True
+                if not local:
+                    _record_leave(record, monitors[u], t)
+        graph = None
+        if local and (decisions or left_now):
+            # no monitor holds the whole graph: it is every UAV's own row (what its agent flies from k + 1)
+            gone = {i.failed for i in record.isolations} | {i.failed for i in decisions.values()} | leaves_recorded
+            rows = {u: sorted(monitors[u].neighbours) for u in ids if u not in gone}
+            graph = (rows, stability(rows, sorted(rows), sc.gains.alpha, sc.gains.beta, sc.gains.gamma))
+            if left_now:
+                record.topology.append(TopologyChange(t, *graph))
+        left_now = False
         if decisions:
-            _record_decisions(record, decisions, t)
+            _record_decisions(record, decisions, t, graph)
         for u in ids:
             if u in silent_from:
                 continue
@@ -246,12 +259,14 @@ def monitor_notes(monitors) -> list[str]:
     return out
 
 
-def _record_decisions(record: RunRecord, decisions: dict[int, Isolation], t: float) -> None:
+def _record_decisions(record: RunRecord, decisions: dict[int, Isolation], t: float,
+                      graph: Optional[tuple] = None) -> None:
     """Keep one isolation per UAV isolated; every monitor that decided it must agree on it.  With
     ``fdi.local`` only the monitors that judge a UAV decide about it, so two UAVs far apart can be
     isolated at one step, each by its own judges, and a monitor that had another UAV to isolate first
     decides about one a step later: a UAV isolated already is not recorded again.  Each is recorded as
-    the lowest-numbered monitor that isolated it decided it (its graph is that monitor's view)."""
+    the lowest-numbered monitor that isolated it decided it; with ``graph`` (``fdi.local``: every UAV's own row
+    after the step, and its stability report) in place of that monitor's view of the graph."""
     done = {iso.failed for iso in record.isolations}
     by_failed: dict[int, dict[int, Isolation]] = {}
     for u, iso in sorted(decisions.items()):
@@ -259,9 +274,11 @@ def _record_decisions(record: RunRecord, decisions: dict[int, Isolation], t: flo
             by_failed.setdefault(iso.failed, {})[u] = iso
     for _failed, mine in sorted(by_failed.items(), key=lambda kv: min(kv[1])):
         first = mine[min(mine)]
-        for u, iso in mine.items():
-            if iso.receive_from != first.receive_from:
+        for u, iso in mine.items():  # fdi.local: each monitor's view of the graph beyond its neighbourhood may lag
+            if graph is None and iso.receive_from != first.receive_from:
                 record.notes.append(f"t={t:.2f} s: monitor {u} decided {iso.failed} -> {iso.receive_from}, "
                                     f"monitor {min(mine)} decided {first.failed} -> {first.receive_from}")
+        if graph is not None:
+            first = replace(first, receive_from=graph[0], report=graph[1])
         record.isolations.append(first)
         record.topology.append(TopologyChange(t, first.receive_from, first.report))

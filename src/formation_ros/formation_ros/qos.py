@@ -10,7 +10,9 @@ the publishers already on a topic (what the recorder, ``topic echo`` and ``bag p
 - :data:`RESUBSCRIBE` (the odometry an agent subscribes to): :data:`STREAM` with keep last 10 on
   the reader, so a new subscription takes the current step's sample, not one Python callback per
   sample of the writer's history.
-- :data:`LATCHED` (adjacency): reliable, transient local, keep last 1.
+- :data:`LATCHED` (adjacency): reliable, transient local, keep last 10: a late joiner gets the latest rows,
+  and an agent slow to take a row still finds it when its monitor changes epoch at two successive steps
+  (an isolation, then the removal it hears of the next step: fdi.local).
 - :data:`EVENTS` (ready, dead, fault events, failure reports): reliable, transient local, keep
   last 100, so a reader keeps the one-off messages of every publisher, not only the last.
 - :data:`CLOCK`: best effort, keep last 1, as rclpy's time source subscribes.
@@ -36,7 +38,7 @@ def _stream(depth: int) -> QoSProfile:
 
 STREAM = _stream(STREAM_DEPTH)
 RESUBSCRIBE = _stream(10)
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+LATCHED = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 EVENTS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)

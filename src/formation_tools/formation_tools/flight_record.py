@@ -54,6 +54,7 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     cmds: dict[tuple[int, int], np.ndarray] = {}
     fdi = []
     adjacency: dict[int, dict[int, AdjacencyRow]] = {}  # epoch -> uav -> row
+    own_rows: dict[int, list[AdjacencyRow]] = {}        # uav -> every row its monitor published, in order
     notices: dict[Decision, list[int]] = {}             # every announced decision -> the monitors that took it
     faults: dict[int, Failure] = {}
     leaves: dict[int, Leave] = {}
@@ -86,6 +87,7 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
         elif kind == "adj":
             row = cv.adjacency_of(msg)
             adjacency.setdefault(row.epoch, {})[u] = row
+            own_rows.setdefault(u, []).append(row)
         elif kind == "fail":
             try:
                 n = cv.failure_report_of(msg)
@@ -128,13 +130,14 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
 
     # every monitor's decisions, settled by the rule the monitors follow (formation_core.fdi.agreement),
     # the leaves (no failure report: their graph is the monitors' adjacency of the epoch) in between
-    if mode == "lockstep" and sc.fdi.local and sc.fdi.method == "conformance":
+    local = mode == "lockstep" and sc.fdi.local and sc.fdi.method == "conformance"
+    if local:
         history = _local_history(notices, leaves, adjacency, sc.dt_s)  # as formation_core.batch records it
     else:
         history = _with_leaves(notices, leaves, adjacency, sc.dt_s)
     agreed = {outcome(h) for h in history}
     for d, by in sorted(notices.items(), key=lambda kv: (kv[0].epoch, kv[0].time_s)):
-        if outcome(d) not in agreed:  # not the same isolation and graph decided a little later
+        if not local and outcome(d) not in agreed:  # not the same isolation and graph decided a little later
             notes.append(f"epoch {d.epoch}: monitor(s) {by} isolated {d.failed} at {d.time_s:.2f} s and then "
                          f"followed the agreed history {[h.failed for h in history]}")
     g = sc.gains
@@ -148,6 +151,8 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     isolations = []
     for epoch, d in enumerate(history, start=1):
         rows = {u: list(row) for u, row in d.graph}
+        if local:  # no monitor holds the whole graph: every UAV's own row after that step, as the run records it
+            rows = _own_rows(own_rows, d.time_s, {h.failed for h in history if h.time_s <= d.time_s + 1e-9})
         if d.left:
             topology.append(TopologyChange(d.time_s, rows, report(rows)))
             continue
@@ -173,6 +178,17 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
                                 # (start-up imports before the first one left out; the recorder is not in it)
                                 "node_cpu_s": round(sum(b - a for a, b in cpu_by_pid.values()), 3),
                                 **_step_times(health.get(names.SIM_NODE, {}))})
+
+
+def _own_rows(own_rows: dict[int, list[AdjacencyRow]], t_s: float, gone: set[int]) -> dict[int, list[int]]:
+    """Every UAV's receive-from row as its monitor had it at ``t_s`` (its last adjacency at or before),
+    those ``gone`` left out."""
+    out = {}
+    for u, rows in sorted(own_rows.items()):
+        held = [r for r in rows if round(r.time_s, 9) <= round(t_s, 9) + 1e-9]
+        if u not in gone and held:
+            out[u] = sorted(held[-1].receive_from)
+    return out
 
 
 def _local_history(notices: dict, leaves: dict, adjacency: dict, dt_s: float) -> list[Decision]:
