@@ -183,6 +183,13 @@ def pods(ids: list[int], layout: str, n_cpu: int) -> list[list[tuple[str, int]]]
     return [[node for group in per_uav[i::n] for node in group] for i in range(n)]
 
 
+def pod_name(uavs: list[int]) -> str:
+    """A pod process's name (its log file's): its UAVs, or, for many (a file name has at most 255 bytes),
+    the first, the last and how many."""
+    name = "pod_" + "_".join(f"uav{u}" for u in uavs)
+    return name if len(name) <= 100 else f"pod_uav{uavs[0]}_to_uav{uavs[-1]}_{len(uavs)}uavs"
+
+
 def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id: Optional[int] = None,
         domain_source: str = "", on_start=None, layout: str = "processes",
         foxglove_port: Optional[int] = None, hosts: Optional[Hosts] = None,
@@ -242,7 +249,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             f"(layout: docs/foxglove/formation-layout.json)")
     flight.recorder = RosProcess(flight.on_host(SIM_HOST, [find_executable("formation_tools", "bag_recorder"), "-a",
                                                            "-o", str(run_dir / "bag")]),
-                                 log_dir / "bag_recorder.log").start()
+                                 log_dir / "bag_recorder.log", stack_dump_on_kill=True).start()
     args = ["--ros-args", "--params-file", str(params)]
     flight.start(names.SIM_NODE, [find_executable("sim_world", "sim_world"), *args], log_dir)
     agent_process: dict[int, str] = {}  # UAV -> the process its agent runs in
@@ -254,7 +261,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             flight.start(name, [find_executable(kind, kind), *args, *ns], log_dir, host=u)
         else:  # one process, several nodes, each with its own namespace and parameters
             uavs = sorted({u for _k, u in group})
-            name = "pod_" + "_".join(f"uav{u}" for u in uavs)
+            name = pod_name(uavs)
             flight.start(name, [find_executable("formation_tools", "formation_pod"), "--params-file", str(params),
                                *(f"{kind}@{names.namespace(u)}" for kind, u in group)], log_dir, host=uavs[0])
         agent_process.update({u: name for kind, u in group if kind == names.AGENT_NODE})

@@ -13,6 +13,7 @@ Foxglove read it::
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import re
 import signal
 import sys
@@ -347,6 +348,7 @@ def record_main(argv: Optional[Sequence[str]] = None, prog: str = "bag_recorder"
     rclpy.init(args=["bag_recorder", *argv], context=context,
                signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # fly asks for the stacks before a SIGKILL
     recorder = None
     executor = make_executor(context)  # the nodes' executor: the lean one unless FORMATION_EXECUTOR says
     started = time.monotonic()
