@@ -199,7 +199,8 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
         if local and (decisions or left_now):
             # no monitor holds the whole graph: it is every UAV's own row (what its agent flies from k + 1)
             gone = {i.failed for i in record.isolations} | {i.failed for i in decisions.values()} | leaves_recorded
-            rows = {u: sorted(monitors[u].neighbours) for u in ids if u not in gone}
+            # (a judge that decides a step later, or hears of it, still has the UAV in its row for a step: left out)
+            rows = {u: sorted(j for j in monitors[u].neighbours if j not in gone) for u in ids if u not in gone}
             graph = (rows, stability(rows, sorted(rows), sc.gains.alpha, sc.gains.beta, sc.gains.gamma))
             if left_now:
                 record.topology.append(TopologyChange(t, *graph))

@@ -182,12 +182,12 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
 
 def _own_rows(own_rows: dict[int, list[AdjacencyRow]], t_s: float, gone: set[int]) -> dict[int, list[int]]:
     """Every UAV's receive-from row as its monitor had it at ``t_s`` (its last adjacency at or before),
-    those ``gone`` left out."""
+    those ``gone`` left out, as rows and in rows (as formation_core.batch records it)."""
     out = {}
     for u, rows in sorted(own_rows.items()):
         held = [r for r in rows if round(r.time_s, 9) <= round(t_s, 9) + 1e-9]
         if u not in gone and held:
-            out[u] = sorted(held[-1].receive_from)
+            out[u] = sorted(j for j in held[-1].receive_from if j not in gone)
     return out
 
 
