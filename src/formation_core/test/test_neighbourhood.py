@@ -117,3 +117,20 @@ def test_a_100_uav_formation_isolates_its_stopped_uav_and_reforms(tmp_path):
     assert before.max() > 1.0  # the stopped UAV dragged its neighbours off their slots until its isolation
     assert errors[-1].max() < 0.1, errors[-1].max()  # re-formed: every survivor within 0.1 m of its slot
     assert max(len(_core(sc, u).hears) for u in (1, 50, 100)) <= 15
+
+
+def test_judges_that_cross_their_ranging_evidence_at_different_steps_agree_within_a_few_steps():
+    """Each monitor solves the radio ranges over its own neighbourhood, so the judges of a biased UAV can
+    convict it a step or two apart; the one that has not yet hears of it, and the record's graph never
+    holds the isolated UAV."""
+    sc = S.load("paper").with_overrides(failures=[S.Failure(3, 30.0, "sensor_bias")], duration_s=38.0,
+                                        noise_sigma_m=0.1)  # as evaluate flies it
+    monitors = batch.make_monitors(sc)
+    judges = [u for u in sc.ids if 3 in sc.receive_from[u]] + [3]
+    rec = batch.run(sc)
+    assert [i.failed for i in rec.isolations] == [3]
+    iso = rec.isolations[0]
+    assert 5.0 <= iso.time_s - 30.0 <= 7.0
+    assert 3 not in iso.receive_from and all(3 not in row for row in iso.receive_from.values())
+    assert all(3 not in row for t in rec.topology[1:] for row in t.receive_from.values())
+    assert set(judges) == {1, 3, 6} and all(m.local for m in monitors.values())
