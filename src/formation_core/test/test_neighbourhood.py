@@ -33,9 +33,9 @@ def test_what_a_monitor_hears_and_sees_stays_flat_from_25_to_200_uavs(shape):
         areas = [neighbourhood(u, rf, pts, RANGE) for u in rf]
         size[n] = (max(len(a.hears) for a in areas), max(len(a.sees) for a in areas))
         assert all(a.uav not in a.hears and a.uav in a.sees and set(a.hears) <= set(a.sees) for a in areas)
-    # set by the range and the degree: the same at 200 UAVs as at 100, and within one of 25's
-    assert size[200] == size[100] and all(a <= b + 1 for a, b in zip(size[200], size[25])), size
-    assert size[200][0] < 20
+    # set by the range and the degree: the same at 200 UAVs as at 100; heard, within one of 25's
+    assert size[200] == size[100] and size[200][0] <= size[25][0] + 1, size
+    assert size[200][0] < 20 and size[200][1] < 40
 
 
 @pytest.mark.parametrize("n", [6, 25, 100])

@@ -324,7 +324,9 @@ class MonitorCore:
     def _ranging_suspect(self) -> Optional[int]:
         """The UAV whose fix the ranges have put over ``fdi.ranging_threshold_m`` off for ``T_buffer``, the
         furthest off of several; None when there is none.  Every monitor computes it from the same
-        broadcast, so all reach it at the same step without sharing it."""
+        broadcast, so all reach it at the same step without sharing it; with ``fdi.local`` each solves the
+        ranges of its own neighbourhood and decides only about the UAVs it judges, so two judges can reach it
+        a step or two apart, and the later one hears of it from the first."""
         judged = self._judged()
         due = [(offset, u) for u, (offset, secs) in self.ranging.items()
                if secs >= self.config.buffer_s - 1e-9 and u not in self.removed and (judged is None or u in judged)]

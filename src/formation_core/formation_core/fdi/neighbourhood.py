@@ -7,7 +7,10 @@ about ``j`` comes from ``j``'s own monitor and the monitors of the UAVs that rec
 (docs/design.md, "Local information") therefore needs the entries of the monitors ``E_j`` for every ``j``
 it judges now or may judge after an Eq. 32 reconnection (any UAV within the detection range ``R``), the
 receive-from rows of the UAVs within ``R`` (Eq. 32's ``K_j``; each monitor shares its own row), and the
-states of those UAVs and of the UAVs their laws read (``N_j``).
+states of those UAVs, of the UAVs their laws read (``N_j``) and of every UAV within ``2 R``: the radio
+ranges' least squares (formation_core.ranging) needs every range of a UAV it judges and of the UAVs
+around it, or a biased fix is shared out among UAVs left with too few ranges and blames a neighbour
+(on the paper grid, 3 of the 78 ``sensor_bias`` cases with the ranges of the monitors' range alone).
 
 The subscriptions of a node are made once, so the sets are fixed at the start of the flight from the
 initial graph and the slots (the formation is rigid: the distances of the slots are those of the flight):
@@ -65,7 +68,9 @@ def neighbourhood(uav: int, receive_from: ReceiveFrom, slots: Mapping[int, Seque
         hears.add(j)
         hears.update(obs.get(j, ()))
     hears = (hears & set(receive_from)) - {uav}
-    sees = {uav, *hears}
+    # the radio ranges' least squares (formation_core.ranging) over every UAV within range of one it judges:
+    # over fewer, a biased fix is shared out among the UAVs left with too few ranges and blames a neighbour
+    sees = {uav, *hears, *within(uav, slots, 2.0 * range_m)}
     for j in judged:
         sees.update(receive_from.get(j, ()))
     return Neighbourhood(uav=uav, hears=tuple(sorted(hears)), sees=tuple(sorted(sees & set(receive_from))))
