@@ -128,7 +128,7 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
     shared: dict[int, tuple] = {}  # owner -> (epoch, entries, row, removed) of the last step (MonitorStep)
     leaves_recorded: set[int] = set()
     left_now = False
-    local = sc.fdi.local and sc.fdi.method == "conformance"  # MonitorCore.local
+    local = sc.fdi.decides_locally
     leaving: list[int] = []
     links = {u: LinkReceiver(u, sc.links) for u in ids}
     silent_from: dict[int, int] = {}  # UAV -> the first step its radio is lost

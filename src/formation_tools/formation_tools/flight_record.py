@@ -130,9 +130,9 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
 
     # every monitor's decisions, settled by the rule the monitors follow (formation_core.fdi.agreement),
     # the leaves (no failure report: their graph is the monitors' adjacency of the epoch) in between
-    local = mode == "lockstep" and sc.fdi.local and sc.fdi.method == "conformance"
+    local = mode == "lockstep" and sc.fdi.decides_locally  # the nodes' rule (fdi_monitor turns it off in real time)
     if local:
-        history = _local_history(notices, leaves, adjacency, sc.dt_s)  # as formation_core.batch records it
+        history = _local_history(notices, leaves, sc.dt_s)  # as formation_core.batch records it
     else:
         history = _with_leaves(notices, leaves, adjacency, sc.dt_s)
     agreed = {outcome(h) for h in history}
@@ -191,11 +191,12 @@ def _own_rows(own_rows: dict[int, list[AdjacencyRow]], t_s: float, gone: set[int
     return out
 
 
-def _local_history(notices: dict, leaves: dict, adjacency: dict, dt_s: float) -> list[Decision]:
+def _local_history(notices: dict, leaves: dict, dt_s: float) -> list[Decision]:
     """``fdi.local``: only a UAV's judges decide about it (formation_core.fdi.monitor), so two UAVs far
     apart can be isolated at one step on the same history, and a judge decides about one a step later
     than another: each UAV once, as the lowest-numbered monitor that first isolated it decided it, in
-    the order of the steps; the leaves in between, as in :func:`_with_leaves`."""
+    the order of the steps; the leaves in between, removed one step after their announcement.  Their
+    graphs are left empty: the caller takes the graph after each from every UAV's own row."""
     first: dict[int, tuple] = {}
     for d, by in notices.items():
         key = (round(d.time_s, 9), min(by))
@@ -207,11 +208,9 @@ def _local_history(notices: dict, leaves: dict, adjacency: dict, dt_s: float) ->
     history: list[Decision] = []
     for _key, kind, item in events:
         ids = tuple(h.failed for h in history)
-        if kind == -1:  # a leave: removed one step after its announcement, its graph the monitors' rows then
-            rows = {u: list(r.receive_from) for u, r in adjacency.get(len(history) + 1, {}).items()
-                    if u != item.uav and u not in ids}
-            history.append(Decision(failed=item.uav, time_s=round(item.time_s + dt_s, 9), before=ids,
-                                    graph=freeze_graph(rows), left=True))
+        if kind == -1:  # a leave
+            history.append(Decision(failed=item.uav, time_s=round(item.time_s + dt_s, 9), before=ids, graph=(),
+                                    left=True))
         elif item.failed not in ids:
             history.append(item)
     return history

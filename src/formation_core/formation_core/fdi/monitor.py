@@ -85,6 +85,11 @@ class FdiConfig:
     #: monitor decides about every UAV from every monitor's entries.  The other methods are formation-wide.
     local: bool = True
 
+    @property
+    def decides_locally(self) -> bool:
+        """``local`` in force: the conformance index only (the others are formation-wide)."""
+        return self.local and self.method == "conformance"
+
     def __post_init__(self) -> None:
         if not self.silence_s > 0:
             raise ValueError(f"fdi.silence_s must be > 0, got {self.silence_s!r}")
@@ -243,7 +248,7 @@ class MonitorCore:
                             if config.method == "conformance" else None)
         self._vectors: dict[int, np.ndarray] = {}
         #: fdi.local: the monitors it hears and the UAVs it sees (fdi/neighbourhood.py); None: all of them
-        self.local = config.local and config.method == "conformance"
+        self.local = config.decides_locally
         area = neighbourhood(uav, self.rows0, self.slots0, config.detect_range_m) if self.local else None
         self.hears: tuple[int, ...] = area.hears if area else tuple(u for u in sorted(self.rows0) if u != uav)
         self.sees: tuple[int, ...] = area.sees if area else tuple(sorted(self.rows0))
