@@ -35,7 +35,7 @@ from formation_core.consensus import AgentCore
 from formation_core.dynamics import World, observe
 from formation_core.fdi.monitor import Isolation, MonitorCore
 from formation_core.fdi.twin import TwinPool
-from formation_core.graph import StabilityReport, copy_receive_from, stability
+from formation_core.graph import StabilityReport, copy_receive_from, stability, without
 from formation_core.health import Health
 from formation_core.leave import Leave
 from formation_core.links import RADIO_LOSS, LinkReceiver
@@ -127,7 +127,6 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
                                                                                    sc.gains.beta, sc.gains.gamma))])
     shared: dict[int, tuple] = {}  # owner -> (epoch, entries, row, removed) of the last step (MonitorStep)
     leaves_recorded: set[int] = set()
-    left_now = False
     local = sc.fdi.decides_locally
     leaving: list[int] = []
     links = {u: LinkReceiver(u, sc.links) for u in ids}
@@ -171,6 +170,7 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
         new_shared = {}
         decisions = {}
         announced = []
+        left_now = False  # a leave removed at this step
         for u in ids:
             if u in silent_from:
                 continue
@@ -200,11 +200,10 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
             # no monitor holds the whole graph: it is every UAV's own row (what its agent flies from k + 1)
             gone = {i.failed for i in record.isolations} | {i.failed for i in decisions.values()} | leaves_recorded
             # (a judge that decides a step later, or hears of it, still has the UAV in its row for a step: left out)
-            rows = {u: sorted(j for j in monitors[u].neighbours if j not in gone) for u in ids if u not in gone}
+            rows = without({u: monitors[u].neighbours for u in ids}, gone)
             graph = (rows, stability(rows, sorted(rows), sc.gains.alpha, sc.gains.beta, sc.gains.gamma))
             if left_now:
                 record.topology.append(TopologyChange(t, *graph))
-        left_now = False
         if decisions:
             _record_decisions(record, decisions, t, graph)
         for u in ids:

@@ -14,7 +14,7 @@ checks; the agents, the monitors and the tools import it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Collection, Mapping, Sequence
 
 import numpy as np
 
@@ -165,6 +165,11 @@ def has_spanning_tree(receive_from: ReceiveFrom, ids: Sequence[int]) -> bool:
 def remove_uav(receive_from: ReceiveFrom, failed: int) -> dict[int, list[int]]:
     """The receive-from map after every survivor drops ``failed`` (first step of Eq. 32)."""
     return {i: [j for j in nbrs if j != failed] for i, nbrs in receive_from.items() if i != failed}
+
+
+def without(receive_from: ReceiveFrom, gone: Collection[int]) -> dict[int, list[int]]:
+    """The rows of the UAVs not ``gone``, each sorted and without them (``remove_uav`` for several at once)."""
+    return {i: sorted(j for j in nbrs if j not in gone) for i, nbrs in receive_from.items() if i not in gone}
 
 
 def copy_receive_from(receive_from: ReceiveFrom) -> dict[int, list[int]]:

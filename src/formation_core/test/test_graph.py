@@ -115,3 +115,12 @@ def test_quadratic_roots_sum_to_minus_b_and_multiply_to_c(b, c):
 def test_a_double_root_comes_out_exact():
     assert quadratic_roots(2.0, 1.0) == (-1.0, -1.0)
 
+
+
+def test_without_drops_the_gone_uavs_as_rows_and_from_rows():
+    from formation_core.graph import remove_uav, without
+
+    rows = {1: [3, 2], 2: [1], 3: [1, 2], 4: [3]}
+    assert without(rows, {3}) == {1: [2], 2: [1], 4: []}
+    assert without(rows, {3}) == {u: sorted(r) for u, r in remove_uav(rows, 3).items()}
+    assert without(rows, ()) == {1: [2, 3], 2: [1], 3: [1, 2], 4: [3]}

@@ -19,7 +19,7 @@ from formation_core.dynamics import Failure
 from formation_core.errors import BadMessage
 from formation_core.fdi.agreement import Decision, freeze_graph, outcome, rank
 from formation_core.fdi.monitor import AdjacencyRow, Isolation
-from formation_core.graph import StabilityReport, stability
+from formation_core.graph import StabilityReport, stability, without
 from formation_core.leave import Leave
 from formation_core.links import separate_ground_truth
 from formation_core.scenario import Scenario
@@ -183,12 +183,12 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
 def _own_rows(own_rows: dict[int, list[AdjacencyRow]], t_s: float, gone: set[int]) -> dict[int, list[int]]:
     """Every UAV's receive-from row as its monitor had it at ``t_s`` (its last adjacency at or before),
     those ``gone`` left out, as rows and in rows (as formation_core.batch records it)."""
-    out = {}
+    latest = {}
     for u, rows in sorted(own_rows.items()):
         held = [r for r in rows if round(r.time_s, 9) <= round(t_s, 9) + 1e-9]
-        if u not in gone and held:
-            out[u] = sorted(j for j in held[-1].receive_from if j not in gone)
-    return out
+        if held:
+            latest[u] = held[-1].receive_from
+    return without(latest, gone)
 
 
 def _local_history(notices: dict, leaves: dict, dt_s: float) -> list[Decision]:
