@@ -2,7 +2,7 @@
 
 core <- ros <- node packages <- tools:
 
-- ``formation_core`` imports the standard library, numpy and PyYAML only (never rclpy, never a
+- ``formation_core`` imports the standard library, numpy, SciPy and PyYAML only (never rclpy, never a
   message package);
 - ``formation_ros`` imports the core and ROS, never a node package or the tools;
 - ``uav_agent``, ``fdi_monitor``, ``sim_world`` import the core, ``formation_ros`` and ROS, never
@@ -26,7 +26,7 @@ pytestmark = pytest.mark.unit
 SRC = Path(__file__).resolve().parents[1] / "src"
 NODE_PACKAGES = {"uav_agent", "fdi_monitor", "sim_world"}
 WORKSPACE = {"formation_core", "formation_ros", "formation_tools", "formation_msgs", *NODE_PACKAGES}
-CORE_THIRD_PARTY = {"numpy", "yaml"}
+CORE_THIRD_PARTY = {"numpy", "scipy", "yaml"}
 #: what each package may import of the workspace (besides itself)
 ALLOWED = {
     "formation_core": set(),
@@ -70,7 +70,7 @@ def test_the_package_imports_only_what_the_dependency_rule_allows(package):
                 bad.append(f"{path.relative_to(SRC)} imports {name}")
             elif package == "formation_core" and name not in WORKSPACE and name not in CORE_THIRD_PARTY \
                     and name not in sys.stdlib_module_names:
-                bad.append(f"{path.relative_to(SRC)} imports {name} (the core takes numpy and PyYAML only)")
+                bad.append(f"{path.relative_to(SRC)} imports {name} (the core takes numpy, SciPy and PyYAML only)")
     assert not bad, "\n".join(bad)
 
 

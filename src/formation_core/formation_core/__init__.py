@@ -1,4 +1,4 @@
-"""The ROS-free core of the UAV formation (numpy and PyYAML only, never rclpy)."""
+"""The ROS-free core of the UAV formation (numpy, SciPy and PyYAML only, never rclpy)."""
 
 import os as _os
 

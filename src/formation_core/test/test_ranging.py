@@ -69,6 +69,36 @@ def test_one_offset_fix_gets_the_largest_estimate(n, seed, bias, angle, which):
     assert all(est[u] < 0.8 * est[j] for u in ids if u != j)
 
 
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(3, 14), seed=st.integers(0, 10_000), keep=st.floats(0.2, 1.0))
+def test_the_estimate_is_the_least_norm_solution_of_the_linearised_ranges(n, seed, keep):
+    """gelsy's least-norm solution equals the SVD's (the pseudo-inverse), also where the ranges leave a
+    UAV free to move (one range only, or a UAV left out): the same estimates to 1e-9 m."""
+    rng = np.random.default_rng(seed)
+    ids = list(range(1, n + 1))
+    xy = rng.uniform(-20, 20, size=(n, 2))
+    pairs = [(a, b) for a in ids for b in ids if a < b and rng.random() < keep]
+    if not pairs:
+        pairs = [(1, 2)]
+    true = xy + rng.normal(0, 0.5, size=(n, 2))
+    r = [float(np.hypot(*(true[a - 1] - true[b - 1]))) for a, b in pairs]
+    ranges = Ranges(a=tuple(a for a, _ in pairs), b=tuple(b for _, b in pairs), r_m=tuple(r))
+    got = fix_offsets(ranges, {u: xy[u - 1] for u in ids})
+    # the same linear system, solved by the pseudo-inverse
+    cols = sorted({u for p in pairs for u in p})
+    A = np.zeros((len(pairs), 2 * n))
+    rhs = np.zeros(len(pairs))
+    for k, (a, b) in enumerate(pairs):
+        d = xy[a - 1] - xy[b - 1]
+        unit = d / np.hypot(*d)
+        A[k, 2 * (a - 1):2 * a], A[k, 2 * (b - 1):2 * b] = -unit, unit
+        rhs[k] = r[k] - np.hypot(*d)
+    want = (np.linalg.pinv(A) @ rhs).reshape(-1, 2)
+    assert sorted(got) == cols
+    for u in cols:
+        assert got[u] == pytest.approx(float(np.hypot(*want[u - 1])), abs=1e-9)
+
+
 def test_a_common_shift_of_every_fix_is_invisible_to_ranges():
     st0 = SC.initial_states()
     ranges = Ranger(SC.ids, 20.0, RangingConfig(sigma_m=0.0), 1).measure(st0)

@@ -175,17 +175,21 @@ def ranges_of(msg: Any, ids: Optional[Sequence[int]] = None) -> Ranges:
     BadMessage : arrays of different lengths, an id not among ``ids`` (when given), a pair of one UAV,
         a range that is negative or not finite
     """
-    a, b, r = (list(getattr(msg, f, ())) for f in ("range_a_ids", "range_b_ids", "range_m"))
+    # numpy over the arrays: a 100-UAV broadcast carries about 500 ranges, and every monitor reads them
+    a, b = (np.asarray(getattr(msg, f, ()), dtype=np.int64) for f in ("range_a_ids", "range_b_ids"))
+    r = np.asarray(getattr(msg, "range_m", ()), dtype=float)
     if not (len(a) == len(b) == len(r)):
         raise BadMessage(f"ranges: {len(a)} range_a_ids, {len(b)} range_b_ids and {len(r)} range_m")
-    if ids is not None and any(u not in ids for u in a + b):
-        raise BadMessage(f"ranges between UAVs {sorted(set(a + b) - set(ids))}; allowed: ids among {list(ids)}")
-    if any(x == y for x, y in zip(a, b)):
+    if ids is not None and len(r):
+        unknown = set(np.concatenate([a, b]).tolist()) - set(ids)
+        if unknown:
+            raise BadMessage(f"ranges between UAVs {sorted(unknown)}; allowed: ids among {list(ids)}")
+    if (a == b).any():
         raise BadMessage("a range between a UAV and itself")
-    bad = [x for x in r if not (math.isfinite(x) and x >= 0)]
-    if bad:
-        raise BadMessage(f"ranges must be finite and >= 0 [m], got {bad}")
-    return Ranges(a=tuple(int(x) for x in a), b=tuple(int(x) for x in b), r_m=tuple(float(x) for x in r))
+    bad = ~(np.isfinite(r) & (r >= 0))
+    if bad.any():
+        raise BadMessage(f"ranges must be finite and >= 0 [m], got {r[bad].tolist()}")
+    return Ranges(a=tuple(a.tolist()), b=tuple(b.tolist()), r_m=tuple(r.tolist()))
 
 
 def states_of(msg: Any, ids: Optional[Sequence[int]] = None) -> dict[int, np.ndarray]:
@@ -204,7 +208,7 @@ def states_of(msg: Any, ids: Optional[Sequence[int]] = None) -> dict[int, np.nda
         raise BadMessage(f"{len(uavs)} uav_ids but arrays of {[len(c) for c in cols]} values")
     if len(set(uavs)) != len(uavs):
         raise BadMessage(f"repeated uav_ids {uavs}")
-    if ids is not None and any(u not in ids for u in uavs):
+    if ids is not None and not set(uavs) <= set(ids):
         raise BadMessage(f"uav_ids {uavs}; allowed: ids among {list(ids)}")
     table = np.array(cols, dtype=float).reshape(5, len(uavs)).T
     if not np.isfinite(table).all():

@@ -6,13 +6,14 @@ of a generator as a ``Task`` wrapping a coroutine.  A formation node wakes sever
 lockstep step with a dozen subscriptions, so that machinery costs more than the callbacks.
 
 :class:`LeanExecutor` does the same work with less: the wait set is rebuilt only when a node's
-entities change (an agent re-subscribes at a reconfiguration); at a wake-up every ready
-subscription is drained (taken until empty) and its callback called directly; timers, services,
-guard conditions and waitables (the QoS event handlers: the simulator follows its participants'
-liveliness) are handled as the stock executor does, without tasks.  It supports what
-the formation nodes use: plain (not coroutine) callbacks, one thread, no callback groups beyond
-the default.  It is the nodes' default; rclpy's executor stays the reference
-(``FORMATION_EXECUTOR=single``; docs/design.md, "Speed", has the bench figures).
+entities change (an agent re-subscribes at a reconfiguration); at a wake-up only the entities that
+are ready are visited (looked up by their pointer), every ready subscription is drained (taken
+until empty) and its callback called directly; timers, services, guard conditions and waitables
+(the QoS event handlers: the simulator follows its participants' liveliness) are handled as the
+stock executor does, without tasks.  It supports what the formation nodes use: plain (not
+coroutine) callbacks, one thread, no callback groups beyond the default.  It is the nodes' default;
+rclpy's executor stays the reference (``FORMATION_EXECUTOR=single``; docs/design.md, "Speed", has
+the bench figures).
 """
 
 from __future__ import annotations
@@ -51,6 +52,8 @@ class LeanExecutor:
         self._wait_set = None
         self._entities: tuple = ((), (), (), (), (), ())
         self._versions: Optional[tuple] = None
+        self._handles: tuple = ((), (), (), (), ())
+        self._at: tuple = ({}, {}, {}, {}, {})
 
     # -- nodes --------------------------------------------------------------------------------------
     def add_node(self, node) -> bool:
@@ -99,42 +102,51 @@ class LeanExecutor:
                 len(timers) + extra.num_timers, len(clients) + extra.num_clients,
                 len(services) + extra.num_services, extra.num_events, self._context.handle)
             self._entities = (subs, timers, services, clients, guards, waitables)
+            # a wake-up looks up what is ready by its pointer, not by walking every entity: a pod of
+            # 50 UAVs has about 1,200 of them, and a handful are ready at each wake-up
+            groups = (subs, timers, services, clients, guards)
+            self._handles = tuple(tuple(e.handle for e in group) for group in groups)
+            self._at = tuple({e.handle.pointer: e for e in group} for group in groups)
             self._key = key
         return self._entities
 
     def spin_once(self, timeout_sec: Optional[float] = None) -> None:
         """Wait up to ``timeout_sec`` (None: forever) and handle everything that is ready."""
-        subs, timers, services, clients, guards, waitables = self._gather()
+        waitables = self._gather()[5]
+        sub_h, timer_h, service_h, client_h, guard_h = self._handles
+        sub_at, timer_at, service_at, client_at, guard_at = self._at
         ws = self._wait_set
         ws.clear_entities()
-        for s in subs:
-            ws.add_subscription(s.handle)
-        for t in timers:
-            ws.add_timer(t.handle)
-        for s in services:
-            ws.add_service(s.handle)
-        for c in clients:
-            ws.add_client(c.handle)
-        for g in guards:
-            ws.add_guard_condition(g.handle)
+        for h in sub_h:
+            ws.add_subscription(h)
+        for h in timer_h:
+            ws.add_timer(h)
+        for h in service_h:
+            ws.add_service(h)
+        for h in client_h:
+            ws.add_client(h)
+        for h in guard_h:
+            ws.add_guard_condition(h)
         for w in waitables:
             w.add_to_wait_set(ws)
         ws.wait(timeout_sec_to_nsec(timeout_sec))
         if not self._context.ok():
             raise ExternalShutdownException()
-        ready = ws.get_ready_entities("timer")
-        for t in timers:
-            if t.handle.pointer in ready:
-                try:
-                    if not t.handle.is_timer_ready():
-                        continue
-                    t.handle.call_timer()
-                except InvalidHandle:
+        # each kind in the order it was added (the nodes' order), as before
+        for pointer in ws.get_ready_entities("timer"):
+            t = timer_at.get(pointer)
+            if t is None:
+                continue
+            try:
+                if not t.handle.is_timer_ready():
                     continue
-                t.callback()
-        ready = ws.get_ready_entities("subscription")
-        for s in subs:
-            if s.handle.pointer not in ready:
+                t.handle.call_timer()
+            except InvalidHandle:
+                continue
+            t.callback()
+        for pointer in ws.get_ready_entities("subscription"):
+            s = sub_at.get(pointer)
+            if s is None:
                 continue
             while True:  # drain it: every sample it holds now, one wake-up
                 try:
@@ -147,32 +159,34 @@ class LeanExecutor:
                     s.callback(*taken)
                 else:
                     s.callback(taken[0])
-        ready = ws.get_ready_entities("service")
-        for srv in services:
-            if srv.handle.pointer in ready:
+        for pointer in ws.get_ready_entities("service"):
+            srv = service_at.get(pointer)
+            if srv is None:
+                continue
+            try:
+                request, header = srv.handle.service_take_request(srv.srv_type.Request)
+            except InvalidHandle:
+                continue
+            if header is not None:
+                srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
+        for pointer in ws.get_ready_entities("client"):
+            c = client_at.get(pointer)
+            if c is None:
+                continue
+            try:
+                header, response = c.handle.take_response(c.srv_type.Response)
+            except InvalidHandle:
+                continue
+            if header is not None:
                 try:
-                    request, header = srv.handle.service_take_request(srv.srv_type.Request)
-                except InvalidHandle:
+                    future = c.get_pending_request(header.request_id.sequence_number)
+                except KeyError:
                     continue
-                if header is not None:
-                    srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
-        ready = ws.get_ready_entities("client")
-        for c in clients:
-            if c.handle.pointer in ready:
-                try:
-                    header, response = c.handle.take_response(c.srv_type.Response)
-                except InvalidHandle:
-                    continue
-                if header is not None:
-                    try:
-                        future = c.get_pending_request(header.request_id.sequence_number)
-                    except KeyError:
-                        continue
-                    future._set_executor(self)
-                    future.set_result(response)
-        ready = ws.get_ready_entities("guard_condition")
-        for g in guards:
-            if g.handle.pointer in ready and g.callback is not None:
+                future._set_executor(self)
+                future.set_result(response)
+        for pointer in ws.get_ready_entities("guard_condition"):
+            g = guard_at.get(pointer)
+            if g is not None and g.callback is not None:
                 g.callback()
         for w in waitables:  # the QoS event handlers (a stream's liveliness): their status must be taken,
             # or the middleware reports it again at every wait and the wait never sleeps

@@ -38,6 +38,8 @@ from formation_ros.names import DIAGNOSTICS, LOCKSTEP_READY, input_topic, odom_t
 
 #: wall-clock period of the /diagnostics report [s]
 HEALTH_PERIOD_S = 1.0
+WRITERS_REREAD_S = 30.0  #: a guarded topic's publishers are read again at least this often [s]
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  #: the graph's name for a node not discovered yet
 #: wall-clock period of the readiness check before the first step [s]
 READY_CHECK_S = 0.1
 #: how long a spin waits at most before it looks at the stop flag again [s]
@@ -49,6 +51,7 @@ FLUSH_AT_STOP_S = 0.2
 #: ... and at most this long to destroy the node and shut down (then stacks to the log, exit 1) [s];
 #: FORMATION_TEARDOWN_LIMIT_S sets another (to catch a hang with FORMATION_HANG_PROBE_S, docs/design.md)
 TEARDOWN_LIMIT_S = float(os.environ.get("FORMATION_TEARDOWN_LIMIT_S", "1.0"))
+TEARDOWN_PER_NODE_S = 0.15  #: and this for every other node of the process [s] (teardown_limit_s)
 #: the first line faulthandler writes when the teardown limit fired (the launcher looks for it)
 TEARDOWN_TIMEOUT_MARK = "Timeout ("
 
@@ -117,8 +120,9 @@ class FormationNode(Node):
         self._diag_pub = self.pub(DiagnosticArray, DIAGNOSTICS, qos.STATUS)
         self._ready_timer = None
         self._report: Optional[Callable[[], None]] = None
-        self._guarded: dict[str, str] = {}  # topic -> its designed writer
+        self._guarded: dict[str, tuple[str, Any]] = {}  # topic -> (its designed writer, the subscription)
         self._foreign_seen: set = set()
+        self._writers_seen: dict[str, tuple[int, float, list]] = {}  # topic -> (count, when, foreign) last read
         # parameters a running node lets `param set` change: name -> (refuse() -> reason or None, apply(value))
         self._runtime: dict[str, tuple[Callable[[], Optional[str]], Callable[[Any], None]]] = {}
         self.add_on_set_parameters_callback(self._check_parameter_change)
@@ -136,6 +140,7 @@ class FormationNode(Node):
         return self._entities_changed(super().create_subscription(*args, **kwargs))
 
     def destroy_subscription(self, subscription) -> bool:
+        self._guarded = {t: g for t, g in self._guarded.items() if g[1] is not subscription}
         return self._entities_changed(super().destroy_subscription(subscription))
 
     def create_timer(self, *args, **kwargs):
@@ -210,19 +215,36 @@ class FormationNode(Node):
 
         sub = self.create_subscription(msg_type, topic, guarded, qos_profile, event_callbacks=events, **kw)
         holder.append(sub)
-        self._guarded[resolved] = expected
+        self._guarded[resolved] = (expected, sub)
         return sub
 
     def check_writers(self) -> None:
         """List the publishers of the guarded topics that are not their designed writer (a second one
-        of the same name counts too) in the health report; a new one is logged once."""
+        of the same name counts too) in the health report; a new one is logged once.
+
+        A topic's publishers are read from the graph only when the number its subscription matched changed, or
+        :data:`WRITERS_REREAD_S` after the last read: a pod of 50 UAVs guards about 1,500 topics, and
+        reading them all at every report kept it busy while idle.  A publisher whose node the graph
+        does not know yet (``_NODE_NAME_UNKNOWN_``: its participant's node list arrives after its
+        endpoints) is neither foreign nor designed: the topic is read again at the next report."""
         found = []
-        for topic, expected in sorted(self._guarded.items()):
-            infos = self.get_publishers_info_by_topic(topic)
-            names_ = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
-            foreign = [n for n in names_ if n != expected]
-            if names_.count(expected) > 1:
-                foreign.append(f"{expected} (a second one)")
+        now = time.monotonic()
+        for topic, (expected, sub) in sorted(self._guarded.items()):
+            count = sub.get_publisher_count()  # the writers matched: no walk of the graph
+            seen = self._writers_seen.get(topic)
+            if seen is not None and seen[0] == count and now - seen[1] < WRITERS_REREAD_S:
+                foreign = seen[2]
+            else:
+                infos = self.get_publishers_info_by_topic(topic)
+                names_ = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+                unknown = any(UNKNOWN_NODE in n for n in names_)
+                foreign = [n for n in names_ if n != expected and UNKNOWN_NODE not in n]
+                if names_.count(expected) > 1:
+                    foreign.append(f"{expected} (a second one)")
+                if unknown:
+                    self._writers_seen.pop(topic, None)
+                else:
+                    self._writers_seen[topic] = (count, now, foreign)
             for name in foreign:
                 if (topic, name) not in self._foreign_seen:
                     self._foreign_seen.add((topic, name))
@@ -377,7 +399,7 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     ``destroy_node`` (a publisher's or the node's native destruction) until the launcher killed it
     (docs/design.md, "Shutdown").  Here SIGINT and SIGTERM only set a flag; the spin sees it within
     :data:`STOP_POLL_S`, and the node delivers its last samples, is destroyed and then the context
-    shut down.  The whole teardown is bounded: past :data:`TEARDOWN_LIMIT_S` faulthandler writes every
+    shut down.  The whole teardown is bounded: past :func:`teardown_limit_s` faulthandler writes every
     thread's stack to the log and exits 1, so a hang says where and never outlives the flight.
     A bad parameter exits 2 with its message.
 
@@ -423,16 +445,25 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
         deadline = time.monotonic() + FLUSH_AT_STOP_S
         for node in nodes:
             node.flush(max(0.0, deadline - time.monotonic()))
-        faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)
+        faulthandler.dump_traceback_later(teardown_limit_s(len(nodes)), exit=True)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
         faulthandler.cancel_dump_traceback_later()
 
 
+def teardown_limit_s(n_nodes: int) -> float:
+    """The teardown limit of a process holding ``n_nodes`` nodes [s]: :data:`TEARDOWN_LIMIT_S` and
+    :data:`TEARDOWN_PER_NODE_S` for each node past the first (a pod of 50 UAVs destroys 100 nodes, with
+    about 4,000 publishers, subscriptions and services, which took over 6 s)."""
+    return TEARDOWN_LIMIT_S + TEARDOWN_PER_NODE_S * max(0, n_nodes - 1)
+
+
 def _write_profile(profiler, directory: str, nodes: Sequence[FormationNode]) -> None:
     """``FORMATION_PROFILE``: the process's profile as ``<node names>-<pid>.prof`` in ``directory``."""
     label = "+".join(n.get_fully_qualified_name().strip("/").replace("/", "_") for n in nodes) or "node"
+    if len(label) > 200:  # a pod of many UAVs: a file name has at most 255 bytes
+        label = f"{label.split('+')[0]}+{len(nodes) - 1}_more"
     try:
         os.makedirs(directory, exist_ok=True)
         profiler.dump_stats(os.path.join(directory, f"{label}-{os.getpid()}.prof"))

@@ -32,7 +32,13 @@ from formation_core.scenario import Scenario
 from formation_msgs.msg import FailureReport, FaultEvent, LockstepAck
 from formation_ros import conversions as cv
 from formation_ros import names, qos
-from formation_ros.node import TEARDOWN_LIMIT_S, TEARDOWN_TIMEOUT_MARK
+from formation_ros.node import (
+    FLUSH_AT_STOP_S,
+    TEARDOWN_LIMIT_S,
+    TEARDOWN_PER_NODE_S,
+    TEARDOWN_TIMEOUT_MARK,
+    teardown_limit_s,
+)
 from formation_ros.params import parameter_file, write_parameter_file
 from formation_tools.foxglove_bridge import start_bridge
 from formation_tools.netns import SIM_HOST, Hosts
@@ -54,8 +60,10 @@ class Flight:
     #: their teardown, reported as a warning (their flight was over; the recorder, stopped last,
     #: keeps all they delivered)
     hung: list[str] = field(default_factory=list)
-    #: nodes whose teardown passed formation_ros.node.TEARDOWN_LIMIT_S and that exited by faulthandler
+    #: nodes whose teardown passed formation_ros.node.teardown_limit_s and that exited by faulthandler
     forced: list[str] = field(default_factory=list)
+    #: the most nodes one process holds (a pod's): its teardown limit sets the launcher's patience
+    largest_process: int = 1
     #: the user pressed Ctrl-C (SIGINT to the launcher): the nodes were stopped mid-flight
     interrupted: bool = False
     #: the last sim time the launcher saw on /clock [s]
@@ -265,6 +273,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             flight.start(name, [find_executable("formation_tools", "formation_pod"), "--params-file", str(params),
                                *(f"{kind}@{names.namespace(u)}" for kind, u in group)], log_dir, host=uavs[0])
         agent_process.update({u: name for kind, u in group if kind == names.AGENT_NODE})
+        flight.largest_process = max(flight.largest_process, len(group))
     n_nodes = 1 + 2 * len(sc.ids)
     say(f"fly: {sc.name}, {n_nodes} nodes in {len(flight.processes)} processes ({mode}, layout {layout}) on ROS "
         f"domain {domain_id}{f' ({domain_source})' if domain_source else ''}, logs in {log_dir}")
@@ -353,7 +362,8 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         try:
             flight.t_reached_s = seen["t"]
             flight.check(say)
-            codes = flight.stop_all()
+            # a pod's teardown is bounded by its own limit, which grows with its nodes: wait that long
+            codes = flight.stop_all(max(10.0, FLUSH_AT_STOP_S + teardown_limit_s(flight.largest_process) + 2.0))
             flight.cpu_s = _children_cpu_s() - cpu0
             executor.shutdown()
             node.destroy_node()
@@ -367,8 +377,9 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             continue
         if code == 1 and name in flight.processes and TEARDOWN_TIMEOUT_MARK in flight.processes[name].log_tail(60):
             flight.forced.append(name)
-            say(f"fly: warning: {name} took over {TEARDOWN_LIMIT_S:g} s to tear down and was stopped by its "
-                f"own time limit; its stacks are at the end of {flight.processes[name].log_path}")
+            say(f"fly: warning: {name} took over its time limit to tear down ({TEARDOWN_LIMIT_S:g} s, and "
+                f"{TEARDOWN_PER_NODE_S:g} s more for each node past the first) and was stopped by it; its "
+                f"stacks are at the end of {flight.processes[name].log_path}")
         elif code == -9 and name not in flight.died and name != "bag_recorder":
             flight.hung.append(name)
             say(f"fly: warning: {name} did not stop on SIGINT or SIGTERM and was killed; its Python "

@@ -45,6 +45,11 @@ from formation_tools.bags.typestore import typestore, usable_type
 #: ``--exclude``): every node publishes them, and they are noise in a flight bag.
 DEFAULT_EXCLUDED_TOPICS = frozenset({"/rosout", "/parameter_events"})
 DISCOVERY_PERIOD_S = 0.5
+#: recorded topics whose publishers' QoS one discovery pass checks (in turn): reading a topic's publishers
+#: walks the DDS graph, and a 100-UAV flight records about 800 topics (all of them twice a second kept
+#: the recorder a quarter busy); a publisher whose QoS needs a new subscription is met within
+#: ``DISCOVERY_PERIOD_S * topics / QOS_CHECKS_PER_PASS`` (1.5 s at 6 UAVs, 16 s at 100)
+QOS_CHECKS_PER_PASS = 25
 #: a one-writer topic's samples from another writer are recorded under this prefix (a hidden name)
 FOREIGN_PREFIX = "/_foreign"
 BAG_VERSION = 9
@@ -104,6 +109,7 @@ class BagRecorder(Node):
         self.store = store if store is not None else typestore()
         self.recordings: dict[str, _Recording] = {}
         self._skipped: set[str] = set()  # topics warned about once (unknown type, ...)
+        self._qos_turn = 0  # where the next discovery pass starts checking the recorded topics' QoS
         self._clock = self.get_clock()
         self.first_message_ns: Optional[int] = None
         self.last_message_ns: Optional[int] = None
@@ -137,9 +143,15 @@ class BagRecorder(Node):
         """Subscribe to every wanted topic that has a publisher and is not recorded yet."""
         if self._closed:
             return
-        for topic, types in self.get_topic_names_and_types():
-            if topic in self.recordings:
+        topics = self.get_topic_names_and_types()
+        recorded = [t for t, _ in topics if t in self.recordings]
+        if recorded:
+            start = self._qos_turn % len(recorded)
+            for topic in (recorded[start:] + recorded[:start])[:QOS_CHECKS_PER_PASS]:
                 self._check_qos(self.recordings[topic])
+            self._qos_turn = start + QOS_CHECKS_PER_PASS
+        for topic, types in topics:
+            if topic in self.recordings:
                 continue
             if topic in self._skipped or not self._wanted(topic):
                 continue
