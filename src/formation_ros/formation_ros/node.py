@@ -33,7 +33,7 @@ from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
 from formation_core.reference import step_index
 from formation_msgs.msg import LockstepAck
 from formation_ros import conversions as cv
-from formation_ros import qos
+from formation_ros import qos, shared
 from formation_ros.names import DIAGNOSTICS, LOCKSTEP_READY, input_topic, odom_topic, stream_writer
 
 #: wall-clock period of the /diagnostics report [s]
@@ -51,7 +51,7 @@ FLUSH_AT_STOP_S = 0.2
 #: ... and at most this long to destroy the node and shut down (then stacks to the log, exit 1) [s];
 #: FORMATION_TEARDOWN_LIMIT_S sets another (to catch a hang with FORMATION_HANG_PROBE_S, docs/design.md)
 TEARDOWN_LIMIT_S = float(os.environ.get("FORMATION_TEARDOWN_LIMIT_S", "1.0"))
-TEARDOWN_PER_NODE_S = 0.15  #: and this for every other node of the process [s] (teardown_limit_s)
+TEARDOWN_PER_NODE_S = 0.05  #: and this for every other node of the process [s] (teardown_limit_s)
 #: the first line faulthandler writes when the teardown limit fired (the launcher looks for it)
 TEARDOWN_TIMEOUT_MARK = "Timeout ("
 
@@ -115,6 +115,8 @@ class FormationNode(Node):
         """``node_kw`` go to rclpy's ``Node`` (a process holding several nodes gives each its own
         ``cli_args``: namespace and parameter file)."""
         super().__init__(node_name, **node_kw)
+        #: the process's shared readers (formation_ros.shared), when it holds several nodes
+        self.shared = shared.current()
         self.health = Health(health_name or self.get_fully_qualified_name().lstrip("/"))
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_pub = self.pub(DiagnosticArray, DIAGNOSTICS, qos.STATUS)
@@ -141,7 +143,17 @@ class FormationNode(Node):
 
     def destroy_subscription(self, subscription) -> bool:
         self._guarded = {t: g for t, g in self._guarded.items() if g[1] is not subscription}
+        if isinstance(subscription, shared.SharedSubscription):
+            return subscription.hub.unsubscribe(subscription)
         return self._entities_changed(super().destroy_subscription(subscription))
+
+    def _subscribe(self, msg_type, topic: str, resolved: str, callback, qos_profile, events, with_info: bool,
+                   shareable: bool, **kw):
+        """Through the process's shared readers when it has them (and the subscription asks for no event
+        handler and nothing else of rclpy), else a subscription of this node."""
+        if self.shared is not None and shareable and not kw:
+            return self.shared.subscribe(msg_type, resolved, qos_profile, callback, with_info)
+        return self.create_subscription(msg_type, topic, callback, qos_profile, event_callbacks=events, **kw)
 
     def create_timer(self, *args, **kwargs):
         return self._entities_changed(super().create_timer(*args, **kwargs))
@@ -195,7 +207,8 @@ class FormationNode(Node):
                 counters["callbacks"] += 1
                 callback(msg)
 
-            return self.create_subscription(msg_type, topic, counted, qos_profile, event_callbacks=events, **kw)
+            return self._subscribe(msg_type, topic, resolved, counted, qos_profile, events, False,
+                                   liveliness is None, **kw)
         writers = WriterFilter()
         holder: list = []
 
@@ -213,7 +226,7 @@ class FormationNode(Node):
             else:
                 self.health.count("replayed")
 
-        sub = self.create_subscription(msg_type, topic, guarded, qos_profile, event_callbacks=events, **kw)
+        sub = self._subscribe(msg_type, topic, resolved, guarded, qos_profile, events, True, liveliness is None, **kw)
         holder.append(sub)
         self._guarded[resolved] = (expected, sub)
         return sub
@@ -401,7 +414,10 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     :data:`STOP_POLL_S`, and the node delivers its last samples, is destroyed and then the context
     shut down.  The whole teardown is bounded: past :func:`teardown_limit_s` faulthandler writes every
     thread's stack to the log and exits 1, so a hang says where and never outlives the flight.
-    A bad parameter exits 2 with its message.
+    A bad parameter exits 2 with its message.  A process of several nodes (a pod) is not destroyed
+    node by node: once its samples are delivered it shuts the context down and leaves
+    (``os._exit``), since every entity destroyed republishes the participant's entity list and 100
+    nodes took over 16 s that way (docs/design.md, "Shutdown").
 
     ``FORMATION_PROFILE=DIR`` profiles the process with cProfile from start to stop, timed by the CPU
     time of the Python thread (a wait, or another process running meanwhile, costs nothing: on 2
@@ -422,19 +438,30 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda _signum, _frame: _stop.set())
     nodes: list[FormationNode] = []
+    code: Optional[int] = None  # set on every way out but an unexpected exception
+    hub = None
+    if len(makers) > 1 and shared.enabled():
+        hub = shared.SharedSubscriptions(f"process_{os.getpid()}", lambda name, **kw: FormationNode(name, **kw))
+    shared.install(hub)
     try:
         for make in makers:
             nodes.append(make())
+        shared.install(None)
+        if hub is not None and hub.node is not None:
+            nodes.append(hub.node)  # spun, flushed and destroyed with the others, last
         if len(nodes) == 1:
             nodes[0].run()  # the simulator's own loop, or spin_together
         else:
             spin_together(nodes)
-        return 0
+        code = 0
+        return code
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        code = 2
+        return code
     except (KeyboardInterrupt, ExternalShutdownException, Stopped):
-        return 0
+        code = 0
+        return code
     finally:
         _stop.set()  # a signal from now on changes nothing: the teardown below always runs to its end
         if profiler is not None:
@@ -446,6 +473,14 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
         for node in nodes:
             node.flush(max(0.0, deadline - time.monotonic()))
         faulthandler.dump_traceback_later(teardown_limit_s(len(nodes)), exit=True)
+        if len(nodes) > 1 and code is not None:
+            # a pod: its samples are delivered (flushed above); destroying its thousands of entities one by
+            # one republishes the participant's whole entity list each time (16 s and more for 100 nodes),
+            # so the process leaves with its participant instead, as a crashed one would but announced
+            rclpy.try_shutdown()
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
@@ -454,8 +489,7 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
 
 def teardown_limit_s(n_nodes: int) -> float:
     """The teardown limit of a process holding ``n_nodes`` nodes [s]: :data:`TEARDOWN_LIMIT_S` and
-    :data:`TEARDOWN_PER_NODE_S` for each node past the first (a pod of 50 UAVs destroys 100 nodes, with
-    about 4,000 publishers, subscriptions and services, which took over 6 s)."""
+    :data:`TEARDOWN_PER_NODE_S` for each node past the first (a pod's last health reports and flush)."""
     return TEARDOWN_LIMIT_S + TEARDOWN_PER_NODE_S * max(0, n_nodes - 1)
 
 
