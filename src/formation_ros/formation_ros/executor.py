@@ -10,15 +10,14 @@ entities change (an agent re-subscribes at a reconfiguration); at a wake-up only
 are ready are visited (looked up by their pointer), every ready subscription is drained (taken
 until empty) and its callback called directly; timers, services, guard conditions and waitables
 (the QoS event handlers: the simulator follows its participants' liveliness) are handled as the
-stock executor does, without tasks; the waitables are polled apart, every 50 ms at most.  It
-supports what the formation nodes use: plain (not coroutine) callbacks, one thread, no callback
-groups beyond the default.  It is the nodes' default; rclpy's executor stays the reference
-(``FORMATION_EXECUTOR=single``; docs/design.md, "Speed", has the bench figures).
+stock executor does, without tasks.  It supports what the formation nodes use: plain (not
+coroutine) callbacks, one thread, no callback groups beyond the default.  It is the nodes' default;
+rclpy's executor stays the reference (``FORMATION_EXECUTOR=single``; docs/design.md, "Speed", has
+the bench figures).
 """
 
 from __future__ import annotations
 
-import time
 from typing import Optional
 
 from rclpy.exceptions import InvalidHandle
@@ -29,8 +28,6 @@ from rclpy.utilities import get_default_context, timeout_sec_to_nsec
 from rclpy.waitable import NumberOfEntities
 
 _WITH_INFO = Subscription.CallbackType.WithMessageInfo
-#: how often the QoS event handlers are polled at most [s] (LeanExecutor.spin_once)
-EVENT_POLL_S = 0.05
 
 
 def _run(coroutine) -> None:
@@ -55,8 +52,6 @@ class LeanExecutor:
         self._wait_set = None
         self._entities: tuple = ((), (), (), (), (), ())
         self._versions: Optional[tuple] = None
-        self._event_set = None
-        self._events_due = 0.0
         self._handles: tuple = ((), (), (), (), ())
         self._at: tuple = ({}, {}, {}, {}, {})
 
@@ -78,7 +73,7 @@ class LeanExecutor:
 
     def shutdown(self, timeout_sec: Optional[float] = None) -> bool:
         self._nodes.clear()
-        self._wait_set = self._event_set = None
+        self._wait_set = None
         return True
 
     # -- the loop -----------------------------------------------------------------------------------
@@ -102,11 +97,10 @@ class LeanExecutor:
             extra = NumberOfEntities()
             for w in waitables:
                 extra += w.get_num_entities()
-            self._wait_set = _rclpy.WaitSet(len(subs), len(guards), len(timers), len(clients), len(services), 0,
-                                            self._context.handle)
-            self._event_set = _rclpy.WaitSet(
-                extra.num_subscriptions, extra.num_guard_conditions, extra.num_timers, extra.num_clients,
-                extra.num_services, extra.num_events, self._context.handle) if waitables else None
+            self._wait_set = _rclpy.WaitSet(
+                len(subs) + extra.num_subscriptions, len(guards) + extra.num_guard_conditions,
+                len(timers) + extra.num_timers, len(clients) + extra.num_clients,
+                len(services) + extra.num_services, extra.num_events, self._context.handle)
             self._entities = (subs, timers, services, clients, guards, waitables)
             # a wake-up looks up what is ready by its pointer, not by walking every entity: a pod of
             # 50 UAVs has about 1,200 of them, and a handful are ready at each wake-up
@@ -117,20 +111,8 @@ class LeanExecutor:
         return self._entities
 
     def spin_once(self, timeout_sec: Optional[float] = None) -> None:
-        """Wait up to ``timeout_sec`` (None: forever) and handle everything that is ready.
-
-        The waitables (the QoS event handlers: the simulator's 2 per UAV, following its participants'
-        liveliness) are not in the wait: they are polled, without waiting, at most every
-        :data:`EVENT_POLL_S`.  Adding them to every wait cost the simulator more than its callbacks (it
-        wakes at every answer, 60 times a step at 50 UAVs), and a liveliness change can wait 50 ms."""
+        """Wait up to ``timeout_sec`` (None: forever) and handle everything that is ready."""
         waitables = self._gather()[5]
-        if waitables:
-            now = time.monotonic()
-            if now >= self._events_due:
-                self._events_due = now + EVENT_POLL_S
-                self._poll_events(waitables)
-            cap = max(0.0, self._events_due - now)
-            timeout_sec = cap if timeout_sec is None or timeout_sec < 0 else min(timeout_sec, cap)
         sub_h, timer_h, service_h, client_h, guard_h = self._handles
         sub_at, timer_at, service_at, client_at, guard_at = self._at
         ws = self._wait_set
@@ -145,6 +127,8 @@ class LeanExecutor:
             ws.add_client(h)
         for h in guard_h:
             ws.add_guard_condition(h)
+        for w in waitables:
+            w.add_to_wait_set(ws)
         ws.wait(timeout_sec_to_nsec(timeout_sec))
         if not self._context.ok():
             raise ExternalShutdownException()
@@ -204,19 +188,9 @@ class LeanExecutor:
             g = guard_at.get(pointer)
             if g is not None and g.callback is not None:
                 g.callback()
-
-    def _poll_events(self, waitables: list) -> None:
-        """The QoS event handlers that are ready now, handled; their status must be taken, or the
-        middleware reports it again at every poll."""
-        es = self._event_set
-        es.clear_entities()
-        for w in waitables:
-            w.add_to_wait_set(es)
-        es.wait(0)
-        if not self._context.ok():
-            raise ExternalShutdownException()
-        for w in waitables:
-            if w.is_ready(es):
+        for w in waitables:  # the QoS event handlers (a stream's liveliness): their status must be taken,
+            # or the middleware reports it again at every wait and the wait never sleeps
+            if w.is_ready(ws):
                 _run(w.execute(w.take_data()))
 
     def spin(self) -> None:
