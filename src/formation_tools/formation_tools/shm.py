@@ -10,7 +10,10 @@ Fast DDS's own cleaner (``fastdds shm clean``) finds the files it may remove by 
 lock files, which the Fast DDS of these wheels does not write: it finds nothing here.  This module
 is written by hand for that reason: a file is stale when no live process maps it (``/proc/*/maps``, as
 every participant that uses a port or segment maps it) and it is older than ``min_age_s`` (a file
-just created is not mapped yet).  Only files of this user are touched: with their ``0644`` mode no
+just created is not mapped yet), and nothing is removed while any Fast DDS file is mapped: a
+live participant opens a port's files again by name, so a file it does not map at the moment may
+still be its own (removing them under a running flight stalled it: a node's input stopped
+arriving).  Only files of this user are touched: with their ``0644`` mode no
 other user's process can map them for writing, so the processes whose maps this user can read are
 all that could use them.
 """
@@ -52,6 +55,11 @@ def clean_stale(shm_dir: Path = SHM_DIR, min_age_s: float = 30.0) -> tuple[list[
     if not files:
         return [], 0
     in_use, uid, now = mapped_files(), os.getuid(), time.time()
+    if any(str(path) in in_use for path in files):
+        # a participant is alive on this host (another flight, a test's node): it may open a port's
+        # files again by name at any time (a port's semaphore is opened for a send and closed), and one
+        # removed under it splits its port in two, so samples stop arriving; remove nothing
+        return [], len(files)
     removed = []
     for path in files:
         try:
