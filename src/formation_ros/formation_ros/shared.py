@@ -76,7 +76,6 @@ class _Topic:
         self.readers: list[SharedSubscription] = []
         self.history: Optional[deque] = deque(maxlen=depth) if depth else None  # (serialized, info)
         self.subscription = None
-        self.takes = 0
 
 
 class SharedSubscriptions:
@@ -121,13 +120,8 @@ class SharedSubscriptions:
             self._topics = {k: e for k, e in self._topics.items() if e is not entry}
         return True
 
-    def takes(self) -> int:
-        """Samples taken from DDS so far, every topic."""
-        return sum(e.takes for e in self._topics.values())
-
     # -- delivery -----------------------------------------------------------------------------------
     def _take(self, entry: _Topic, raw: bytes, info) -> None:
-        entry.takes += 1
         self._replay(entry)
         msg = deserialize_message(raw, entry.msg_type)
         if entry.history is not None:
