@@ -173,3 +173,31 @@ def test_topic_echo_of_odometry_parses_back_to_its_fields(ros_process, ros_node)
     assert doc["pose"]["pose"]["orientation"]["z"] == pytest.approx(math.sin(math.pi / 4))
     assert doc["twist"]["twist"]["linear"]["x"] == 2.0 and doc["twist"]["twist"]["angular"]["z"] == 0.1
     assert len(doc["pose"]["covariance"]) == 36
+
+
+def test_a_node_held_for_release_joins_the_domain_only_when_released_and_says_so(ros_process, ros_node,
+                                                                                 params_file, tmp_path):
+    """fly starts every process at once, held before it joins the domain (formation_ros.node.RELEASE_ENV):
+    until the launcher creates the release file it makes no participant, then it writes ``<file>.up``."""
+    import time
+
+    from formation_ros.node import RELEASE_ENV
+
+    release = tmp_path / "release-uav2"
+    proc = ros_process(node_argv("fdi_monitor", params_file, "/uav2"), env={RELEASE_ENV: str(release)})
+
+    def seen() -> bool:
+        return ("fdi_monitor", "/uav2") in ros_node.node.get_node_names_and_namespaces()
+
+    t_end = time.monotonic() + 6.0  # imports done, and over one discovery period (Fast DDS re-announces every 3 s)
+    while time.monotonic() < t_end:
+        ros_node.executor.spin_once(timeout_sec=0.1)
+        assert not seen(), "a held node joined the domain"
+    assert proc.running and not (tmp_path / "release-uav2.up").exists()
+    release.touch()
+    ros_node.spin_until(lambda: seen() and (tmp_path / "release-uav2.up").exists(), 30,
+                        "the released monitor in the graph, and its .up file", [proc])
+    assert proc.stop() == 0
+    held = ros_process(node_argv("uav_agent", params_file, "/uav3"), env={RELEASE_ENV: str(tmp_path / "never")})
+    time.sleep(3.0)
+    assert held.stop() == 130 and "Traceback" not in held.log_text()  # Ctrl-C while held: no stack, exit 130

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from typing import Mapping, Optional, Sequence
 
 import numpy as np
-import scipy.linalg
 
 RANGING_STREAM = 0x52414E47  # "RANG": the ranging noise draws from a generator of its own
 
@@ -139,6 +138,8 @@ def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
     at = np.arange(len(dist))
     rows[at, 2 * ia], rows[at, 2 * ia + 1] = -unit[:, 0], -unit[:, 1]
     rows[at, 2 * ib], rows[at, 2 * ib + 1] = unit[:, 0], unit[:, 1]
+    import scipy.linalg  # here, not at the top: it costs 0.4 s to import, and every node process imports this module
+
     cond = np.finfo(float).eps * max(rows.shape)
     sol = scipy.linalg.lstsq(rows, r[keep] - dist, cond=cond, lapack_driver="gelsy",
                              check_finite=False)[0].reshape(-1, 2)

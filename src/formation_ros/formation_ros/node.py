@@ -57,6 +57,34 @@ TEARDOWN_TIMEOUT_MARK = "Timeout ("
 
 #: set by SIGINT or SIGTERM (run_node's handlers): the node stops spinning and shuts down
 _stop = threading.Event()
+#: a file the launcher creates (``formation_tools.fly``): a process started with it set does its imports,
+#: then waits for the file before it joins the ROS domain, so that the launcher's look for another flight
+#: on the domain (4 s) and the processes' imports (0.7 s of CPU each) overlap
+RELEASE_ENV = "FORMATION_RELEASE_FILE"
+
+
+_release: list[str] = []  #: the release file this process waited for (announce_up writes beside it)
+
+
+def wait_for_release() -> None:
+    """Wait for the file :data:`RELEASE_ENV` names, if it is set (before ``rclpy.init``: no DDS participant
+    exists yet, so a process the launcher never releases has touched nothing).  A SIGINT meanwhile exits 130."""
+    path = os.environ.pop(RELEASE_ENV, None)
+    if not path:
+        return
+    _release.append(path)
+    try:
+        while not os.path.exists(path):
+            time.sleep(0.01)
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None
+
+
+def announce_up() -> None:
+    """Tell the launcher that this process's DDS participant exists (its first node is made): it writes
+    ``<release file>.up``, and the launcher releases the next process (``formation_tools.fly.StartGate``)."""
+    while _release:
+        open(_release.pop() + ".up", "w").close()
 
 
 def resident_mb() -> float:
@@ -423,6 +451,7 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     time of the Python thread (a wait, or another process running meanwhile, costs nothing: on 2
     cores a publish that wakes a reader is otherwise charged the reader's work), and writes
     ``DIR/<node names>-<pid>.prof`` (read it with ``python -m pstats``; docs/design.md, "Speed")."""
+    wait_for_release()
     makers = list(make_node) if isinstance(make_node, (list, tuple)) else [make_node]
     profile_dir = os.environ.get("FORMATION_PROFILE")
     profiler = None
@@ -446,6 +475,7 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     try:
         for make in makers:
             nodes.append(make())
+            announce_up()  # after the first: the participant exists
         shared.install(None)
         if hub is not None and hub.node is not None:
             nodes.append(hub.node)  # spun, flushed and destroyed with the others, last

@@ -16,6 +16,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +35,7 @@ from formation_ros import conversions as cv
 from formation_ros import names, qos
 from formation_ros.node import (
     FLUSH_AT_STOP_S,
+    RELEASE_ENV,
     TEARDOWN_LIMIT_S,
     TEARDOWN_PER_NODE_S,
     TEARDOWN_TIMEOUT_MARK,
@@ -98,8 +100,8 @@ class Flight:
         """``argv`` run on ``host`` (``sim`` or a UAV id): in its namespace with ``--hosts netns``."""
         return [*self.hosts.prefix(host), *argv] if self.hosts is not None else list(argv)
 
-    def start(self, name: str, argv: list, log_dir: Path, host=SIM_HOST) -> RosProcess:
-        proc = RosProcess(self.on_host(host, argv), log_dir / f"{name.replace('/', '_')}.log",
+    def start(self, name: str, argv: list, log_dir: Path, host=SIM_HOST, env: Optional[dict] = None) -> RosProcess:
+        proc = RosProcess(self.on_host(host, argv), log_dir / f"{name.replace('/', '_')}.log", env=env,
                           stack_dump_on_kill=True).start()
         self.processes[name] = proc
         return proc
@@ -146,6 +148,43 @@ class Flight:
         if self.recorder is not None:
             codes["bag_recorder"] = self.recorder.stop(sigint_timeout_s=30.0)
         return codes
+
+
+#: processes released to join the domain whose DDS participant does not exist yet, at most this many per
+#: core at once (docs/design.md, "Starting the processes"): 53 processes started together (25 UAVs, one
+#: process per node) kept 2 cores at a load of 70, a participant waited over Fast DDS's fixed 2 s for a
+#: shared-memory port's lock ("Failed init_port ... open_and_lock_file failed"), and the port it then rebuilt
+#: deadlocked every process that wrote to it (``SharedMemManager::Port::regenerate_port``), the simulator too
+STARTING_PER_CPU = 2
+#: how long the launcher waits for one released process to come up before it releases the next anyway [s]
+START_PATIENCE_S = 30.0
+
+
+class StartGate:
+    """Releases held processes no faster than they come up: before each release, at most ``window``
+    processes released earlier may still be without their DDS participant (a process is up once it writes
+    ``<its release file>.up``, ``formation_ros.node.announce_up``, or once it exits, or after ``patience_s``)."""
+
+    def __init__(self, window: int, patience_s: float = START_PATIENCE_S):
+        self.window, self.patience_s = max(1, int(window)), patience_s
+        self._pending: list[tuple[RosProcess, Path, float]] = []
+
+    def release(self, proc: RosProcess, release: Path) -> None:
+        """Wait for room (:meth:`wait`), then let ``proc`` join the domain (it waits for ``release``)."""
+        self.wait()
+        release.touch()
+        self._pending.append((proc, release.with_name(release.name + ".up"), time.monotonic()))
+
+    def wait(self, most: Optional[int] = None) -> None:
+        """Until at most ``most`` (default: ``window - 1``, room for one more) released processes are not up."""
+        most = self.window - 1 if most is None else most
+        while True:
+            now = time.monotonic()
+            self._pending = [(p, up, t0) for p, up, t0 in self._pending
+                             if p.running and not up.exists() and now - t0 < self.patience_s]
+            if len(self._pending) <= most:
+                return
+            time.sleep(0.01)
 
 
 class FlightError(RuntimeError):
@@ -237,43 +276,81 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
     # part flown was written up.
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node("fly_progress")
-    found = other_simulator(node)
-    if found:
-        node.destroy_node()
-        rclpy.try_shutdown()
-        raise FlightError(f"another flight is on ROS domain {domain_id} ({', '.join(found)}); nothing was "
-                          f"started. Give this one its own domain: unset ROS_DOMAIN_ID (fly then claims a free "
-                          f"one) or pass --domain N")
     flight = Flight(run_dir, foxglove_port=foxglove_port, hosts=hosts)
     cpu0 = _children_cpu_s()
-    if foxglove_port is not None:
-        try:
-            flight.bridge = start_bridge(foxglove_port, log_dir / "foxglove_bridge.log")
-        except ConfigError as exc:
-            node.destroy_node()
-            rclpy.try_shutdown()
-            raise FlightError(f"{exc}; nothing else was started") from None
-        say(f"fly: Foxglove: open a Foxglove WebSocket connection to ws://localhost:{foxglove_port} "
-            f"(layout: docs/foxglove/formation-layout.json)")
-    flight.recorder = RosProcess(flight.on_host(SIM_HOST, [find_executable("formation_tools", "bag_recorder"), "-a",
-                                                           "-o", str(run_dir / "bag")]),
-                                 log_dir / "bag_recorder.log", stack_dump_on_kill=True).start()
-    args = ["--ros-args", "--params-file", str(params)]
-    flight.start(names.SIM_NODE, [find_executable("sim_world", "sim_world"), *args], log_dir)
     agent_process: dict[int, str] = {}  # UAV -> the process its agent runs in
-    for group in pods(list(sc.ids), layout, os.cpu_count() or 1):
-        if len(group) == 1:
-            (kind, u), = group
-            ns = ["-r", f"__ns:={names.namespace(u)}"]
-            name = f"uav{u}/{kind}"
-            flight.start(name, [find_executable(kind, kind), *args, *ns], log_dir, host=u)
-        else:  # one process, several nodes, each with its own namespace and parameters
-            uavs = sorted({u for _k, u in group})
-            name = pod_name(uavs)
-            flight.start(name, [find_executable("formation_tools", "formation_pod"), "--params-file", str(params),
-                               *(f"{kind}@{names.namespace(u)}" for kind, u in group)], log_dir, host=uavs[0])
-        agent_process.update({u: name for kind, u in group if kind == names.AGENT_NODE})
-        flight.largest_process = max(flight.largest_process, len(group))
+    # Every process starts at once but is held before it joins the domain (formation_ros.node.wait_for_release):
+    # its imports overlap the look for another flight, and a flight refused leaves no trace on the domain.
+    release_dir = Path(tempfile.mkdtemp(prefix="formation-release-"))
+    held: list[tuple[RosProcess, Path]] = []  # in start order: the process and its release file
+
+    def release_env(name: str) -> tuple[dict, Path]:
+        release = release_dir / name.replace("/", "_")
+        return {RELEASE_ENV: str(release)}, release
+
+    def start_held() -> None:
+        env, release = release_env("bag_recorder")
+        flight.recorder = RosProcess(flight.on_host(SIM_HOST, [find_executable("formation_tools", "bag_recorder"), "-a",
+                                                               "-o", str(run_dir / "bag")]),
+                                     log_dir / "bag_recorder.log", env=env, stack_dump_on_kill=True).start()
+        held.append((flight.recorder, release))
+        args = ["--ros-args", "--params-file", str(params)]
+        env, release = release_env(names.SIM_NODE)
+        held.append((flight.start(names.SIM_NODE, [find_executable("sim_world", "sim_world"), *args], log_dir,
+                                  env=env), release))
+        for group in pods(list(sc.ids), layout, os.cpu_count() or 1):
+            if len(group) == 1:
+                (kind, u), = group
+                name = f"uav{u}/{kind}"
+                argv = [find_executable(kind, kind), *args, "-r", f"__ns:={names.namespace(u)}"]
+            else:  # one process, several nodes, each with its own namespace and parameters
+                uavs = sorted({u for _k, u in group})
+                name = pod_name(uavs)
+                argv = [find_executable("formation_tools", "formation_pod"), "--params-file", str(params),
+                        *(f"{kind}@{names.namespace(u)}" for kind, u in group)]
+            env, release = release_env(name)
+            proc = flight.start(name, argv, log_dir, host=min(u for _k, u in group), env=env)
+            held.append((proc, release))
+            agent_process.update({u: name for kind, u in group if kind == names.AGENT_NODE})
+            flight.largest_process = max(flight.largest_process, len(group))
+
+    def discard_all() -> None:
+        for proc, _release in held:
+            proc.discard()
+        flight.processes.clear()
+        flight.recorder = None
+        shutil.rmtree(release_dir, ignore_errors=True)
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+    try:
+        start_held()
+        found = other_simulator(node)
+        if found:
+            discard_all()
+            raise FlightError(f"another flight is on ROS domain {domain_id} ({', '.join(found)}); nothing was "
+                              f"started. Give this one its own domain: unset ROS_DOMAIN_ID (fly then claims a free "
+                              f"one) or pass --domain N")
+        if foxglove_port is not None:
+            try:
+                flight.bridge = start_bridge(foxglove_port, log_dir / "foxglove_bridge.log")
+            except ConfigError as exc:
+                discard_all()
+                raise FlightError(f"{exc}; nothing else was started") from None
+            say(f"fly: Foxglove: open a Foxglove WebSocket connection to ws://localhost:{foxglove_port} "
+                f"(layout: docs/foxglove/formation-layout.json)")
+        gate = StartGate(STARTING_PER_CPU * (os.cpu_count() or 1))
+        for proc, release in held:
+            gate.release(proc, release)
+    except KeyboardInterrupt:  # the start is paced (StartGate): Ctrl-C may come before the flight
+        say("\nfly: interrupted while starting the nodes; stopping those started (nothing was flown)")
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        flight.interrupted = True
+        flight.stop_all()
+        shutil.rmtree(release_dir, ignore_errors=True)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        raise
     n_nodes = 1 + 2 * len(sc.ids)
     say(f"fly: {sc.name}, {n_nodes} nodes in {len(flight.processes)} processes ({mode}, layout {layout}) on ROS "
         f"domain {domain_id}{f' ({domain_source})' if domain_source else ''}, logs in {log_dir}")
@@ -364,6 +441,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             flight.check(say)
             # a pod's teardown is bounded by its own limit, which grows with its nodes: wait that long
             codes = flight.stop_all(max(10.0, FLUSH_AT_STOP_S + teardown_limit_s(flight.largest_process) + 2.0))
+            shutil.rmtree(release_dir, ignore_errors=True)
             flight.cpu_s = _children_cpu_s() - cpu0
             executor.shutdown()
             node.destroy_node()

@@ -187,6 +187,16 @@ class RosProcess:
         self._close_log()
         return self.returncode
 
+    def discard(self) -> None:
+        """Kill the process and remove its log: for a process held before it joined the ROS domain
+        (``formation_ros.node.wait_for_release``) that will never run."""
+        if self.popen is not None and self.popen.poll() is None:
+            self.popen.kill()
+        if self.popen is not None:
+            self.returncode = self.popen.wait(timeout=5.0)
+        self._close_log()
+        self.log_path.unlink(missing_ok=True)
+
     def _dump_stacks(self) -> None:
         """Ask a hung node for its Python stacks (``run_node`` registers faulthandler on SIGUSR1)."""
         try:

@@ -37,7 +37,7 @@ from rosbags.typesys.store import Typestore
 from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
 from formation_ros.conversions import message_class
 from formation_ros.names import stream_writer
-from formation_ros.node import make_executor
+from formation_ros.node import announce_up, make_executor, wait_for_release
 from formation_tools.bags.qos import SUBSCRIPTION_DEPTH, qos_from_endpoint, subscription_qos
 from formation_tools.bags.typestore import typestore, usable_type
 
@@ -349,6 +349,7 @@ def record_main(argv: Optional[Sequence[str]] = None, prog: str = "bag_recorder"
               "overwrite it (choose another -o/--output or remove it)", file=sys.stderr)
         return 2
 
+    wait_for_release()  # started by fly: joins the domain when the launcher says (formation_ros.node)
     stop = []
 
     def on_signal(signum, _frame) -> None:
@@ -367,6 +368,7 @@ def record_main(argv: Optional[Sequence[str]] = None, prog: str = "bag_recorder"
     try:
         recorder = BagRecorder(args.output, args.topics, args.all,
                                use_sim_time=args.use_sim_time, context=context)
+        announce_up()
         executor.add_node(recorder)
         # One discovery period, so that -a has seen the topics already up.
         deadline = time.monotonic() + DISCOVERY_PERIOD_S
