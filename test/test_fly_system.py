@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reference_runs import reference_run
 
-from formation_core import batch
 from formation_core import scenario as S
 from formation_tools import results
 from formation_tools.processes import RosProcess, find_executable
@@ -57,7 +57,7 @@ def read_states(path: Path) -> dict[str, np.ndarray]:
 # drags its neighbours away (the no-FDI path of the monitors, at a fifth of the cost).
 def assert_same_as_the_in_process_run(run_dir: Path, sc: S.Scenario, ref_dir: Path) -> dict:
     """The flight's summary and states equal those of ``sim`` on the same scenario; returns the summary."""
-    expected = results.write_run(ref_dir, batch.run(sc))
+    expected = results.write_run(ref_dir, reference_run(sc))
     got = json.loads((run_dir / "summary.json").read_text())
     assert got["mode"] == "lockstep"
     for key in ("failures", "detections", "false_alarms", "missed", "index_sets"):
@@ -306,9 +306,9 @@ def test_a_flight_cut_short_by_the_simulator_dying_says_so(tmp_path, ros_node):
 def test_two_flights_at_once_each_fly_their_own_domain_and_a_third_on_a_taken_one_is_refused(tmp_path):
     # ROS_DOMAIN_ID unset, as in a user's shell: each flight claims a free domain of its own
     unset = {"ROS_DOMAIN_ID": ""}
-    # the first flight is the longer one: the checks below run while it flies (120 s of sim time is
-    # some 40 s of wall time at x3, where the checks take about 15 s)
-    runs = [(tmp_path / "a", ["--fail", "2@5", "--duration", "120"]),
+    # the first flight is the longer one: the checks below run while it flies (80 s of sim time is
+    # some 40 s of wall time at x2, beside the second flight, where the checks take about 20 s)
+    runs = [(tmp_path / "a", ["--fail", "2@5", "--duration", "80"]),
             (tmp_path / "b", ["--fail", "5@8", "--duration", "20"])]
     flights = [start_fly(d, *a, env=unset) for d, a in runs]
     a_dir = flights[0][1]

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from reference_runs import reference_run
 
 from formation_core import batch
 from formation_core import scenario as S
@@ -15,7 +16,7 @@ EQ31 = {"2": [2, 3, 4], "3": [2, 3, 6], "4": [2, 4], "6": [3, 6]}
 
 @pytest.fixture(scope="module")
 def with_fdi():
-    rec = batch.run(S.load("paper"))
+    rec = reference_run(S.load("paper"))  # the lockstep flight's test compares with the same run
     return rec, results.summarise(rec)
 
 
@@ -65,7 +66,7 @@ def test_without_detection_the_neighbours_are_dragged_away(without_fdi, with_fdi
 
 
 def test_runs_are_deterministic_and_the_seed_matters():
-    sc = S.load("paper").with_overrides(noise_sigma_m=0.1, duration_s=140.0)
+    sc = S.load("paper").with_overrides(noise_sigma_m=0.1, duration_s=95.0)  # UAV 1 fails at 85 s
     a, b = batch.run(sc), batch.run(sc)
     assert np.array_equal(a.states, b.states)
     c = batch.run(sc.with_overrides(seed=2))
