@@ -30,6 +30,7 @@ from typing import Optional
 from formation_core.errors import BadMessage
 from formation_core.fdi.indices import IndexArray
 from formation_core.fdi.monitor import STALE_AFTER_S, Isolation, MonitorCore
+from formation_core.fdi.twin import TwinPool
 from formation_core.lockstep import MonitorSteps
 from formation_core.plausibility import Plausibility, Screen
 from formation_core.ranging import Ranges
@@ -43,6 +44,17 @@ from formation_ros.params import declare_monitor
 
 #: broadcasts whose ranges wait for their step at most (a flood of future stamps cannot grow the node)
 MAX_PENDING_RANGES = 100
+#: the twins and predictions the lockstep monitors of this process share (a pod's), by what they are built
+#: from: each judged UAV's next predictions are flown once for all its judges here, and all of them in one
+#: vectorised call a step, as in the in-process run (formation_core.fdi.conformance.PredictionPool)
+_POOLS: dict[tuple, TwinPool] = {}
+
+
+def process_pool(reference, gains, vehicle, dt_s: float, substeps: int) -> TwinPool:
+    """The :class:`TwinPool` of this process for these parameters (made on first use)."""
+    pool = TwinPool(reference, gains, vehicle, dt_s, substeps)
+    return _POOLS.setdefault(pool.signature(), pool)
+
 
 class MonitorNode(FormationNode):
     def __init__(self, **node_kw) -> None:
@@ -57,8 +69,12 @@ class MonitorNode(FormationNode):
             # Its monitors settle on one history from every monitor's announcements (fdi.agreement), so they
             # hear every monitor: fdi.local is a lockstep rule
             fdi = replace(fdi, floor_never_under_calibration=True, horizon_s=0.0, local=False)
+        # in lockstep every monitor of the process is at the same step (the pool keeps only the last two);
+        # in real time each keeps its own
+        twins = (process_pool(self.p.reference, self.p.gains, self.p.vehicle, self.p.dt_s, self.p.substeps)
+                 if self.p.mode == "lockstep" else None)
         self.core = MonitorCore(self.uav, m.graph, self.p.reference, fdi, self.p.vehicle, self.p.gains,
-                                self.p.dt_s, self.p.substeps, delay_steps=m.delay_steps)
+                                self.p.dt_s, self.p.substeps, twins=twins, delay_steps=m.delay_steps)
         self.core.leave_s = m.leave_s
         self.ranges: dict[int, Ranges] = {}  # step -> the radio ranges of its broadcast
         # fdi.local: the states of the UAVs it sees and the indices of the monitors it hears, no more

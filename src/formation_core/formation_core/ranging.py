@@ -100,6 +100,15 @@ class Ranger:
                       r_m=tuple(float(r) for r in (d + noise)[keep]))
 
 
+def solver():
+    """SciPy's ``linalg.lstsq``, imported on first use: it costs 0.37 s of CPU and about 20 MB, and every
+    node process imports this module, where only a monitor solves (:class:`MonitorCore` asks for it when
+    it is made, so that a node's first step and its memory growth do not carry the import)."""
+    import scipy.linalg
+
+    return scipy.linalg.lstsq
+
+
 def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
                 members: Optional[Sequence[int]] = None) -> dict[int, float]:
     """The least-norm estimate of how far each UAV's broadcast position is off its true one [m], from the
@@ -138,10 +147,8 @@ def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
     at = np.arange(len(dist))
     rows[at, 2 * ia], rows[at, 2 * ia + 1] = -unit[:, 0], -unit[:, 1]
     rows[at, 2 * ib], rows[at, 2 * ib + 1] = unit[:, 0], unit[:, 1]
-    import scipy.linalg  # here, not at the top: it costs 0.4 s to import, and every node process imports this module
-
     cond = np.finfo(float).eps * max(rows.shape)
-    sol = scipy.linalg.lstsq(rows, r[keep] - dist, cond=cond, lapack_driver="gelsy",
+    sol = solver()(rows, r[keep] - dist, cond=cond, lapack_driver="gelsy",
                              check_finite=False)[0].reshape(-1, 2)
     norms = np.hypot(sol[:, 0], sol[:, 1]).tolist()
     return {u: norms[k] for k, u in enumerate(members) if ranged[k]}

@@ -165,9 +165,8 @@ def _foxglove_port(value: str) -> int:
 def cmd_fly(args: argparse.Namespace) -> int:
     import json
     import os
-    import time
 
-    from formation_tools import domains, flight_record, fly, netns, results, shm
+    from formation_tools import domains, fly, netns, results, shm
 
     base, sc = _load_flight(args)
     cuts = tuple(netns.parse_cut(c, sc.ids) for c in args.cut_link or ())
@@ -236,6 +235,18 @@ def cmd_fly(args: argparse.Namespace) -> int:
     finally:
         if hosts is not None:  # the nodes are stopped: the namespaces, veths and bridge go now
             hosts.destroy()
+    try:
+        return _fly_results(args, sc, mode, run_dir, flight, wall, domain, hosts)
+    finally:
+        fly.close_launcher(flight)  # after the results: a hang there costs no result
+
+
+def _fly_results(args, sc, mode, run_dir, flight, wall, domain, hosts) -> int:
+    """``fly``'s results from its bag, printed and written to the run folder; the exit code."""
+    import json
+    import time
+
+    from formation_tools import flight_record, netns
     bag_dir = run_dir / "bag"
     if not (bag_dir / "metadata.yaml").is_file():
         print(f"error: no bag was written to {bag_dir}; see {run_dir / 'logs' / 'bag_recorder.log'}", file=sys.stderr)

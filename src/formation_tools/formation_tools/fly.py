@@ -10,6 +10,7 @@ then computed from the bag.
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import resource
 import shutil
@@ -20,7 +21,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -79,6 +80,8 @@ class Flight:
     cuts: list[dict] = field(default_factory=list)
     #: process faults the launcher caused (--fail UAV@TIME:crash|hang): process name -> (kind, sim time)
     injected: dict[str, tuple[str, float]] = field(default_factory=dict)
+    #: the launcher's own rclpy teardown, left for :func:`close_launcher`
+    close_ros: Optional[Callable[[], None]] = None
 
     def shutdown_report(self) -> dict:
         """How the nodes stopped: the slowest from SIGINT to exit, and those forced or killed."""
@@ -185,6 +188,26 @@ class StartGate:
             if len(self._pending) <= most:
                 return
             time.sleep(0.01)
+
+
+#: the longest the launcher's own rclpy teardown may take once the results are written [s]
+LAUNCHER_TEARDOWN_S = 20.0
+
+
+def close_launcher(flight: Flight) -> None:
+    """The launcher's node, executor and context, destroyed after the flight's results are written: once,
+    in a clean-clone CI run, the launcher never came back from that teardown after a flight with a killed
+    agent (the nodes and the recorder had stopped, the bag was closed, no result was written; not seen
+    again in the runs after). So the results come first, and past :data:`LAUNCHER_TEARDOWN_S` faulthandler
+    prints the launcher's stacks and exits 1."""
+    if flight.close_ros is None:
+        return
+    faulthandler.dump_traceback_later(LAUNCHER_TEARDOWN_S, exit=True)
+    try:
+        flight.close_ros()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+        flight.close_ros = None
 
 
 class FlightError(RuntimeError):
@@ -443,9 +466,12 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             codes = flight.stop_all(max(10.0, FLUSH_AT_STOP_S + teardown_limit_s(flight.largest_process) + 2.0))
             shutil.rmtree(release_dir, ignore_errors=True)
             flight.cpu_s = _children_cpu_s() - cpu0
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown()
+
+            def close_ros() -> None:
+                executor.shutdown()
+                node.destroy_node()
+                rclpy.try_shutdown()
+            flight.close_ros = close_ros  # after the results are written (close_launcher)
         finally:
             signal.signal(signal.SIGINT, previous)
     for name, code in codes.items():

@@ -35,7 +35,7 @@ from formation_core.fdi.thresholds import ThresholdTable
 from formation_core.fdi.twin import FormationTwin, TwinPool, WindEstimate
 from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, remove_uav, stability
 from formation_core.linearisation import output_point
-from formation_core.ranging import OffsetPool, Ranges
+from formation_core.ranging import OffsetPool, Ranges, solver
 from formation_core.reference import FormationReference, step_index
 
 #: real time: a peer's shared entries older than this (behind the step before the one decided) are
@@ -213,6 +213,7 @@ class MonitorCore:
                  twins: Optional[TwinPool] = None, offsets: Optional[OffsetPool] = None, delay_steps: int = 0):
         self.uav = uav
         self.offsets = offsets or OffsetPool()
+        solver()  # imported now, not at the first step (formation_core.ranging.solver)
         self.rows0 = copy_receive_from(receive_from)
         self.rows = copy_receive_from(receive_from)
         self.k_def = default_degrees(self.rows)
