@@ -66,6 +66,35 @@ RELEASE_ENV = "FORMATION_RELEASE_FILE"
 _release: list[str] = []  #: the release file this process waited for (announce_up writes beside it)
 
 
+class HealthBatch:
+    """The health reports of the nodes of one process (a pod), sent as one ``DiagnosticArray`` once every
+    node has reported (each still reports every :data:`HEALTH_PERIOD_S`): a 100-node pod sent 100 arrays
+    a second, 6.7 % of its CPU in those publishes alone (py-spy, 2026-12-17; docs/design.md, "Speed").
+    The array holds one status per node, as ``diagnostic_aggregator`` output does; every reader of
+    ``/diagnostics`` here takes every status of an array (``conversions.diagnostic_values``).  A node's
+    last report, at its shutdown, is sent on its own."""
+
+    def __init__(self) -> None:
+        self.members: set[str] = set()
+        self.held: dict[str, Any] = {}
+
+    def join(self, node: "FormationNode") -> None:
+        self.members.add(node.get_fully_qualified_name())
+
+    def add(self, node: "FormationNode", msg: DiagnosticArray) -> None:
+        self.held[node.get_fully_qualified_name()] = msg
+        if self.members.issubset(self.held):
+            out = DiagnosticArray()
+            out.header.stamp = msg.header.stamp
+            out.status = [st for m in self.held.values() for st in m.status]
+            self.held.clear()
+            node._diag_pub.publish(out)
+
+
+#: the process's HealthBatch while several nodes share it (run_node), else empty
+_health_batch: list[HealthBatch] = []
+
+
 def wait_for_release() -> None:
     """Wait for the file :data:`RELEASE_ENV` names, if it is set (before ``rclpy.init``: no DDS participant
     exists yet, so a process the launcher never releases has touched nothing).  A SIGINT meanwhile exits 130."""
@@ -339,7 +368,7 @@ class FormationNode(Node):
         a step that has not moved since the last report lists ``waiting_for()`` (``(kind, uav)``
         inputs of :mod:`formation_core.lockstep`) as the topics it lacks."""
 
-        def report() -> None:
+        def report(last: bool = False) -> None:
             if waiting_for is not None and step is not None and self._ready_timer is None:
                 self.health.note_progress(step(), lambda: [input_topic(kind, u) for kind, u in waiting_for()])
             self.health.values.update({k: str(v) for k, v in values().items()})
@@ -347,16 +376,22 @@ class FormationNode(Node):
             self.health.values["cpu_s"] = f"{time.process_time():.3f}"  # this process's, all threads
             self.health.values["pid"] = str(os.getpid())
             self.check_writers()
-            self._diag_pub.publish(cv.diagnostics_msg(self.health, self.get_clock().now().to_msg()))
+            msg = cv.diagnostics_msg(self.health, self.get_clock().now().to_msg())
+            if _health_batch and not last:
+                _health_batch[0].add(self, msg)
+            else:
+                self._diag_pub.publish(msg)
 
         self.create_timer(HEALTH_PERIOD_S, report, clock=self.wall)
+        if _health_batch:
+            _health_batch[0].join(self)
         self._report = report
 
     def final_report(self) -> None:
         """The last health report, at shutdown (the bag's last word on what this node dropped)."""
         if self._report is not None:
             try:
-                self._report()
+                self._report(last=True)
             except Exception as exc:  # never let the report stop the teardown
                 self.get_logger().error(f"last health report failed: {exc}")
 
@@ -472,6 +507,8 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     if len(makers) > 1 and shared.enabled():
         hub = shared.SharedSubscriptions(f"process_{os.getpid()}", lambda name, **kw: FormationNode(name, **kw))
     shared.install(hub)
+    if len(makers) > 1:
+        _health_batch[:] = [HealthBatch()]
     try:
         for make in makers:
             nodes.append(make())
