@@ -337,14 +337,17 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             agent_process.update({u: name for kind, u in group if kind == names.AGENT_NODE})
             flight.largest_process = max(flight.largest_process, len(group))
 
+    def leave_start() -> None:  # no flight: the release files and the launcher's own node go
+        shutil.rmtree(release_dir, ignore_errors=True)
+        node.destroy_node()
+        rclpy.try_shutdown()
+
     def discard_all() -> None:
         for proc, _release in held:
             proc.discard()
         flight.processes.clear()
         flight.recorder = None
-        shutil.rmtree(release_dir, ignore_errors=True)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        leave_start()
 
     try:
         start_held()
@@ -370,9 +373,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         flight.interrupted = True
         flight.stop_all()
-        shutil.rmtree(release_dir, ignore_errors=True)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        leave_start()
         raise
     n_nodes = 1 + 2 * len(sc.ids)
     say(f"fly: {sc.name}, {n_nodes} nodes in {len(flight.processes)} processes ({mode}, layout {layout}) on ROS "
