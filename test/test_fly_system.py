@@ -215,7 +215,7 @@ def test_inject_failure_on_a_running_system_is_isolated(tmp_path, ros_node):
     fly, run_dir = start_fly(tmp_path, "--fail", "none", "--duration", "30")
     reports = []
     for u in range(1, 7):
-        ros_node.node.create_subscription(FailureReport, names.failure_topic(u), reports.append, qos.EVENTS)
+        ros_node.node.create_subscription(FailureReport, names.failure_topic(u), reports.append, qos.EVENTS_IN)
     wait_for_sim_time(ros_node, 8.0, 120, [fly])
     client = ros_node.node.create_client(InjectFailure, names.INJECT_FAILURE)
     ros_node.spin_until(client.service_is_ready, 20, "the inject_failure service", [fly])

@@ -289,7 +289,7 @@ def test_service_list_call_and_inject_on_the_running_flight(flight, capsys):
     # the short form: refusals print the simulator's reason and exit 1
     reports = []
     for u in UAVS:
-        flight.node.node.create_subscription(FailureReport, names.failure_topic(u), reports.append, qos.EVENTS)
+        flight.node.node.create_subscription(FailureReport, names.failure_topic(u), reports.append, qos.EVENTS_IN)
     rc, out, err = run(capsys, "inject", "9", "stop")
     assert (rc, out) == (1, "") and "inject: refused: unknown UAV 9" in err, err
     rc, out, err = run(capsys, "inject", "4", "stop")

@@ -201,3 +201,50 @@ def test_a_node_held_for_release_joins_the_domain_only_when_released_and_says_so
     held = ros_process(node_argv("uav_agent", params_file, "/uav3"), env={RELEASE_ENV: str(tmp_path / "never")})
     time.sleep(3.0)
     assert held.stop() == 130 and "Traceback" not in held.log_text()  # Ctrl-C while held: no stack, exit 130
+
+
+BURST_SCRIPT = """
+import sys, rclpy
+from rclpy.node import Node
+from formation_msgs.msg import LockstepAck
+from formation_ros import conversions as cv, names, qos
+rclpy.init()
+node = Node("ready_burst")
+pubs = [node.create_publisher(LockstepAck, names.LOCKSTEP_READY, qos.EVENTS) for _ in range(int(sys.argv[1]))]
+for i, pub in enumerate(pubs):
+    pub.publish(cv.ack_msg(f"p{i}", 0))
+print("published", flush=True)
+rclpy.spin(node)
+"""
+
+
+def test_a_reader_of_one_off_events_keeps_every_writer_s_sample_however_many_come_at_once(ros_process, ros_node):
+    """200 nodes announce ``/lockstep/ready`` at once in a 100-UAV flight. A reader's keep-last depth counts the
+    samples of every writer of the topic together, so the simulator's reader of depth 100 (``qos.EVENTS``) dropped
+    two nodes' announcements, and the simulator waited its whole start timeout for them. Its readers keep all
+    (``qos.EVENTS_IN``): 150 writers' samples, taken only after they have all arrived, are all there."""
+    import sys
+    import time
+
+    from formation_msgs.msg import LockstepAck
+    from formation_ros import conversions as cv
+    from formation_ros import names, qos
+
+    n = 150
+    got: dict[str, set] = {"EVENTS": set(), "EVENTS_IN": set()}
+    for name in got:
+        ros_node.node.create_subscription(LockstepAck, names.LOCKSTEP_READY,
+                                          lambda m, name=name: got[name].add(cv.ack_of(m)[0]), getattr(qos, name))
+    proc = ros_process([sys.executable, "-c", BURST_SCRIPT, str(n)], log_name="ready_burst")
+    deadline = time.monotonic() + 60
+    while "published" not in proc.log_text():  # not spinning: the samples pile up in the readers' histories
+        proc.check_alive()
+        assert time.monotonic() < deadline, "the writers never published"
+        time.sleep(0.2)
+    time.sleep(3.0)
+    ros_node.spin_until(lambda: len(got["EVENTS_IN"]) == n, 30, f"the {n} writers' samples", [proc])
+    t_end = time.monotonic() + 1.0
+    while time.monotonic() < t_end:
+        ros_node.executor.spin_once(timeout_sec=0.05)
+    assert got["EVENTS_IN"] == {f"p{i}" for i in range(n)}
+    assert len(got["EVENTS"]) <= 100 < n  # the burst did overflow a depth-100 reader: the case above is the real one

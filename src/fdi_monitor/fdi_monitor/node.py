@@ -95,12 +95,12 @@ class MonitorNode(FormationNode):
         inputs = [self.sub(FormationStates, names.STATES, self.on_states, qos.STREAM)]
         inputs += [self.sub(FdiIndexArray, names.fdi_index_topic(u), lambda m, u=u: self.on_index(u, m), qos.STREAM)
                    for u in self.hears]
-        self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS)
+        self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS_IN)
         if not self.lockstep:  # real time: follow one agreed history (formation_core.fdi.agreement)
             for u in ids:
                 if u != self.uav:
                     self.sub(FailureReport, names.failure_topic(u), lambda msg, u=u: self.on_peer_failure(u, msg),
-                             qos.EVENTS)
+                             qos.EVENTS_IN)
         self.stale_steps = max(1, round(STALE_AFTER_S / self.p.dt_s))
         # said at once: a monitor started alone is otherwise silent until its inputs have publishers
         self.get_logger().info(

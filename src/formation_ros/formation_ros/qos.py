@@ -14,7 +14,12 @@ the publishers already on a topic (what the recorder, ``topic echo`` and ``bag p
   and an agent slow to take a row still finds it when its monitor changes epoch at two successive steps
   (an isolation, then the removal it hears of the next step: fdi.local).
 - :data:`EVENTS` (ready, dead, fault events, failure reports): reliable, transient local, keep
-  last 100, so a reader keeps the one-off messages of every publisher, not only the last.
+  last 100 on the writer, so a late reader still gets each publisher's one-off messages.
+- :data:`EVENTS_IN`: what every reader of an :data:`EVENTS` topic subscribes with: the same, but keep
+  all.  A reader's keep-last depth bounds its history across *all* the topic's writers, not per
+  writer: at 100 UAVs the 200 nodes' ``/lockstep/ready`` samples came in one burst, the simulator's
+  reader of depth 100 kept the last 100 it had not yet taken and dropped the others, and the
+  simulator waited its whole start timeout (603 s) for two nodes that had announced themselves.
 - :data:`CLOCK`: best effort, keep last 1, as rclpy's time source subscribes.
 - :data:`STATUS` (``/diagnostics``, markers): the ROS default, keep last 10.
 """
@@ -42,6 +47,8 @@ LATCHED = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=Reli
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 EVENTS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+EVENTS_IN = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
                    durability=DurabilityPolicy.VOLATILE)
 STATUS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,

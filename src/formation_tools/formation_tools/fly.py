@@ -388,7 +388,15 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
 
     seen = {"t": 0.0}
     events: list[str] = []
-    node.create_subscription(ClockMsg, names.CLOCK, lambda m: seen.__setitem__("t", cv.clock_s(m)), qos.CLOCK)
+    clocked: list[bool] = []  # the simulator's first /clock: the start is over
+    ready: set[str] = set()
+
+    def on_clock(m) -> None:
+        seen["t"] = cv.clock_s(m)
+        clocked[:] = [True]
+
+    node.create_subscription(ClockMsg, names.CLOCK, on_clock, qos.CLOCK)
+    node.create_subscription(LockstepAck, names.LOCKSTEP_READY, lambda m: ready.add(cv.ack_of(m)[0]), qos.EVENTS_IN)
 
     def on_fault(m) -> None:
         try:
@@ -398,7 +406,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             return
         events.append(f"UAV {f.uav} failed ({f.kind}) at {f.time_s:.2f} s")
 
-    node.create_subscription(FaultEvent, names.FAULT_EVENTS, on_fault, qos.EVENTS)
+    node.create_subscription(FaultEvent, names.FAULT_EVENTS, on_fault, qos.EVENTS_IN)
     reported: set[tuple] = set()
 
     def on_failure(m) -> None:
@@ -413,9 +421,9 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
                           + (f" (with the entries of monitors {list(n.stale)} stale)" if n.stale else ""))
 
     for u in sc.ids:
-        node.create_subscription(FailureReport, names.failure_topic(u), on_failure, qos.EVENTS)
+        node.create_subscription(FailureReport, names.failure_topic(u), on_failure, qos.EVENTS_IN)
     node.create_subscription(LockstepAck, names.LOCKSTEP_DEAD, lambda m: events.append(f"{cv.ack_of(m)[0]} lost"),
-                             qos.EVENTS)
+                             qos.EVENTS_IN)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     t0 = time.monotonic()
@@ -446,6 +454,9 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
                 last = now
                 rtf = seen["t"] / (now - t0) if now > t0 else 0.0
                 line = f"fly: t = {seen['t']:6.1f} / {sc.duration_s:g} s  (x{rtf:.1f} real time)"
+                if not clocked and mode == "lockstep":  # the simulator waits for every node's /lockstep/ready
+                    line = (f"fly: starting: {len(ready)} of {2 * len(sc.ids)} nodes ready "
+                            f"({now - t0:.0f} s)")
                 print(("\r" + line) if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
         wall = time.monotonic() - t0
         for _ in range(5):

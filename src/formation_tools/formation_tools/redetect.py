@@ -64,7 +64,7 @@ def redetect(run_dir: Path, thresholds: Optional[Path], out_dir: Path, timeout_s
     ready: set[str] = set()
     barrier = Barrier([names.monitor_name(u) for u in ids], timeout_s=timeout_s)
     reports: dict[int, dict] = {}
-    node.create_subscription(LockstepAck, names.LOCKSTEP_READY, lambda m: ready.add(cv.ack_of(m)[0]), qos.EVENTS)
+    node.create_subscription(LockstepAck, names.LOCKSTEP_READY, lambda m: ready.add(cv.ack_of(m)[0]), qos.EVENTS_IN)
     for u in ids:
         node.create_subscription(FdiIndexArray, names.fdi_index_topic(u),
                                  lambda m, u=u: barrier.answer(names.monitor_name(u), cv.grid_step(m.header.stamp, dt)),
@@ -82,7 +82,7 @@ def redetect(run_dir: Path, thresholds: Optional[Path], out_dir: Path, timeout_s
                 r.update(time_s=n.time_s, by=list(n.reporters))
             r.setdefault("decided_by", []).append(u)
 
-        node.create_subscription(FailureReport, names.failure_topic(u), on_report, qos.EVENTS)
+        node.create_subscription(FailureReport, names.failure_topic(u), on_report, qos.EVENTS_IN)
     pub = node.create_publisher(FormationStates, names.STATES, qos.STREAM)
 
     def spin_until(cond, limit_s: float) -> bool:

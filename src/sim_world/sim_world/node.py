@@ -117,7 +117,7 @@ class SimNode(FormationNode):
         for u in self.monitors:  # a monitor's answer to step k is its index array of step k
             self.sub(FdiIndexArray, names.fdi_index_topic(u), lambda m, u=u: self.on_index(u, m), qos.STREAM,
                      liveliness=lambda info, u=u: self.on_liveliness(names.monitor_name(u), info))
-        self.sub(LockstepAck, names.LOCKSTEP_READY, self.on_ready, qos.EVENTS)
+        self.sub(LockstepAck, names.LOCKSTEP_READY, self.on_ready, qos.EVENTS_IN)
         self.create_service(InjectFailure, names.INJECT_FAILURE, self.on_inject)
         self.commands: StepInbox = StepInbox(self.health, "cmd")
         # Real time, before an agent's first command: each autopilot holds its speed and turn rate.

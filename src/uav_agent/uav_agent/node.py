@@ -58,8 +58,8 @@ class AgentNode(FormationNode):
         self.cmd_pub = self.pub(TwistStamped, names.CMD_VEL, qos.STREAM)
         self.sub(Adjacency, names.ADJACENCY, self.on_adjacency, qos.LATCHED)
         self.sub(FdiIndexArray, names.FDI_INDEX, self.on_monitor, qos.STREAM)
-        self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS)
-        self.sub(LockstepAck, names.RADIO_SILENT, self.on_radio_silent, qos.EVENTS)
+        self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS_IN)
+        self.sub(LockstepAck, names.RADIO_SILENT, self.on_radio_silent, qos.EVENTS_IN)
         self.odom_subs: dict[int, object] = {}
         self.resubscribe()
         self.announce_ready_when(lambda: list(self.odom_subs.values()), names.agent_name(self.uav),
