@@ -165,15 +165,53 @@ def test_a_real_time_flight_on_a_loaded_machine_isolates_nothing(tmp_path):
     assert s["memory"]["max_growth_mb"] < 10.0  # nothing accumulates (the 10-minute figure is in the README)
 
 
-def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_that_uav_on_one_graph(tmp_path):
+def paper_with(tmp_path: Path, **fdi) -> Path:
+    """The paper scenario with ``fdi`` keys overridden, written beside its threshold table in ``tmp_path``."""
+    import shutil
+
+    import yaml
+
+    raw = yaml.safe_load((S.scenarios_dir() / "paper.yaml").read_text())
+    raw["fdi"].update(fdi)
+    shutil.copy(S.scenarios_dir() / "paper.thresholds.yaml", tmp_path / "paper.thresholds.yaml")
+    path = tmp_path / "paper_override.yaml"
+    path.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return path
+
+
+@pytest.mark.parametrize("local", [True, False], ids=["local", "formation_wide"])
+def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_that_uav_on_one_graph(
+        tmp_path, ros_node, local):
+    from formation_core.fdi.neighbourhood import neighbourhood
     from formation_ros import conversions as cv
     from formation_ros import names
     from formation_tools.bags.read import read_messages
 
     # the link model in real time too: each agent picks, of what has arrived, the sample its link gives;
     # and a leave while UAV 3's timer runs, which the monitors agree on and which does not restart it
-    fly, run_dir = start_fly(tmp_path, "--realtime", "--fail", "3@4", "--duration", "15", "--delay", "2",
+    scenario = ["paper"] if local else [str(paper_with(tmp_path, local=False))]
+    fly, run_dir = start_fly(tmp_path, *scenario, "--realtime", "--fail", "3@4", "--duration", "15", "--delay", "2",
                              "--loss", "0.05", "--leave", "5@8")
+    # what each monitor listens to while it flies: with fdi.local (the default) the index arrays of its
+    # neighbourhood and no failure report (a removal spreads through the arrays); formation-wide every
+    # monitor's arrays and reports, to settle one history (formation_core.fdi.agreement)
+    wait_for_sim_time(ros_node, 1.0, 120, [fly])
+    sc = S.load("paper")
+    ref = sc.reference()
+    slots = {u: ref.slots0[k] for k, u in enumerate(ref.ids)}
+    for u in sc.ids:
+        topics = {t for t, _ in ros_node.node.get_subscriber_names_and_types_by_node(names.MONITOR_NODE,
+                                                                                     names.namespace(u))}
+        indices = {v for v in sc.ids if names.fdi_index_topic(v) in topics}
+        reports = {v for v in sc.ids if names.failure_topic(v) in topics}
+        others = set(sc.ids) - {u}
+        if local:
+            assert indices == set(neighbourhood(u, sc.receive_from, slots, sc.fdi.detect_range_m).hears), (u, topics)
+            assert reports == set(), (u, topics)
+        else:
+            assert indices == others and reports == others, (u, topics)
+    heard = sum(len(neighbourhood(u, sc.receive_from, slots, sc.fdi.detect_range_m).hears) for u in sc.ids)
+    assert heard < 30  # the paper's neighbourhoods leave some monitor out (1, 4 and 6 hear four of five)
     assert fly.wait(timeout_s=120) == 0, fly.log_tail(40)
     node_logs_are_clean(run_dir)
     s = json.loads((run_dir / "summary.json").read_text())
@@ -191,6 +229,36 @@ def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_t
     assert all(last[u].failed == (3,) and last[u].epoch == 2 for u in survivors)
     # every monitor's own row is its row of the one agreed graph
     assert {str(u): sorted(last[u].receive_from) for u in survivors} == s["topology"][-1]["neighbors"]
+
+
+@pytest.mark.timeout(300)
+def test_a_real_time_flight_of_12_uavs_in_pods_isolates_the_failed_one_from_local_information(tmp_path):
+    """In real time the monitors of a pod are at different steps: they once shared one prediction pool, which
+    dropped the predictions of a monitor one step behind (a KeyError stopped both pods at the start of the
+    first 12-UAV real-time flight). Each keeps its own there; and with fdi.local each hears its neighbourhood."""
+    from formation_core.fdi.neighbourhood import neighbourhood
+    from formation_tools.bench import scale_scenario
+
+    path = scale_scenario(12, tmp_path / "scenarios")  # a generated wedge, its thresholds at the floor
+    sc = S.load(str(path))
+    ref = sc.reference()
+    slots = {u: ref.slots0[k] for k, u in enumerate(ref.ids)}
+    hears = {u: neighbourhood(u, sc.receive_from, slots, sc.fdi.detect_range_m).hears for u in sc.ids}
+    assert min(len(h) for h in hears.values()) < 6  # a monitor hears fewer than half of the 11 others
+    fly, run_dir = start_fly(tmp_path, str(path), "--realtime", "--layout", "pods", "--fail", "4@4",
+                             "--duration", "14")
+    assert fly.wait(timeout_s=240) == 0, fly.log_tail(40)
+    for log in (run_dir / "logs").glob("*.log"):
+        assert "Traceback" not in log.read_text(errors="replace"), log.name
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["mode"] == "realtime" and s["completed"]
+    assert [d["uav"] for d in s["detections"]] == [4] and s["false_alarms"] == [], (s["detections"], s["false_alarms"])
+    assert 5.0 <= s["detections"][0]["delay_s"] <= 7.0
+    final = {int(u): row for u, row in s["topology"][-1]["neighbors"].items()}
+    assert 4 not in final and all(4 not in row for row in final.values())
+    pods = "\n".join(p.read_text(errors="replace") for p in (run_dir / "logs").glob("pod_*.log"))
+    for u in sc.ids:  # each monitor says what it listens to when it starts
+        assert (f"the indices of monitors {', '.join(map(str, hears[u]))} (" in pods), u
 
 
 def wait_for_sim_time(node: TestNode, t_s: float, timeout_s: float, processes) -> None:

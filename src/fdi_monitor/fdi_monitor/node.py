@@ -66,9 +66,10 @@ class MonitorNode(FormationNode):
         if self.p.mode != "lockstep":
             # real time: late inputs make errors the noise estimate does not see, and velocity gaps the
             # horizon would amplify; not measured yet, so real time keeps the floor and the index it had.
-            # Its monitors settle on one history from every monitor's announcements (fdi.agreement), so they
-            # hear every monitor: fdi.local is a lockstep rule
-            fdi = replace(fdi, floor_never_under_calibration=True, horizon_s=0.0, local=False)
+            # With fdi.local (the default) a monitor hears its neighbourhood, as in lockstep: a removal
+            # spreads through the index arrays. With fdi.local: false it hears every monitor and settles
+            # on one history from their announcements (formation_core.fdi.agreement)
+            fdi = replace(fdi, floor_never_under_calibration=True, horizon_s=0.0)
         # in lockstep every monitor of the process is at the same step (the pool keeps only the last two);
         # in real time each keeps its own
         twins = (process_pool(self.p.reference, self.p.gains, self.p.vehicle, self.p.dt_s, self.p.substeps)
@@ -96,7 +97,7 @@ class MonitorNode(FormationNode):
         inputs += [self.sub(FdiIndexArray, names.fdi_index_topic(u), lambda m, u=u: self.on_index(u, m), qos.STREAM)
                    for u in self.hears]
         self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS_IN)
-        if not self.lockstep:  # real time: follow one agreed history (formation_core.fdi.agreement)
+        if not self.lockstep and not self.core.local:  # real time, formation-wide: one agreed history
             for u in ids:
                 if u != self.uav:
                     self.sub(FailureReport, names.failure_topic(u), lambda msg, u=u: self.on_peer_failure(u, msg),
@@ -201,15 +202,16 @@ class MonitorNode(FormationNode):
 
     def realtime_tick(self) -> None:
         latest = self.steps.odometry.latest
-        if len(latest) < len(self.p.ids):
+        seen = self.core.sees  # fdi.local: the UAVs of its neighbourhood; else every UAV
+        if len(latest) < len(seen):
             self.health.count("waiting_for_odometry")
             return
         # one broadcast carries every present UAV, so they share the newest step; a UAV absent from it
         # (its radio is lost) is left out, and the core holds its last state
-        k = max(latest[u][0] for u in self.p.ids)
+        k = max(latest[u][0] for u in seen)
         if k < self.steps.k or self.uav not in latest or latest[self.uav][0] < k:
             return
-        states = {u: latest[u][1] for u in self.p.ids if latest[u][0] == k}
+        states = {u: latest[u][1] for u in seen if latest[u][0] == k}
         # the latest entries of each live monitor, within the staleness bound; a decision taken with
         # some left out says so (FailureReport.stale_ids)
         shared, stale = self.steps.latest_shared(k, self.stale_steps)

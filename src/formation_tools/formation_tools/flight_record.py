@@ -8,6 +8,7 @@ one bag reader and the message conversions the nodes use), so ``summary.json``, 
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
@@ -130,7 +131,7 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
 
     # every monitor's decisions, settled by the rule the monitors follow (formation_core.fdi.agreement),
     # the leaves (no failure report: their graph is the monitors' adjacency of the epoch) in between
-    local = mode == "lockstep" and sc.fdi.decides_locally  # the nodes' rule (fdi_monitor turns it off in real time)
+    local = sc.fdi.decides_locally  # the nodes' rule
     if local:
         history = _local_history(notices, leaves, sc.dt_s)  # as formation_core.batch records it
     else:
@@ -152,7 +153,11 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     for epoch, d in enumerate(history, start=1):
         rows = {u: list(row) for u, row in d.graph}
         if local:  # no monitor holds the whole graph: every UAV's own row after that step, as the run records it
-            rows = _own_rows(own_rows, d.time_s, {h.failed for h in history if h.time_s <= d.time_s + 1e-9})
+            # (in real time a judge may rewire its row a step or two after the first: the rows held until the next
+            # decision, or to the end)
+            until = d.time_s if mode == "lockstep" else (
+                history[epoch].time_s - 1e-6 if epoch < len(history) else math.inf)
+            rows = _own_rows(own_rows, until, {h.failed for h in history if h.time_s <= until + 1e-9})
         if d.left:
             topology.append(TopologyChange(d.time_s, rows, report(rows)))
             continue

@@ -1,11 +1,13 @@
 """``formation_pod``: several formation nodes in one process, as ROS 2 composition loads them.
 
 Each node keeps its own name, namespace, parameters and topics (its own ``--ros-args``, not the
-process's); only the process boundary moves.  The nodes share one executor, and the monitors of a
-pod share one :class:`~formation_core.fdi.twin.TwinPool`, as the in-process run's monitors do: in
-lockstep they reset their predictions on the same step from the same broadcast, so one twin is
-advanced per pod instead of one per monitor (the numbers are the same either way).  The simulator
-is never in a pod (it runs its own stepping loop)::
+process's); only the process boundary moves.  The nodes share one executor; in lockstep the monitors
+of a pod share one :class:`~formation_core.fdi.twin.TwinPool`, as the in-process run's monitors do
+(``fdi_monitor.node.process_pool``: they are all at one step, so each judged UAV's predictions are
+flown once per pod; the numbers are the same either way).  In real time each keeps its own: the
+monitors of a pod are at different steps there, and a shared pool dropped the predictions a monitor
+one step behind still needed (a ``KeyError`` that stopped the pod).  The simulator is never in a pod
+(it runs its own stepping loop)::
 
     formation_pod --params-file runs/latest/params.yaml uav_agent@/uav1 fdi_monitor@/uav1
 """
@@ -39,24 +41,9 @@ def parse(argv: list[str]) -> tuple[str, list[tuple[str, str]]]:
     return args.params_file, nodes
 
 
-def share_twins(node: MonitorNode, pools: dict) -> MonitorNode:
-    """Give ``node``'s monitor the pod's twin pool for its parameters (the first monitor's own)."""
-    own = node.core.twins
-    node.core.twins = pools.setdefault(own.signature(), own)
-    if node.core.conformance is not None:
-        node.core.conformance.pool = node.core.twins.predictions
-    return node
-
-
 def main(argv: Optional[list[str]] = None) -> int:
     params, nodes = parse(list(sys.argv[1:] if argv is None else argv))
-    pools: dict = {}
-
-    def make(kind: str, ns: str):
-        node = KINDS[kind](**node_arguments(ns, params))
-        return share_twins(node, pools) if kind == names.MONITOR_NODE else node
-
-    makers = [lambda kind=kind, ns=ns: make(kind, ns) for kind, ns in nodes]
+    makers = [lambda kind=kind, ns=ns: KINDS[kind](**node_arguments(ns, params)) for kind, ns in nodes]
     return run_node(makers, args=["formation_pod"])
 
 
