@@ -10,14 +10,17 @@ entities change (an agent re-subscribes at a reconfiguration); at a wake-up only
 are ready are visited (looked up by their pointer), every ready subscription is drained (taken
 until empty) and its callback called directly; timers, services, guard conditions and waitables
 (the QoS event handlers: the simulator follows its participants' liveliness) are handled as the
-stock executor does, without tasks.  It supports what the formation nodes use: plain (not
-coroutine) callbacks, one thread, no callback groups beyond the default.  It is the nodes' default;
-rclpy's executor stays the reference (``FORMATION_EXECUTOR=single``; docs/design.md, "Speed", has
-the bench figures).
+stock executor does, without tasks.  Services and waitables are polled apart, without waiting, every
+:data:`SLOW_POLL_S` at most: no step waits on them, and they were most of every wait set (a pod of 50
+UAVs has about 650 services, the parameter services of its 100 nodes, against about 250
+subscriptions).  It supports what the formation nodes use: plain (not coroutine) callbacks, one
+thread, no callback groups beyond the default.  It is the nodes' default; rclpy's executor stays the
+reference (``FORMATION_EXECUTOR=single``; docs/design.md, "Speed", has the bench figures).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Optional
 
 from rclpy.exceptions import InvalidHandle
@@ -28,6 +31,9 @@ from rclpy.utilities import get_default_context, timeout_sec_to_nsec
 from rclpy.waitable import NumberOfEntities
 
 _WITH_INFO = Subscription.CallbackType.WithMessageInfo
+#: how often the services and the QoS event handlers are polled at most [s] (LeanExecutor.spin_once): a
+#: parameter request or a liveliness change waits that long at most
+SLOW_POLL_S = 0.2
 
 
 def _run(coroutine) -> None:
@@ -50,6 +56,8 @@ class LeanExecutor:
         self._nodes: list = []
         self._key: Optional[tuple] = None
         self._wait_set = None
+        self._slow_set = None
+        self._slow_due = 0.0
         self._entities: tuple = ((), (), (), (), (), ())
         self._versions: Optional[tuple] = None
         self._handles: tuple = ((), (), (), (), ())
@@ -73,7 +81,7 @@ class LeanExecutor:
 
     def shutdown(self, timeout_sec: Optional[float] = None) -> bool:
         self._nodes.clear()
-        self._wait_set = None
+        self._wait_set = self._slow_set = None
         return True
 
     # -- the loop -----------------------------------------------------------------------------------
@@ -97,10 +105,12 @@ class LeanExecutor:
             extra = NumberOfEntities()
             for w in waitables:
                 extra += w.get_num_entities()
-            self._wait_set = _rclpy.WaitSet(
-                len(subs) + extra.num_subscriptions, len(guards) + extra.num_guard_conditions,
-                len(timers) + extra.num_timers, len(clients) + extra.num_clients,
-                len(services) + extra.num_services, extra.num_events, self._context.handle)
+            self._wait_set = _rclpy.WaitSet(len(subs), len(guards), len(timers), len(clients), 0, 0,
+                                            self._context.handle)
+            self._slow_set = _rclpy.WaitSet(
+                extra.num_subscriptions, extra.num_guard_conditions, extra.num_timers, extra.num_clients,
+                len(services) + extra.num_services, extra.num_events, self._context.handle) \
+                if services or waitables else None
             self._entities = (subs, timers, services, clients, guards, waitables)
             # a wake-up looks up what is ready by its pointer, not by walking every entity: a pod of
             # 50 UAVs has about 1,200 of them, and a handful are ready at each wake-up
@@ -111,24 +121,32 @@ class LeanExecutor:
         return self._entities
 
     def spin_once(self, timeout_sec: Optional[float] = None) -> None:
-        """Wait up to ``timeout_sec`` (None: forever) and handle everything that is ready."""
-        waitables = self._gather()[5]
-        sub_h, timer_h, service_h, client_h, guard_h = self._handles
-        sub_at, timer_at, service_at, client_at, guard_at = self._at
+        """Wait up to ``timeout_sec`` (None: forever) and handle everything that is ready.
+
+        The services and the waitables are not in the wait: they are polled, without waiting, at most
+        every :data:`SLOW_POLL_S` (and the wait lasts no longer than the next poll).  In every wait they
+        cost more than the callbacks: the simulator wakes at every answer, 60 times a step at 50 UAVs,
+        and walked its 200 liveliness handlers each time."""
+        _subs, _timers, services, _clients, _guards, waitables = self._gather()
+        if services or waitables:
+            now = time.monotonic()
+            if now >= self._slow_due:
+                self._slow_due = now + SLOW_POLL_S
+                self._poll_slow(waitables)
+            cap = max(0.0, self._slow_due - now)
+            timeout_sec = cap if timeout_sec is None or timeout_sec < 0 else min(timeout_sec, cap)
+        sub_h, timer_h, _service_h, client_h, guard_h = self._handles
+        sub_at, timer_at, _service_at, client_at, guard_at = self._at
         ws = self._wait_set
         ws.clear_entities()
         for h in sub_h:
             ws.add_subscription(h)
         for h in timer_h:
             ws.add_timer(h)
-        for h in service_h:
-            ws.add_service(h)
         for h in client_h:
             ws.add_client(h)
         for h in guard_h:
             ws.add_guard_condition(h)
-        for w in waitables:
-            w.add_to_wait_set(ws)
         ws.wait(timeout_sec_to_nsec(timeout_sec))
         if not self._context.ok():
             raise ExternalShutdownException()
@@ -159,16 +177,6 @@ class LeanExecutor:
                     s.callback(*taken)
                 else:
                     s.callback(taken[0])
-        for pointer in ws.get_ready_entities("service"):
-            srv = service_at.get(pointer)
-            if srv is None:
-                continue
-            try:
-                request, header = srv.handle.service_take_request(srv.srv_type.Request)
-            except InvalidHandle:
-                continue
-            if header is not None:
-                srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
         for pointer in ws.get_ready_entities("client"):
             c = client_at.get(pointer)
             if c is None:
@@ -188,9 +196,34 @@ class LeanExecutor:
             g = guard_at.get(pointer)
             if g is not None and g.callback is not None:
                 g.callback()
-        for w in waitables:  # the QoS event handlers (a stream's liveliness): their status must be taken,
-            # or the middleware reports it again at every wait and the wait never sleeps
-            if w.is_ready(ws):
+
+    def _poll_slow(self, waitables: list) -> None:
+        """The services and the QoS event handlers that are ready now, handled.  An event handler's status
+        must be taken, or the middleware reports it again at every poll."""
+        es = self._slow_set
+        es.clear_entities()
+        for h in self._handles[2]:
+            es.add_service(h)
+        for w in waitables:
+            w.add_to_wait_set(es)
+        es.wait(0)
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        service_at = self._at[2]
+        for pointer in es.get_ready_entities("service"):
+            srv = service_at.get(pointer)
+            if srv is None:
+                continue
+            while True:  # every request it holds now
+                try:
+                    request, header = srv.handle.service_take_request(srv.srv_type.Request)
+                except InvalidHandle:
+                    break
+                if header is None:
+                    break
+                srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
+        for w in waitables:
+            if w.is_ready(es):
                 _run(w.execute(w.take_data()))
 
     def spin(self) -> None:

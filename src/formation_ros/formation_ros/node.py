@@ -10,6 +10,7 @@ before it exits.  :func:`run_node` is the house-style ``main``.
 from __future__ import annotations
 
 import faulthandler
+import gc
 import os
 import signal
 import sys
@@ -516,6 +517,11 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
         shared.install(None)
         if hub is not None and hub.node is not None:
             nodes.append(hub.node)  # spun, flushed and destroyed with the others, last
+        # what exists now (modules, nodes, the scenario) lives as long as the process: out of the cyclic
+        # collector's sight, so its full collections walk only what the flight makes (a 100-UAV pod
+        # spent 5.6 % of its CPU in gc_collect_main)
+        gc.collect()
+        gc.freeze()
         if len(nodes) == 1:
             nodes[0].run()  # the simulator's own loop, or spin_together
         else:
