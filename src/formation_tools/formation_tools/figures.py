@@ -389,13 +389,26 @@ def compare(run_a: Path, run_b: Path, out: Path) -> Path:
     return out
 
 
+#: how a ``bench --uavs`` curve names the layout its flights flew in (``fly --layout``)
+LAYOUT_WORDS = {"processes": ("one process per node", "per UAV (agent + monitor processes)"),
+                "uav": ("one process per UAV", "per UAV (its process)"),
+                "pods": ("pods: one process per core", "per UAV (its share of its pod)")}
+
+
+def scale_labels(layout: str) -> tuple[str, str]:
+    """The curve's labels for flights flown in ``layout``: the step's and the memory per UAV's."""
+    words, memory = LAYOUT_WORDS.get(layout, (f"layout {layout}", "per UAV"))
+    return f"fly, lockstep, {words} (median, bar to p95)", memory
+
+
 def scale_curve(result: dict, out: Path) -> Path:
     """``bench --uavs``: the curve of its cases (``result["scale"]``), drawn into ``out``.
 
     Left, ms a step against the number of UAVs, log-log: the lockstep ``fly`` (median, with its p95 as a
     bar) and the in-process ``sim``, with the real-time line (one control period) and a line of slope 2
     through the smallest ``fly`` case (deliveries growing as ``N^2``).  Right, the resident memory per
-    UAV (its agent's and monitor's processes) and of ``sim_world``."""
+    UAV (its agent's and monitor's processes, or its share of its pod) and of ``sim_world``; the labels
+    name the layout the flights flew in (:func:`scale_labels`)."""
     cases = sorted(result["scale"], key=lambda c: c["uavs"])
     if not cases:
         raise ValueError("bench --uavs drew no curve: the result has no cases")
@@ -406,9 +419,10 @@ def scale_curve(result: dict, out: Path) -> Path:
     from matplotlib.ticker import NullFormatter
 
     period_ms = 1e3 * cases[0]["dt_s"]  # one control period [ms]: real time
+    fly_label, memory_label = scale_labels(cases[0].get("layout", "processes"))
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110)
     left.errorbar(n, fly, yerr=[np.zeros_like(p95), p95 - fly], fmt="o-", color="tab:blue", capsize=3,
-                  label="fly, lockstep, one process per node (median, bar to p95)")
+                  label=fly_label)
     left.plot(n, sim, "s-", color="tab:green", label="sim, in-process")
     left.axhline(period_ms, color="tab:red", ls="--", lw=1, label=f"real time ({period_ms:g} ms a step)")
     left.plot(n, fly[0] * (n / n[0]) ** 2, ":", color="grey", label="slope 2 (N²) from the smallest fly")
@@ -419,12 +433,12 @@ def scale_curve(result: dict, out: Path) -> Path:
     left.legend(fontsize=7, loc="upper left")
     per_uav = [c["rss_mb_per_uav"] for c in cases]
     world = [c["rss_mb_sim_world"] for c in cases]
-    right.plot(n, per_uav, "o-", color="tab:blue", label="per UAV (agent + monitor processes)")
+    right.plot(n, per_uav, "o-", color="tab:blue", label=memory_label)
     right.plot(n, world, "s-", color="tab:orange", label="sim_world")
     right.set(xscale="log", xlabel="UAVs", ylabel="resident memory [MB]", title="memory", ylim=(0, None))
     right.set_xticks(n, [f"{int(v)}" for v in n])
     right.xaxis.set_minor_formatter(NullFormatter())
-    right.legend(fontsize=7, loc="lower right")
+    right.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)

@@ -3,7 +3,7 @@
 import matplotlib.image as mpimg
 import pytest
 
-from formation_tools.figures import scale_curve
+from formation_tools.figures import scale_curve, scale_labels
 
 pytestmark = pytest.mark.unit
 
@@ -26,3 +26,10 @@ def test_the_scale_curve_is_drawn_from_the_cases_in_any_order(tmp_path):
 def test_no_cases_is_refused_with_the_reason(tmp_path):
     with pytest.raises(ValueError, match="no cases"):
         scale_curve({"date": "d", "nproc": 2, "scale": []}, tmp_path / "scale.png")
+
+
+def test_the_curve_names_the_layout_its_flights_flew_in():
+    assert scale_labels("pods")[0] == "fly, lockstep, pods: one process per core (median, bar to p95)"
+    assert scale_labels("processes")[0].startswith("fly, lockstep, one process per node")
+    assert scale_labels("pods")[1] == "per UAV (its share of its pod)"
+    assert "layout mystery" in scale_labels("mystery")[0]
