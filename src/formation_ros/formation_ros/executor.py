@@ -12,10 +12,11 @@ until empty) and its callback called directly; timers, services, guard condition
 (the QoS event handlers: the simulator follows its participants' liveliness) are handled as the
 stock executor does, without tasks.  Services and waitables are polled apart, without waiting, every
 :data:`SLOW_POLL_S` at most: no step waits on them, and they were most of every wait set (a pod of 50
-UAVs has about 650 services, the parameter services of its 100 nodes, against about 250
-subscriptions).  It supports what the formation nodes use: plain (not coroutine) callbacks, one
-thread, no callback groups beyond the default.  It is the nodes' default; rclpy's executor stays the
-reference (``FORMATION_EXECUTOR=single``; docs/design.md, "Speed", has the bench figures).
+UAVs has about 750 services, the 7 that rclpy gives each of its 100 nodes for its parameters and
+type descriptions and the monitors' ``leave``, against about 250 subscriptions).  It supports what
+the formation nodes use: plain (not coroutine) callbacks, one thread, no callback groups beyond the
+default.  It is the nodes' default; rclpy's executor stays the reference
+(``FORMATION_EXECUTOR=single``; docs/design.md, "Speed", has the bench figures).
 """
 
 from __future__ import annotations
@@ -121,7 +122,8 @@ class LeanExecutor:
         return self._entities
 
     def spin_once(self, timeout_sec: Optional[float] = None) -> None:
-        """Wait up to ``timeout_sec`` (None: forever) and handle everything that is ready.
+        """Wait up to ``timeout_sec`` (None: forever; with services or waitables, until the next poll at
+        most) and handle everything that is ready.
 
         The services and the waitables are not in the wait: they are polled, without waiting, at most
         every :data:`SLOW_POLL_S` (and the wait lasts no longer than the next poll).  In every wait they
@@ -133,9 +135,16 @@ class LeanExecutor:
             if now >= self._slow_due:
                 self._slow_due = now + SLOW_POLL_S
                 self._poll_slow(waitables)
+                self._gather()  # a service's or a handler's callback may have made or destroyed entities
             cap = max(0.0, self._slow_due - now)
             timeout_sec = cap if timeout_sec is None or timeout_sec < 0 else min(timeout_sec, cap)
         sub_h, timer_h, _service_h, client_h, guard_h = self._handles
+        if not (sub_h or timer_h or client_h or guard_h):  # rcl refuses to wait on an empty set
+            if timeout_sec is None or timeout_sec < 0:
+                raise RuntimeError("the lean executor has nothing to wait on (no subscription, timer, client, "
+                                   "guard condition, service or QoS event handler)")
+            time.sleep(timeout_sec)
+            return
         sub_at, timer_at, _service_at, client_at, guard_at = self._at
         ws = self._wait_set
         ws.clear_entities()

@@ -519,7 +519,9 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
             nodes.append(hub.node)  # spun, flushed and destroyed with the others, last
         # what exists now (modules, nodes, the scenario) lives as long as the process: out of the cyclic
         # collector's sight, so its full collections walk only what the flight makes (a 100-UAV pod
-        # spent 5.6 % of its CPU in gc_collect_main)
+        # spent 5.6 % of its CPU in gc_collect_main). What is frozen and later dropped is still freed when its
+        # last reference goes; only a frozen cycle stays (a guarded subscription and its callback, when an agent
+        # re-subscribes: a few per reconfiguration)
         gc.collect()
         gc.freeze()
         if len(nodes) == 1:
