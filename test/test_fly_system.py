@@ -179,10 +179,18 @@ def paper_with(tmp_path: Path, **fdi) -> Path:
     return path
 
 
+def monitors_heard(sc: S.Scenario) -> dict[int, tuple[int, ...]]:
+    """Each monitor's neighbourhood under fdi.local: the monitors whose index arrays it subscribes to."""
+    from formation_core.fdi.neighbourhood import neighbourhood
+
+    ref = sc.reference()
+    slots = {u: ref.slots0[k] for k, u in enumerate(ref.ids)}
+    return {u: neighbourhood(u, sc.receive_from, slots, sc.fdi.detect_range_m).hears for u in sc.ids}
+
+
 @pytest.mark.parametrize("local", [True, False], ids=["local", "formation_wide"])
 def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_that_uav_on_one_graph(
         tmp_path, ros_node, local):
-    from formation_core.fdi.neighbourhood import neighbourhood
     from formation_ros import conversions as cv
     from formation_ros import names
     from formation_tools.bags.read import read_messages
@@ -197,8 +205,7 @@ def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_t
     # monitor's arrays and reports, to settle one history (formation_core.fdi.agreement)
     wait_for_sim_time(ros_node, 1.0, 120, [fly])
     sc = S.load("paper")
-    ref = sc.reference()
-    slots = {u: ref.slots0[k] for k, u in enumerate(ref.ids)}
+    hears = monitors_heard(sc)
     for u in sc.ids:
         topics = {t for t, _ in ros_node.node.get_subscriber_names_and_types_by_node(names.MONITOR_NODE,
                                                                                      names.namespace(u))}
@@ -206,12 +213,11 @@ def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_t
         reports = {v for v in sc.ids if names.failure_topic(v) in topics}
         others = set(sc.ids) - {u}
         if local:
-            assert indices == set(neighbourhood(u, sc.receive_from, slots, sc.fdi.detect_range_m).hears), (u, topics)
+            assert indices == set(hears[u]), (u, topics)
             assert reports == set(), (u, topics)
         else:
             assert indices == others and reports == others, (u, topics)
-    heard = sum(len(neighbourhood(u, sc.receive_from, slots, sc.fdi.detect_range_m).hears) for u in sc.ids)
-    assert heard < 30  # the paper's neighbourhoods leave some monitor out (1, 4 and 6 hear four of five)
+    assert sum(map(len, hears.values())) < 30  # some monitor is left out (1, 4 and 6 hear four of five)
     assert fly.wait(timeout_s=120) == 0, fly.log_tail(40)
     node_logs_are_clean(run_dir)
     s = json.loads((run_dir / "summary.json").read_text())
@@ -236,14 +242,11 @@ def test_a_real_time_flight_of_12_uavs_in_pods_isolates_the_failed_one_from_loca
     """In real time the monitors of a pod are at different steps: they once shared one prediction pool, which
     dropped the predictions of a monitor one step behind (a KeyError stopped both pods at the start of the
     first 12-UAV real-time flight). Each keeps its own there; and with fdi.local each hears its neighbourhood."""
-    from formation_core.fdi.neighbourhood import neighbourhood
     from formation_tools.bench import scale_scenario
 
     path = scale_scenario(12, tmp_path / "scenarios")  # a generated wedge, its thresholds at the floor
     sc = S.load(str(path))
-    ref = sc.reference()
-    slots = {u: ref.slots0[k] for k, u in enumerate(ref.ids)}
-    hears = {u: neighbourhood(u, sc.receive_from, slots, sc.fdi.detect_range_m).hears for u in sc.ids}
+    hears = monitors_heard(sc)
     assert min(len(h) for h in hears.values()) < 6  # a monitor hears fewer than half of the 11 others
     fly, run_dir = start_fly(tmp_path, str(path), "--realtime", "--layout", "pods", "--fail", "4@4",
                              "--duration", "14")

@@ -155,8 +155,9 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
         if local:  # no monitor holds the whole graph: every UAV's own row after that step, as the run records it
             # (in real time a judge may rewire its row a step or two after the first: the rows held until the next
             # decision, or to the end)
-            later = next((h.time_s for h in history[epoch:] if h.time_s > d.time_s + 1e-9), math.inf)
-            until = d.time_s if mode == "lockstep" else later - 1e-6  # two decisions of one step: the same rows
+            until = d.time_s  # two decisions of one step, in real time: the same rows
+            if mode != "lockstep":
+                until = next((h.time_s for h in history[epoch:] if h.time_s > d.time_s + 1e-9), math.inf) - 1e-6
             rows = _own_rows(own_rows, until, {h.failed for h in history if h.time_s <= until + 1e-9})
         if d.left:
             topology.append(TopologyChange(d.time_s, rows, report(rows)))

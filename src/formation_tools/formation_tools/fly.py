@@ -386,16 +386,10 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
     if on_start is not None:
         on_start()
 
-    seen = {"t": 0.0}
+    seen = {"t": 0.0}  # and "clock" from the simulator's first /clock on: the start is over
     events: list[str] = []
-    clocked: list[bool] = []  # the simulator's first /clock: the start is over
     ready: set[str] = set()
-
-    def on_clock(m) -> None:
-        seen["t"] = cv.clock_s(m)
-        clocked[:] = [True]
-
-    node.create_subscription(ClockMsg, names.CLOCK, on_clock, qos.CLOCK)
+    node.create_subscription(ClockMsg, names.CLOCK, lambda m: seen.update(t=cv.clock_s(m), clock=True), qos.CLOCK)
     node.create_subscription(LockstepAck, names.LOCKSTEP_READY, lambda m: ready.add(cv.ack_of(m)[0]), qos.EVENTS_IN)
 
     def on_fault(m) -> None:
@@ -454,7 +448,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
                 last = now
                 rtf = seen["t"] / (now - t0) if now > t0 else 0.0
                 line = f"fly: t = {seen['t']:6.1f} / {sc.duration_s:g} s  (x{rtf:.1f} real time)"
-                if not clocked and mode == "lockstep":  # the simulator waits for every node's /lockstep/ready
+                if "clock" not in seen and mode == "lockstep":  # the simulator waits for every node's /lockstep/ready
                     line = (f"fly: starting: {len(ready)} of {2 * len(sc.ids)} nodes ready "
                             f"({now - t0:.0f} s)")
                 print(("\r" + line) if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
