@@ -153,12 +153,7 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     for epoch, d in enumerate(history, start=1):
         rows = {u: list(row) for u, row in d.graph}
         if local:  # no monitor holds the whole graph: every UAV's own row after that step, as the run records it
-            # (in real time a judge may rewire its row a step or two after the first: the rows held until the next
-            # decision, or to the end)
-            until = d.time_s  # two decisions of one step, in real time: the same rows
-            if mode != "lockstep":
-                until = next((h.time_s for h in history[epoch:] if h.time_s > d.time_s + 1e-9), math.inf) - 1e-6
-            rows = _own_rows(own_rows, until, {h.failed for h in history if h.time_s <= until + 1e-9})
+            rows = rows_after(history, epoch, own_rows, realtime=mode != "lockstep")
         if d.left:
             topology.append(TopologyChange(d.time_s, rows, report(rows)))
             continue
@@ -184,6 +179,20 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
                                 # (start-up imports before the first one left out; the recorder is not in it)
                                 "node_cpu_s": round(sum(b - a for a, b in cpu_by_pid.values()), 3),
                                 **_step_times(health.get(names.SIM_NODE, {}))})
+
+
+def rows_after(history: list[Decision], epoch: int, own_rows: dict[int, list[AdjacencyRow]],
+               realtime: bool) -> dict[int, list[int]]:
+    """The graph after decision ``epoch`` (1-based) of a local ``history``, from every UAV's own rows.
+
+    In lockstep, the rows at the decision's step, as ``sim`` records them.  In real time a judge may
+    rewire its row a step or two after the first judge: the rows held until just before the next
+    *later* decision (or to the end), so two decisions of one step get the same rows."""
+    d = history[epoch - 1]
+    until = d.time_s
+    if realtime:
+        until = next((h.time_s for h in history[epoch:] if h.time_s > d.time_s + 1e-9), math.inf) - 1e-6
+    return _own_rows(own_rows, until, {h.failed for h in history if h.time_s <= until + 1e-9})
 
 
 def _own_rows(own_rows: dict[int, list[AdjacencyRow]], t_s: float, gone: set[int]) -> dict[int, list[int]]:
