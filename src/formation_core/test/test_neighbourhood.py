@@ -12,7 +12,7 @@ from formation_core import scenario as S
 from formation_core.dynamics import Failure
 from formation_core.fdi.indices import IndexEntry, index_members
 from formation_core.fdi.monitor import MonitorCore
-from formation_core.fdi.neighbourhood import neighbourhood, observers
+from formation_core.fdi.neighbourhood import TWIN_HOPS, neighbourhood, observers, twin_members
 
 pytestmark = pytest.mark.unit
 
@@ -25,17 +25,18 @@ def _formation(n, shape="wedge", k=2):
     return pts, generate.receive_from(pts, k)
 
 
+@pytest.mark.parametrize("twin_hops", [0, TWIN_HOPS])  # the conformance index, the residual's twin
 @pytest.mark.parametrize("shape", ["wedge", "grid", "ring"])
-def test_what_a_monitor_hears_and_sees_stays_flat_from_25_to_200_uavs(shape):
+def test_what_a_monitor_hears_and_sees_stays_flat_from_25_to_200_uavs(shape, twin_hops):
     size = {}
     for n in (25, 50, 100, 200):
         pts, rf = _formation(n, shape)
-        areas = [neighbourhood(u, rf, pts, RANGE) for u in rf]
+        areas = [neighbourhood(u, rf, pts, RANGE, twin_hops) for u in rf]
         size[n] = (max(len(a.hears) for a in areas), max(len(a.sees) for a in areas))
         assert all(a.uav not in a.hears and a.uav in a.sees and set(a.hears) <= set(a.sees) for a in areas)
     # set by the range and the degree: the same at 200 UAVs as at 100; heard, within one of 25's
     assert size[200] == size[100] and size[200][0] <= size[25][0] + 1, size
-    assert size[200][0] < 20 and size[200][1] < 40
+    assert size[200][0] < 20 + 10 * twin_hops and size[200][1] < 40
 
 
 @pytest.mark.parametrize("n", [6, 25, 100])
@@ -93,6 +94,33 @@ def test_local_decisions_fly_the_numbers_of_the_formation_wide_ones_on_a_generat
         [(i.failed, i.time_s, i.receive_from) for i in local.isolations]
     hears = {u: _core(sc, u).hears for u in sc.ids}
     assert min(len(h) for h in hears.values()) < len(sc.ids) - 1  # some monitor does not hear them all
+
+
+def test_local_residual_decisions_isolate_as_the_formation_wide_ones_with_a_twin_of_the_judged_uavs_only(tmp_path):
+    from formation_tools.calibrate import floor_table
+
+    path = tmp_path / "n12.yaml"
+    path.write_text(generate.generate("n12", 12, failures=(Failure(5, 8.0),), duration_s=17.0).text)
+    sc = S.load(str(path), require_thresholds=False)
+    (tmp_path / "n12.thresholds.yaml").write_text(yaml.safe_dump(floor_table(sc), sort_keys=False))
+    sc = S.load(str(path))
+    runs = {local: batch.run(replace(sc, fdi=replace(sc.fdi, method="residual", local=local)))
+            for local in (False, True)}
+    wide, local = runs[False], runs[True]
+    assert [i.failed for i in local.isolations] == [5]
+    assert [(i.failed, i.time_s, i.receive_from) for i in wide.isolations] == \
+        [(i.failed, i.time_s, i.receive_from) for i in local.isolations]
+    monitors = batch.make_monitors(replace(sc, fdi=replace(sc.fdi, method="residual")))
+    assert all(m.local for m in monitors.values())
+    sizes = []  # what a monitor hears and sees does not grow with N (above); the twin is within it
+    for u, m in monitors.items():
+        m.step(0.0, dict(zip(sc.ids, sc.initial_states())), {})
+        # the UAVs it judges and those they receive from; their rows from their own monitors
+        assert m.twin.order == twin_members(u, sc.receive_from) and set(index_members(u, sc.receive_from)) <= \
+            set(m.twin.order) <= {u, *m.hears}
+        assert set(m.twin.boundary) <= set(m.sees) - set(m.twin.order)
+        sizes.append((len(m.twin.order), len(m.twin.boundary)))
+    assert max(a + b for a, b in sizes) < len(sc.ids) and max(a for a, _b in sizes) > 3 and max(b for _a, b in sizes)
 
 
 @pytest.mark.slow

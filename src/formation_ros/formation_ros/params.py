@@ -388,8 +388,9 @@ def declare_monitor(node: Any) -> MonitorParams:
                                      "over this long [s]", lo=0.0, hi=60.0),
                     bridge_s=declare(node, "fdi.bridge_s", 0.15, "conformance method: a dip under the threshold "
                                      "this short does not restart the T_buffer timer [s]", lo=0.0, hi=60.0),
-                    local=declare(node, "fdi.local", True, "conformance method, lockstep: decide only about the UAVs "
-                                  "this monitor judges, on the entries of its neighbourhood (docs/design.md)"))
+                    local=declare(node, "fdi.local", True, "conformance and residual methods: decide only about the "
+                                  "UAVs this monitor judges, on the entries of its neighbourhood; the residual's twin "
+                                  "predicts only those (docs/design.md)"))
     leave = declare(node, "leave_s", -1.0, "when this monitor's UAV leaves the formation [s] (< 0: never)",
                     lo=-1.0, hi=36000.0)
     delay = declare(node, "links.delay_steps", 0, "the agents' neighbour information is this many control steps "

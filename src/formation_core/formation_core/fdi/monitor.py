@@ -28,7 +28,7 @@ from formation_core.fdi.agreement import Agreement, Decision, freeze_graph
 from formation_core.fdi.conformance import FIX_PAIR, Conformance
 from formation_core.fdi.indices import METHODS, IndexEntry, index_members, index_sets, paper_index, residual
 from formation_core.fdi.isolation import Persistence, isolate
-from formation_core.fdi.neighbourhood import neighbourhood
+from formation_core.fdi.neighbourhood import TWIN_HOPS, neighbourhood, twin_members
 from formation_core.fdi.noise import FLOOR_SIGMAS, NoiseEstimate
 from formation_core.fdi.reconnect import default_degrees, reconnect, reconnect_row
 from formation_core.fdi.thresholds import ThresholdTable
@@ -80,15 +80,16 @@ class FdiConfig:
     smooth_s: float = 0.5
     #: conformance method: a dip under the threshold this short does not restart the T_buffer timer [s]
     bridge_s: float = 0.15
-    #: conformance method: each monitor decides on what its neighbourhood shares, only about the UAVs it
-    #: judges, and hears the rest (fdi/neighbourhood.py; docs/design.md, "Local information").  Off: every
-    #: monitor decides about every UAV from every monitor's entries.  The other methods are formation-wide.
+    #: conformance and residual methods: each monitor decides on what its neighbourhood shares, only about the
+    #: UAVs it judges, and hears the rest (fdi/neighbourhood.py; docs/design.md, "Local information"); the
+    #: residual's twin predicts only those it judges (fdi/twin.py).  Off: every monitor decides about every
+    #: UAV from every monitor's entries.  The paper's index is formation-wide.
     local: bool = True
 
     @property
     def decides_locally(self) -> bool:
-        """``local`` in force: the conformance index only (the others are formation-wide)."""
-        return self.local and self.method == "conformance"
+        """``local`` in force: the conformance and residual indices (the paper's mixes its members)."""
+        return self.local and self.method in ("conformance", "residual")
 
     def __post_init__(self) -> None:
         if not self.silence_s > 0:
@@ -250,7 +251,8 @@ class MonitorCore:
         self._vectors: dict[int, np.ndarray] = {}
         #: fdi.local: the monitors it hears and the UAVs it sees (fdi/neighbourhood.py); None: all of them
         self.local = config.decides_locally
-        area = neighbourhood(uav, self.rows0, self.slots0, config.detect_range_m) if self.local else None
+        area = (neighbourhood(uav, self.rows0, self.slots0, config.detect_range_m,
+                              TWIN_HOPS if config.method == "residual" else 0) if self.local else None)
         self.hears: tuple[int, ...] = area.hears if area else tuple(u for u in sorted(self.rows0) if u != uav)
         self.sees: tuple[int, ...] = area.sees if area else tuple(sorted(self.rows0))
         self._heard_set = frozenset((*self.hears, uav))
@@ -485,7 +487,7 @@ class MonitorCore:
         table = self.config.thresholds
         tau = self.reference.manoeuvre_time(now_s, table.settle_s)
         out = []
-        judged = members if self.conformance is not None else sorted(self.rows)  # conformance: local
+        judged = members if self.conformance is not None or self.local else sorted(self.rows)  # local: its own
         observed = {u: output_point(states[u], self.d_m)[0] for u in judged}
         if self.config.method == "paper":
             groups = [_Group(self.uav, members, paper_index(members, states, self.slots0, self.d_m))]
@@ -506,9 +508,12 @@ class MonitorCore:
             points, vels = twin.output_points(), twin.output_velocities()
             if self.config.wind_compensation:
                 points = common_mode_points(points, states, self.d_m)
-            self.noise.update(step_index(now_s, self.dt_s), {u: observed[u] - points[u] for u in observed})
+            self.noise.update(step_index(now_s, self.dt_s), {u: observed[u] - points[u] for u in observed
+                                                             if u in points})
             h = self.config.horizon_s
-            groups = [_Group(j, (j,), residual(states[j], points[j], self.d_m, vels[j], h)) for j in members]
+            # fdi.local: a UAV an Eq. 32 link made a member this step is predicted from the next (its restart)
+            groups = [_Group(j, (j,), residual(states[j], points[j], self.d_m, vels[j], h)) for j in members
+                      if j in points]
         floor = self._floor()
         for key, mem, value, sqrt_n in groups:
             normalised = value / len(mem)  # Eq. 27
@@ -567,14 +572,18 @@ class MonitorCore:
                 start = dict(states)
                 if self._carry and self.twin is not None:
                     self.twin.advance_to(now_s, states)
-                    start.update({j: self.twin.state(j).copy() for j in self._carry if j in self.rows})
+                    start.update({j: self.twin.state(j).copy() for j in self._carry
+                                  if j in self.rows and j in self.twin.order})
                 self._carry = {}
-                self.twin = self.twins.get(now_s, start, self.rows, wind)
+                # fdi.local: the UAVs it judges and those they receive from; beyond, the broadcast (fdi/twin.py)
+                members = twin_members(self.uav, self.rows) if self.local else None
+                self.twin = self.twins.get(now_s, start, self.rows, wind, members)
                 self._restart_twin = False
                 self.noise.restart()
             else:
                 self.twin.advance_to(now_s, states)
-            self._restart_twin = isolation is not None or bool(left)
+            # fdi.local: a removal heard from a peer changes the graph as one of its own does
+            self._restart_twin = isolation is not None or bool(left) or bool(heard)
         elif self.conformance is not None:
             self._carry = {}
             judged = () if self.uav in self.removed else index_members(self.uav, self.rows)

@@ -1,6 +1,7 @@
-"""What one monitor needs to hear: the local information of the conformance index (ROS-free).
+"""What one monitor needs to hear: the local information of the conformance and residual indices (ROS-free).
 
-The conformance index (fdi/conformance.py) judges each UAV ``j`` against its own control law, so monitor
+The conformance index (fdi/conformance.py) judges each UAV ``j`` against its own control law, and the
+residual index (fdi/twin.py) against a prediction of the UAVs monitor ``m`` judges, so monitor
 ``m`` computes entries about the UAVs it *judges*, ``J_m = {m} U N_m`` (Eq. 26's members), and every entry
 about ``j`` comes from ``j``'s own monitor and the monitors of the UAVs that receive from it,
 ``E_j = {j} U O_j`` with ``O_j = {i : j in N_i}``.  A monitor that decides only about the UAVs it judges
@@ -30,6 +31,21 @@ from typing import Mapping, Sequence
 
 from formation_core.graph import ReceiveFrom
 
+#: the residual index's local twin (fdi/twin.py) predicts the UAVs a monitor judges and, this many hops
+#: further, the UAVs they receive from; the ring beyond is read from the broadcast.  With 0 (the judged UAVs
+#: alone) the broadcast's noise reached the judged UAVs' predictions through one law only, and on the paper
+#: grid at 0.1 m noise one stop of 78 was isolated at +7.2 s (docs/design.md, "Local information")
+TWIN_HOPS = 1
+
+
+def twin_members(uav: int, receive_from: ReceiveFrom, hops: int = TWIN_HOPS) -> tuple[int, ...]:
+    """The UAVs monitor ``uav``'s local twin predicts: its index set ``{uav} U N_uav`` and ``hops`` rings of
+    the UAVs they receive from (those of ``receive_from``)."""
+    members = {uav, *receive_from.get(uav, ())}
+    for _ in range(hops):
+        members |= {j for i in members for j in receive_from.get(i, ()) if j in receive_from}
+    return tuple(sorted(members))
+
 
 @dataclass(frozen=True)
 class Neighbourhood:
@@ -57,9 +73,10 @@ def within(uav: int, slots: Mapping[int, Sequence[float]], range_m: float) -> li
 
 
 def neighbourhood(uav: int, receive_from: ReceiveFrom, slots: Mapping[int, Sequence[float]],
-                  range_m: float) -> Neighbourhood:
+                  range_m: float, twin_hops: int = 0) -> Neighbourhood:
     """Monitor ``uav``'s neighbourhood on the initial graph ``receive_from`` with slots ``slots`` and the
-    detection range ``range_m`` (module docstring)."""
+    detection range ``range_m`` (module docstring); with ``twin_hops`` (the residual index) it sees too what
+    the local twin of every UAV it may judge reads (:func:`twin_members` and the UAVs they receive from)."""
     obs = observers(receive_from)
     near = within(uav, slots, range_m)
     judged = {uav, *receive_from.get(uav, ()), *near}
@@ -67,10 +84,14 @@ def neighbourhood(uav: int, receive_from: ReceiveFrom, slots: Mapping[int, Seque
     for j in judged:
         hears.add(j)
         hears.update(obs.get(j, ()))
+    twin = set(judged)
+    for _ in range(twin_hops):  # the residual's twin: the rows of its members come from their own monitors
+        twin |= {j for i in twin for j in receive_from.get(i, ())}
+    hears |= twin
     hears = (hears & set(receive_from)) - {uav}
     # the radio ranges' least squares (formation_core.ranging) over every UAV within range of one it judges:
     # over fewer, a biased fix is shared out among the UAVs left with too few ranges and blames a neighbour
     sees = {uav, *hears, *within(uav, slots, 2.0 * range_m)}
-    for j in judged:
+    for j in twin:
         sees.update(receive_from.get(j, ()))
     return Neighbourhood(uav=uav, hears=tuple(sorted(hears)), sees=tuple(sorted(sees & set(receive_from))))

@@ -8,11 +8,19 @@ force), started from the observed states at t = 0 and again after every
 reconfiguration.  The turn transients and the recovery of the neighbours a
 failed UAV dragged away are predicted, so they do not raise the residual;
 a failed UAV departs from its prediction at once (docs/design.md).
+
+With local information (``fdi.local``) a monitor's twin holds only the UAVs it judges, its index set
+``{m} U N_m`` (Eq. 26's members), and the UAVs they receive from (``neighbourhood.twin_members``): the
+UAVs the members' laws read beyond them, the twin's *boundary*, are taken from the broadcast at every
+step, so each member's law reads what the real one reads, and the twin needs no UAV beyond the monitor's
+neighbourhood whatever the size of the formation (docs/design.md, "The residual index's twin, local").
+A member departs from its prediction when it, or a member it receives from, fails; a failure on the
+boundary is followed as observed and raises none of the members' residuals.
 """
 
 from __future__ import annotations
 
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -83,19 +91,32 @@ class FormationTwin:
         self.dt_s, self.substeps = dt_s, substeps
         self.wind: WindEstimate | None = None
         self.t_s, self.k = 0.0, 0
-        self.order: tuple[int, ...] = ()
+        self.order: tuple[int, ...] = ()      #: the UAVs it predicts
+        self.boundary: tuple[int, ...] = ()   #: the UAVs their laws read that it takes from the broadcast
+        self._boundary_states = np.zeros((0, 5))
         self.world: World | None = None
-        self.lap = np.zeros((0, 0))
+        self.lap = np.zeros((0, 0))           #: the predicted UAVs' rows over order + boundary
         self._points_t: float | None = None
         self._points: dict[int, np.ndarray] = {}
         self._velocities: dict[int, np.ndarray] = {}
 
     def reset(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom,
-              wind: WindEstimate | None = None) -> None:
+              wind: WindEstimate | None = None, members: Sequence[int] | None = None) -> None:
         """Restart from the observed ``states`` at ``t_s`` on the graph ``receive_from`` (its keys are the UAVs),
-        flying in the estimated ``wind`` (``None``: still air, the paper's model)."""
-        self.order = tuple(sorted(receive_from))
-        self.lap = laplacian(receive_from, self.order)
+        flying in the estimated ``wind`` (``None``: still air, the paper's model).  ``members``: predict only
+        those; the UAVs their rows name outside them are taken from the ``states`` of every later step
+        (``advance_to``; a neighbour never observed is left out of the law).  ``None``: the whole formation."""
+        if members is None:
+            self.order = tuple(sorted(receive_from))
+            self.boundary = ()
+            self.lap = laplacian(receive_from, self.order)
+        else:
+            self.order = tuple(sorted(members))
+            rows = {u: [j for j in receive_from.get(u, ()) if j in self.order or j in states] for u in self.order}
+            self.boundary = tuple(sorted({j for row in rows.values() for j in row} - set(self.order)))
+            inputs = self.order + self.boundary
+            self.lap = laplacian(rows, inputs)[:len(self.order)]
+            self._boundary_states = np.array([states[j] for j in self.boundary], dtype=float).reshape(-1, 5)
         self.wind = wind
         self.world = World(self.order, np.array([states[u] for u in self.order]), self.vehicle, wind=wind)
         self.k = step_index(t_s, self.dt_s)
@@ -110,11 +131,19 @@ class FormationTwin:
         if self.wind is not None and states is not None:
             self.wind.update(target, states)
         while self.k < target:
-            u = formation_commands(self.t_s, self.order, self.world.states, self.lap, self.reference, self.gains,
-                                   self.vehicle)
+            if self.boundary:  # the members' laws read the boundary as last observed (Eq. 13 over order + boundary)
+                x = np.vstack([self.world.states, self._boundary_states])
+                u = formation_commands(self.t_s, self.order + self.boundary, x, self.lap, self.reference,
+                                       self.gains, self.vehicle)
+            else:
+                u = formation_commands(self.t_s, self.order, self.world.states, self.lap, self.reference,
+                                       self.gains, self.vehicle)
             self.world.step(self.t_s, u, self.dt_s, self.substeps)
             self.k += 1
             self.t_s = step_time(self.k, self.dt_s)
+        if self.boundary and states is not None and target == self.k:
+            self._boundary_states = np.array([states[j] if j in states else self._boundary_states[n]
+                                              for n, j in enumerate(self.boundary)], dtype=float)
 
     def output_points(self) -> dict[int, np.ndarray]:
         """Predicted output points ``r_f`` (Eq. 3) of every UAV now, computed once per time."""
@@ -159,12 +188,18 @@ class TwinPool:
         return (reference.signature(), gains, vehicle, dt_s, substeps)
 
     def get(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom,
-            wind: WindEstimate | None = None) -> FormationTwin:
+            wind: WindEstimate | None = None, members: Sequence[int] | None = None) -> FormationTwin:
         """A twin reset at ``t_s`` from ``states`` on ``receive_from`` (built on first request), flying in
         a copy of the estimate ``wind`` (the one the monitor's previous twin held; a new one when ``None``
-        and ``estimate_wind``)."""
-        order = tuple(sorted(receive_from))
-        key = (t_s, tuple((u, tuple(receive_from[u])) for u in order),
+        and ``estimate_wind``); of ``members`` only, when given (:meth:`FormationTwin.reset`)."""
+        if members is None:
+            order = tuple(sorted(receive_from))
+        else:
+            inner = tuple(sorted(members))
+            order = inner + tuple(sorted({j for u in inner for j in receive_from.get(u, ()) if j in states}
+                                         - set(inner)))
+        key = (t_s, None if members is None else tuple(sorted(members)),
+               tuple((u, tuple(receive_from.get(u, ()))) for u in (order if members is None else inner)),
                np.array([states[u] for u in order], dtype=float).tobytes())
         twin = self._twins.get(key)
         if twin is None:
@@ -172,7 +207,7 @@ class TwinPool:
             if wind is not None:
                 wind = wind.copy()
                 wind.update(step_index(t_s, self._args[3]), states)
-            twin.reset(t_s, states, receive_from, wind)
+            twin.reset(t_s, states, receive_from, wind, members)
             self._twins[key] = twin
             while len(self._twins) > self._keep:
                 self._twins.pop(next(iter(self._twins)))
