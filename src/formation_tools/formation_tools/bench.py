@@ -205,15 +205,21 @@ def scale_scenario(n: int, folder: Path) -> Path:
 
 def scale_case(formation: Path, n: int, duration: float, out: Path, progress=print,
                layout: str = "processes") -> dict:
-    """``n`` UAVs: the in-process sim and the lockstep ``fly`` (in ``layout``, one process per node by default,
-    the recorder on) of a generated scenario: ms a step, real-time factor, CPU a step and resident memory
-    per UAV (in a pod, its share of the pod's processes)."""
+    """``n`` UAVs: the in-process sim, the lockstep skeleton (the framework's part of a step: the same topic
+    graph, QoS, layout and recorder with nodes that compute nothing, :mod:`formation_tools.skeleton`) and the
+    lockstep ``fly`` (in ``layout``, one process per node by default, the recorder on) of a generated
+    scenario: ms a step, real-time factor, CPU a step and resident memory per UAV (in a pod, its share of the
+    pod's processes)."""
     from formation_core import scenario as S
+    from formation_tools import skeleton as skel
 
     path = scale_scenario(n, out / "scenarios")
-    dt_s = S.load(str(path), require_thresholds=False).dt_s
+    sc = S.load(str(path))
+    dt_s = sc.dt_s
     progress(f"bench: {n} UAVs: the in-process sim ...")
     sim = in_process(str(path), duration)
+    progress(f"bench: {n} UAVs: the lockstep skeleton, --layout {layout} ...")
+    frame = skel.run(sc, layout, round(duration / dt_s), out / f"skeleton-{n}uavs-{layout}")
     progress(f"bench: {n} UAVs: fly --layout {layout} ...")
     folder = out / (f"fly-{n}uavs" if layout == "processes" else f"fly-{n}uavs-{layout}")
     fly = fly_case(formation, str(path), layout, "lean", duration, folder, 1.0)
@@ -233,6 +239,7 @@ def scale_case(formation: Path, n: int, duration: float, out: Path, progress=pri
             "sim_ms_per_step": sim["ms_per_step"], "sim_real_time_factor": sim["real_time_factor"],
             "fly_ms_per_step": fly["ms_per_step"], "fly_real_time_factor": fly["real_time_factor"],
             "fly_cpu_s_per_step": fly["cpu_s_per_step"], "callbacks_per_step": fly["callbacks_per_step"],
+            "skeleton_ms_per_step": frame["ms_per_step"], "skeleton_cpu_s_per_step": frame["cpu_s_per_step"],
             "rss_mb_per_uav": round(sum(per_uav) / len(per_uav), 1) if per_uav else None,
             "rss_mb_sim_world": rss.get("sim_world", [None])[-1], "flight_wall_s": fly["flight_wall_s"],
             "run_dir": fly["run_dir"]}
@@ -244,13 +251,17 @@ def scale_table(result: dict) -> str:
              f"(wedge, 2 neighbours), {result['duration_s']:g} s flights, --layout "
              f"{result['scale'][0].get('layout', 'processes') if result['scale'] else ''}; load average before "
              f"{result['load_average']['before']}, after {result['load_average']['after']}", "",
-             "| UAVs | processes | sim ms/step | sim x real time | fly ms/step median | p95 | fly x real time "
-             "| CPU s/step | callbacks/step | RSS MB per UAV (agent + monitor) | RSS MB sim_world |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| UAVs | processes | sim ms/step | sim x real time | skeleton ms/step median | fly ms/step median | p95 "
+             "| fly x real time | CPU s/step (skeleton, fly) | callbacks/step | RSS MB per UAV (agent + monitor) "
+             "| RSS MB sim_world |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in result["scale"]:
+        frame = c.get("skeleton_ms_per_step", {}).get("median")
         lines.append(f"| {c['uavs']} | {c['processes']} | {c['sim_ms_per_step']:.2f} | {c['sim_real_time_factor']:g} | "
+                     f"{'' if frame is None else f'{frame:.1f}'} | "
                      f"{c['fly_ms_per_step']['median']:.1f} | {c['fly_ms_per_step']['p95']:.1f} | "
-                     f"{c['fly_real_time_factor']:.2f} | {c['fly_cpu_s_per_step']:.3f} | "
+                     f"{c['fly_real_time_factor']:.2f} | {c.get('skeleton_cpu_s_per_step', '')}, "
+                     f"{c['fly_cpu_s_per_step']:.3f} | "
                      f"{c['callbacks_per_step']:.0f} | {c['rss_mb_per_uav']} | {c['rss_mb_sim_world']} |")
     return "\n".join(lines)
 

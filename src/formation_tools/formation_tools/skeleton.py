@@ -12,9 +12,14 @@ names, namespaces and fan-out of the real ones (docs/design.md, "Information tim
   monitor's ``fdi/index`` of step ``k``;
 - agent ``N`` answers step ``k`` once it has the odometry of step ``k`` of itself and of the UAVs
   it receives from, and its monitor's ``fdi/index`` of step ``k - 1``;
-- monitor ``N`` answers once it has every UAV's odometry of step ``k`` and every other monitor's
-  ``fdi/index`` of step ``k - 1``, with as many index entries as the real one publishes;
+- monitor ``N`` answers once it has every UAV's odometry of step ``k`` (or the positioning broadcast)
+  and the ``fdi/index`` of step ``k - 1`` of every monitor it hears (with local information, the
+  default, those of its neighbourhood, ``formation_core.fdi.neighbourhood``; else every other one), with
+  as many index entries as the real one publishes;
 - the real bag recorder records everything, as in ``fly``.
+
+The stand-ins of one process subscribe through one shared reader per topic, as the nodes of a pod do
+(:mod:`formation_ros.shared`; ``FORMATION_SHARED_SUBSCRIPTIONS=0`` gives each its own).
 
 The answers carry zeros: nothing is computed, converted or checked.  Each process writes its
 callbacks and CPU seconds over the measured steps to a JSON file in the output folder.
@@ -81,15 +86,28 @@ def _peak_rss_mb() -> Optional[float]:
 
 
 def _graph_nodes(context, dt_s: float, ids: Sequence[int], receive_from: dict[int, list[int]],
-                 roles: Sequence[tuple[str, int]], meter: _Meter, broadcast: bool = False) -> list:
-    """The agent and monitor stand-ins ``roles`` (``("uav_agent", 3)``, ``("fdi_monitor", 3)``)."""
+                 roles: Sequence[tuple[str, int]], meter: _Meter, broadcast: bool = False,
+                 hears: Optional[dict[int, list[int]]] = None) -> list:
+    """The agent and monitor stand-ins ``roles`` (``("uav_agent", 3)``, ``("fdi_monitor", 3)``); ``hears``:
+    the monitors each monitor hears (None: every other one).  With several roles the process's shared
+    readers' hub node comes last in the list."""
     from geometry_msgs.msg import TwistStamped
     from nav_msgs.msg import Odometry
     from rclpy.node import Node
 
     from formation_msgs.msg import FdiIndex, FdiIndexArray, FormationStates
     from formation_ros import conversions as cv
-    from formation_ros import names, qos
+    from formation_ros import names, qos, shared
+
+    hub = (shared.SharedSubscriptions("skeleton_" + "_".join(f"{k[0]}{u}" for k, u in roles[:2]),
+                                      lambda name, namespace: Node(name, namespace=namespace, context=context))
+           if len(roles) > 1 and shared.enabled() else None)
+
+    def subscribe(node, msg_type, topic: str, callback) -> None:
+        if hub is not None:
+            hub.subscribe(msg_type, topic, qos.STREAM, callback, False)
+        else:
+            node.create_subscription(msg_type, topic, callback, qos.STREAM)
 
     nodes = []
     for kind, u in roles:
@@ -105,7 +123,7 @@ def _graph_nodes(context, dt_s: float, ids: Sequence[int], receive_from: dict[in
             answer.header.frame_id = names.body_frame(u)
         else:
             needed = set(ids)
-            monitors_needed = set(ids)
+            monitors_needed = set(ids) if hears is None else {u, *hears[u]}
             pub = node.create_publisher(FdiIndexArray, names.FDI_INDEX, qos.STREAM)
             answer = FdiIndexArray()
             answer.header.frame_id = names.WORLD_FRAME
@@ -150,15 +168,15 @@ def _graph_nodes(context, dt_s: float, ids: Sequence[int], receive_from: dict[in
                 odom.setdefault(cv.grid_step(msg.header.stamp, dt_s), set()).update(ids)
                 try_answer()
 
-            node.create_subscription(FormationStates, names.STATES, on_states, qos.STREAM)
+            subscribe(node, FormationStates, names.STATES, on_states)
         else:
             for j in sorted(needed):
-                node.create_subscription(Odometry, names.odom_topic(j), lambda m, j=j, f=on_odom: f(m, j),
-                                         qos.STREAM)
+                subscribe(node, Odometry, names.odom_topic(j), lambda m, j=j, f=on_odom: f(m, j))
         for j in sorted(monitors_needed - ({u} if kind == names.MONITOR_NODE else set())):
-            node.create_subscription(FdiIndexArray, names.fdi_index_topic(j), lambda m, j=j, f=on_index: f(m, j),
-                                     qos.STREAM)
+            subscribe(node, FdiIndexArray, names.fdi_index_topic(j), lambda m, j=j, f=on_index: f(m, j))
         nodes.append(node)
+    if hub is not None and hub.node is not None:
+        nodes.append(hub.node)
     return nodes
 
 
@@ -269,14 +287,13 @@ def process_main(argv: Optional[Sequence[str]] = None) -> int:
     report: dict = {}
     try:
         if args.world:
-            # the odometry's readers: agents, monitors (or none, with the broadcast) and the recorder
-            monitors = 0 if g["broadcast"] else len(ids)
-            readers = sum(2 + monitors + sum(u in receive_from[a] for a in ids) for u in ids)
+            readers = int(g["odom_readers"])
             report["step_ms"] = _world(context, dt_s, ids, steps, int(g["markers_every"]), meter, readers,
                                        bool(g["broadcast"]))
         else:
             roles = [(kind, int(u)) for kind, u in (r.split(":") for r in args.roles.split(","))]
-            nodes = _graph_nodes(context, dt_s, ids, receive_from, roles, meter, bool(g["broadcast"]))
+            hears = None if g.get("hears") is None else {int(u): list(h) for u, h in g["hears"].items()}
+            nodes = _graph_nodes(context, dt_s, ids, receive_from, roles, meter, bool(g["broadcast"]), hears)
             executor = LeanExecutor(context=context)
             for n in nodes:
                 executor.add_node(n)
@@ -295,21 +312,38 @@ def run(sc, layout: str, steps: int, out: Path, broadcast: bool = True, rtt_ms: 
     """Fly the skeleton of scenario ``sc`` in ``layout`` (the groups of :func:`formation_tools.fly.pods`)
     for ``steps`` steps; the figures the bench tabulates.  ``broadcast``: the monitors observe the
     positioning broadcast, as the real ones do; without it, every UAV's odometry (the graph before
-    the broadcast, kept to measure that lever)."""
+    the broadcast, kept to measure that lever).  The monitors hear what the scenario's monitors hear
+    (their neighbourhoods with ``fdi.local``, the default; every other monitor without)."""
+    from formation_core.fdi.monitor import MonitorCore
+    from formation_ros import shared
     from formation_tools.fly import pods
     from formation_tools.processes import RosProcess, find_executable
 
     out.mkdir(parents=True, exist_ok=True)
     shutil.rmtree(out / "bag", ignore_errors=True)  # the skeleton's bag is only its recorder's load
+    groups = pods(list(sc.ids), layout, os.cpu_count() or 1)
+    hears = None
+    if sc.fdi.decides_locally:
+        ref = sc.reference()
+        hears = {str(u): list(MonitorCore(u, sc.receive_from, ref, sc.fdi, sc.vehicle, sc.gains, sc.dt_s,
+                                          sc.substeps).hears) for u in sc.ids}
+    # the odometry's readers, which the simulator waits for: the recorder, and the agents (and without the
+    # broadcast the monitors) that read it, one reader per process with shared readers, else one per node
+    readers = 0
+    for u in sc.ids:
+        nodes = [(i, kind, a) for i, group in enumerate(groups) for kind, a in group
+                 if (kind == "uav_agent" and (u == a or u in sc.receive_from[a]))
+                 or (kind == "fdi_monitor" and not broadcast)]
+        readers += 1 + (len({i for i, _k, _a in nodes}) if shared.enabled() else len(nodes))
     graph = json.dumps({"dt_s": sc.dt_s, "ids": list(sc.ids), "steps": steps,
                         "receive_from": {str(u): list(sc.receive_from[u]) for u in sc.ids},
-                        "markers_every": max(1, round(0.1 / sc.dt_s)), "broadcast": broadcast})
+                        "markers_every": max(1, round(0.1 / sc.dt_s)), "broadcast": broadcast, "hears": hears,
+                        "odom_readers": readers})
     base = [sys.executable, "-m", "formation_tools.skeleton", "--graph", graph]
     recorder = RosProcess([find_executable("formation_tools", "bag_recorder"), "-a", "-o", str(out / "bag")],
                           out / "bag_recorder.log").start()
     for stale in out.glob("*.json"):
         stale.unlink()
-    groups = pods(list(sc.ids), layout, os.cpu_count() or 1)
     procs = []
     for i, group in enumerate(groups):
         roles = ",".join(f"{kind}:{u}" for kind, u in group)
