@@ -38,7 +38,7 @@ from formation_core.reference import step_time
 from formation_msgs.msg import Adjacency, FailureReport, FdiIndexArray, FormationStates, LeaveNotice, LockstepAck
 from formation_msgs.srv import LeaveFormation
 from formation_ros import conversions as cv
-from formation_ros import names, qos
+from formation_ros import names, qos, shared
 from formation_ros.node import FormationNode, run_node
 from formation_ros.params import declare_monitor
 
@@ -128,8 +128,9 @@ class MonitorNode(FormationNode):
         """The positioning broadcast of one step; a malformed one (NaN, a repeated or unknown id,
         arrays of different lengths, a stamp off the grid) is dropped and counted whole."""
         try:
-            states, k = cv.states_of(msg, self.p.ids), cv.grid_step(msg.header.stamp, self.p.dt_s)
-            ranges = cv.ranges_of(msg, self.p.ids)
+            # converted once for all the monitors of a pod (formation_ros.shared.once)
+            states, k = shared.once(cv.states_of, msg, self.p.ids), cv.grid_step(msg.header.stamp, self.p.dt_s)
+            ranges = shared.once(cv.ranges_of, msg, self.p.ids)
         except BadMessage as exc:
             self.drop("states", exc, names.STATES)
             return
@@ -151,7 +152,7 @@ class MonitorNode(FormationNode):
         try:
             if msg.owner_id != owner:
                 raise BadMessage(f"owner_id {msg.owner_id} on {names.fdi_index_topic(owner)}")
-            arr = cv.index_array_of(msg)
+            arr = shared.once(cv.index_array_of, msg)
             k = cv.grid_step(msg.header.stamp, self.p.dt_s)
         except BadMessage as exc:
             self.drop("fdi_index", exc)

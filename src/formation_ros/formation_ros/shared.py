@@ -24,7 +24,7 @@ them (docs/design.md, "Speed").
 from __future__ import annotations
 
 import os
-from collections import deque
+from collections import OrderedDict, deque
 from typing import Any, Callable, Optional
 
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -149,6 +149,34 @@ class SharedSubscriptions:
 
 
 _CURRENT: Optional[SharedSubscriptions] = None
+
+#: how many conversions :func:`once` keeps: every reader of a pod takes a sample before the next one comes
+ONCE_KEEP = 16
+_once: "OrderedDict[tuple, tuple]" = OrderedDict()  # (id(msg), fn, args) -> (msg, result, error)
+
+
+def once(fn: Callable, msg, *args):
+    """``fn(msg, *args)``, computed once for every node of this pod that is handed the same ``msg``: a shared
+    reader gives one message object to all its readers, and a conversion of it (``index_array_of``,
+    ``states_of``) is a pure function of it.  The result is shared, so a caller must not change it (the
+    nodes only read what they convert), and an error is raised again to each caller (each counts its own
+    drop).  The message is held with its result, so its ``id`` cannot be reused while the result is kept.
+    Without shared readers (one node per process) it is ``fn(msg, *args)``."""
+    if _CURRENT is None:
+        return fn(msg, *args)
+    key = (id(msg), fn, args)
+    held = _once.get(key)
+    if held is None or held[0] is not msg:
+        try:
+            held = (msg, fn(msg, *args), None)
+        except Exception as exc:  # noqa: BLE001 - raised again to every caller below
+            held = (msg, None, exc)
+        _once[key] = held
+        while len(_once) > ONCE_KEEP:
+            _once.popitem(last=False)
+    if held[2] is not None:
+        raise held[2]
+    return held[1]
 
 
 def install(hub: Optional[SharedSubscriptions]) -> None:
