@@ -41,11 +41,21 @@ while rclpy.ok():
 """
 
 
+CONVERTED: list[int] = []  # every conversion the probes asked for and were not given a pod's result for
+
+
+def _step_of(msg) -> int:
+    CONVERTED.append(msg.step)
+    return msg.step
+
+
 class Probe(FormationNode):
     def __init__(self, name: str, context):
         super().__init__(name, context=context)
         self.steps: list[int] = []
-        self.reader = self.sub(LockstepAck, TOPIC, lambda m: self.steps.append(m.step), qos.STREAM)
+        # a conversion made once for the pod (formation_ros.shared.once), as a monitor converts its arrays
+        self.reader = self.sub(LockstepAck, TOPIC, lambda m: self.steps.append(shared.once(self.shared, _step_of, m)),
+                               qos.STREAM)
 
 
 def test_the_nodes_of_a_process_share_one_reader_and_each_gets_every_sample_in_order(ros_process):
@@ -58,6 +68,7 @@ def test_the_nodes_of_a_process_share_one_reader_and_each_gets_every_sample_in_o
     nodes = []
     try:
         a, b = Probe("probe_a", context), Probe("probe_b", context)
+        shared.install(None)  # as run_node does once its nodes are made: they keep their hub
         nodes = [a, b, hub.node]
         for n in nodes:
             executor.add_node(n)
@@ -74,7 +85,10 @@ def test_the_nodes_of_a_process_share_one_reader_and_each_gets_every_sample_in_o
         assert len(list(hub.node.subscriptions)) == 1 and not list(a.subscriptions) and not list(b.subscriptions)
         assert a.steps[:20] == b.steps[:20] == list(range(a.steps[0], a.steps[0] + 20))
         assert a.reader.get_publisher_count() == 1
+        # one conversion a sample for the two nodes, not one each
+        assert sorted(CONVERTED) == sorted(set(a.steps) | set(b.steps)) and a.shared is b.shared is hub
 
+        shared.install(hub)
         late = Probe("probe_late", context)  # joins with the writer's history in the hub
         nodes.append(late)
         executor.add_node(late)

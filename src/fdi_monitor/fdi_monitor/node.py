@@ -129,8 +129,9 @@ class MonitorNode(FormationNode):
         arrays of different lengths, a stamp off the grid) is dropped and counted whole."""
         try:
             # converted once for all the monitors of a pod (formation_ros.shared.once)
-            states, k = shared.once(cv.states_of, msg, self.p.ids), cv.grid_step(msg.header.stamp, self.p.dt_s)
-            ranges = shared.once(cv.ranges_of, msg, self.p.ids)
+            states = shared.once(self.shared, cv.states_of, msg, self.p.ids)
+            k = cv.grid_step(msg.header.stamp, self.p.dt_s)
+            ranges = shared.once(self.shared, cv.ranges_of, msg, self.p.ids)
         except BadMessage as exc:
             self.drop("states", exc, names.STATES)
             return
@@ -152,7 +153,7 @@ class MonitorNode(FormationNode):
         try:
             if msg.owner_id != owner:
                 raise BadMessage(f"owner_id {msg.owner_id} on {names.fdi_index_topic(owner)}")
-            arr = shared.once(cv.index_array_of, msg)
+            arr = shared.once(self.shared, cv.index_array_of, msg)
             k = cv.grid_step(msg.header.stamp, self.p.dt_s)
         except BadMessage as exc:
             self.drop("fdi_index", exc)

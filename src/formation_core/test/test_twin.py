@@ -105,9 +105,24 @@ def test_a_failure_on_the_boundary_is_followed_a_failed_member_departs_at_once()
     assert member[k_fail + 40, 2] > 0.3 and member[k_fail + 40, 2] > 3 * member[k_fail + 40, 3]  # more than 4
 
 
-def test_a_pool_keeps_a_local_twin_apart_from_the_whole_formation_s():
+def test_a_pool_makes_each_monitor_its_own_local_twin_and_shares_the_whole_formation_s():
     pool = TwinPool(REF4, G, V, DT, 4)
     states = {u: np.array([*SLOTS4[u], math.pi / 2, 2.0, 0.0]) for u in SLOTS4}
     local = pool.get(0.0, states, RF4, members=(3, 4))
-    assert local is pool.get(0.0, states, RF4, members=(4, 3)) and local is not pool.get(0.0, states, RF4)
+    # its boundary and its wind come from what its monitor sees: never another monitor's
+    again = pool.get(0.0, states, RF4, members=(4, 3))
+    assert again is not local and again.order == local.order == (3, 4)
+    assert pool.get(0.0, states, RF4) is pool.get(0.0, states, RF4)
     assert pool.get(0.0, states, RF4, members=(1, 2)).order == (1, 2)
+
+
+def test_a_local_twin_leaves_out_a_uav_removed_from_the_graph_and_says_what_it_never_saw():
+    twin = FormationTwin(REF4, G, V, DT, 4)
+    states = {u: np.array([*SLOTS4[u], math.pi / 2, 2.0, 0.0]) for u in SLOTS4}
+    # UAV 1 removed, but UAV 3's row as a peer reported it still names it
+    rows = {2: [], 3: [1], 4: [3]}
+    twin.reset(0.0, states, rows, members=(3, 4))
+    assert twin.rows == {3: (), 4: (3,)} and twin.boundary == () and twin.unseen == ()
+    assert twin.rows_of({2: [], 3: [2], 4: [3]}) != twin.rows  # a rewired member: its monitor restarts the twin
+    twin.reset(0.0, {u: x for u, x in states.items() if u != 1}, RF4, members=(3, 4))
+    assert twin.unseen == (1,) and twin.boundary == ()  # never observed: out of the law, and listed

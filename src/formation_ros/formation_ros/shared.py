@@ -87,6 +87,8 @@ class SharedSubscriptions:
         self.node = None
         self._topics: dict[tuple, _Topic] = {}
         self._guard = None
+        #: (id(msg), fn, args) -> (msg, result, error): the conversions :func:`once` made for the pod's nodes
+        self.conversions: "OrderedDict[tuple, tuple]" = OrderedDict()
 
     def subscribe(self, msg_type, topic: str, qos, callback: Callable, with_info: bool) -> SharedSubscription:
         """A node's subscription to the absolute ``topic``: ``callback(msg, info)`` (``with_info``) or
@@ -150,30 +152,30 @@ class SharedSubscriptions:
 
 _CURRENT: Optional[SharedSubscriptions] = None
 
-#: how many conversions :func:`once` keeps: every reader of a pod takes a sample before the next one comes
+#: how many conversions a hub keeps (:func:`once`): every reader of a pod takes a sample before the next comes
 ONCE_KEEP = 16
-_once: "OrderedDict[tuple, tuple]" = OrderedDict()  # (id(msg), fn, args) -> (msg, result, error)
 
 
-def once(fn: Callable, msg, *args):
-    """``fn(msg, *args)``, computed once for every node of this pod that is handed the same ``msg``: a shared
-    reader gives one message object to all its readers, and a conversion of it (``index_array_of``,
-    ``states_of``) is a pure function of it.  The result is shared, so a caller must not change it (the
-    nodes only read what they convert), and an error is raised again to each caller (each counts its own
-    drop).  The message is held with its result, so its ``id`` cannot be reused while the result is kept.
-    Without shared readers (one node per process) it is ``fn(msg, *args)``."""
-    if _CURRENT is None:
+def once(hub: Optional[SharedSubscriptions], fn: Callable, msg, *args):
+    """``fn(msg, *args)``, computed once for every node of the pod of ``hub`` (a node's ``shared``) that is handed
+    the same ``msg``: a shared reader gives one message object to all its readers, and a conversion of it
+    (``index_array_of``, ``states_of``) is a pure function of it.  The result is shared, so a caller must not
+    change it (the nodes only read what they convert), and an error is raised again to each caller (each
+    counts its own drop).  The message is held with its result, so its ``id`` cannot be reused while the
+    result is kept.  Without a hub (one node per process) it is ``fn(msg, *args)``."""
+    if hub is None:
         return fn(msg, *args)
+    memo = hub.conversions
     key = (id(msg), fn, args)
-    held = _once.get(key)
+    held = memo.get(key)
     if held is None or held[0] is not msg:
         try:
             held = (msg, fn(msg, *args), None)
         except Exception as exc:  # noqa: BLE001 - raised again to every caller below
             held = (msg, None, exc)
-        _once[key] = held
-        while len(_once) > ONCE_KEEP:
-            _once.popitem(last=False)
+        memo[key] = held
+        while len(memo) > ONCE_KEEP:
+            memo.popitem(last=False)
     if held[2] is not None:
         raise held[2]
     return held[1]

@@ -24,37 +24,38 @@ def calls():
         return [msg.value * scale]
 
     yield made, convert
-    shared.install(None)
 
 
 def test_without_shared_readers_every_call_converts(calls):
     made, convert = calls
     msg = _Msg(2)
-    assert shared.once(convert, msg, 3) == shared.once(convert, msg, 3) == [6]
+    assert shared.once(None, convert, msg, 3) == shared.once(None, convert, msg, 3) == [6]
     assert len(made) == 2
 
 
 def test_in_a_pod_the_readers_of_one_message_share_one_conversion_and_each_gets_its_error(calls):
     made, convert = calls
-    shared.install(shared.SharedSubscriptions("test", make_node=None))
+    hub = shared.SharedSubscriptions("test", make_node=None)
     msg, other = _Msg(2), _Msg(2)
-    first = shared.once(convert, msg, 3)
-    assert shared.once(convert, msg, 3) is first and made == [msg]
-    assert shared.once(convert, other, 3) == [6] and made == [msg, other]  # another sample: converted again
-    assert shared.once(convert, msg, 4) == [8]  # other arguments: another conversion
+    first = shared.once(hub, convert, msg, 3)
+    assert shared.once(hub, convert, msg, 3) is first and made == [msg]
+    assert shared.once(hub, convert, other, 3) == [6] and made == [msg, other]  # another sample: converted again
+    assert shared.once(hub, convert, msg, 4) == [8]  # other arguments: another conversion
+    assert shared.once(shared.SharedSubscriptions("other pod", make_node=None), convert, msg, 3) == [6]
+    assert made.count(msg) == 3  # each pod its own
     bad = _Msg(None)
     for _ in range(3):  # every node counts its own drop
         with pytest.raises(BadMessage, match="no value"):
-            shared.once(convert, bad, 3)
+            shared.once(hub, convert, bad, 3)
     assert made.count(bad) == 1
 
 
 def test_only_the_last_few_conversions_are_kept(calls):
     made, convert = calls
-    shared.install(shared.SharedSubscriptions("test", make_node=None))
+    hub = shared.SharedSubscriptions("test", make_node=None)
     msgs = [_Msg(k) for k in range(shared.ONCE_KEEP + 5)]
     for m in msgs:
-        shared.once(convert, m, 1)
-    assert len(shared._once) == shared.ONCE_KEEP
-    shared.once(convert, msgs[0], 1)  # fell out: converted again
+        shared.once(hub, convert, m, 1)
+    assert len(hub.conversions) == shared.ONCE_KEEP
+    shared.once(hub, convert, msgs[0], 1)  # fell out: converted again
     assert made.count(msgs[0]) == 2

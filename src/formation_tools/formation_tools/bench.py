@@ -245,6 +245,10 @@ def scale_case(formation: Path, n: int, duration: float, out: Path, progress=pri
             "run_dir": fly["run_dir"]}
 
 
+def _cpu(value) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
 def scale_table(result: dict) -> str:
     """``bench --uavs``: one row per formation size."""
     lines = [f"bench --uavs {result['date']} on {result['machine']} (nproc {result['nproc']}), generated scenarios "
@@ -260,7 +264,7 @@ def scale_table(result: dict) -> str:
         lines.append(f"| {c['uavs']} | {c['processes']} | {c['sim_ms_per_step']:.2f} | {c['sim_real_time_factor']:g} | "
                      f"{'' if frame is None else f'{frame:.1f}'} | "
                      f"{c['fly_ms_per_step']['median']:.1f} | {c['fly_ms_per_step']['p95']:.1f} | "
-                     f"{c['fly_real_time_factor']:.2f} | {c.get('skeleton_cpu_s_per_step', '')}, "
+                     f"{c['fly_real_time_factor']:.2f} | {_cpu(c.get('skeleton_cpu_s_per_step'))}, "
                      f"{c['fly_cpu_s_per_step']:.3f} | "
                      f"{c['callbacks_per_step']:.0f} | {c['rss_mb_per_uav']} | {c['rss_mb_sim_world']} |")
     return "\n".join(lines)

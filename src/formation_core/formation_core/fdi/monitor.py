@@ -582,8 +582,11 @@ class MonitorCore:
                 self.noise.restart()
             else:
                 self.twin.advance_to(now_s, states)
-            # fdi.local: a removal heard from a peer changes the graph as one of its own does
-            self._restart_twin = isolation is not None or bool(left) or bool(heard)
+            # fdi.local: a removal heard from a peer changes the graph as one of its own does, and so does a
+            # member's row that its own monitor rewired later (in real time a judge may decide a step or two after
+            # another): the twin restarts on the rows in force at the next step
+            rewired = bool(self.twin.rows) and self.twin.rows_of(self.rows) != self.twin.rows
+            self._restart_twin = isolation is not None or bool(left) or bool(heard) or rewired
         elif self.conformance is not None:
             self._carry = {}
             judged = () if self.uav in self.removed else index_members(self.uav, self.rows)
@@ -616,7 +619,14 @@ class MonitorCore:
                 continue
             for uav, left in value[3]:
                 if uav not in self.removed and uav in self.rows:
+                    # the residual index: the suspects this monitor would have carried over the isolation had it
+                    # decided it (section 3 of docs/design.md), carried over the one it hears of
+                    carry = (self._carried(self._live(shared), uav, now_s)
+                             if self.config.method == "residual" and not left and self.config.enabled else {})
                     self._remove(uav, now_s, states, left=bool(left))
+                    if carry:
+                        self._carry = carry
+                        self._seed(carry)
                     out.append(uav)
         return tuple(out)
 

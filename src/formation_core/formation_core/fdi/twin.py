@@ -44,8 +44,9 @@ class WindEstimate:
     velocity ``v [cos psi, sin psi]`` accounts for (trapezoidal rule over the period), is the wind
     times the period (Eq. 1 with wind, docs/design.md "Wind").  The component-wise median over the
     UAVs observed (robust to a UAV whose broadcast is wrong) is low-passed with
-    :data:`WIND_FILTER_S`.  It is a function of the broadcast alone, so every monitor holds the same
-    estimate.  The twin flies its nominal formation in it, so the turns' saturated commands, which
+    :data:`WIND_FILTER_S`.  It is a function of the broadcast alone, so every monitor that sees the same
+    UAVs holds the same estimate (formation-wide, every monitor; with ``fdi.local``, those of one
+    neighbourhood).  The twin flies its nominal formation in it, so the turns' saturated commands, which
     the wind changes, are predicted too.
     """
 
@@ -92,6 +93,8 @@ class FormationTwin:
         self.wind: WindEstimate | None = None
         self.t_s, self.k = 0.0, 0
         self.order: tuple[int, ...] = ()      #: the UAVs it predicts
+        self.rows: dict[int, tuple[int, ...]] = {}  #: members only: their receive-from rows it flies (rows_of)
+        self.unseen: tuple[int, ...] = ()     #: members only: UAVs their rows name that it had no state of
         self.boundary: tuple[int, ...] = ()   #: the UAVs their laws read that it takes from the broadcast
         self._boundary_states = np.zeros((0, 5))
         self.world: World | None = None
@@ -105,14 +108,17 @@ class FormationTwin:
         """Restart from the observed ``states`` at ``t_s`` on the graph ``receive_from`` (its keys are the UAVs),
         flying in the estimated ``wind`` (``None``: still air, the paper's model).  ``members``: predict only
         those; the UAVs their rows name outside them are taken from the ``states`` of every later step
-        (``advance_to``; a neighbour never observed is left out of the law).  ``None``: the whole formation."""
+        (``advance_to``; a neighbour no longer in the graph, or never observed, is left out of the law: the
+        UAVs left out so are :attr:`unseen`).  ``None``: the whole formation."""
         if members is None:
             self.order = tuple(sorted(receive_from))
             self.boundary = ()
             self.lap = laplacian(receive_from, self.order)
         else:
             self.order = tuple(sorted(members))
-            rows = {u: [j for j in receive_from.get(u, ()) if j in self.order or j in states] for u in self.order}
+            self.rows = self.rows_of(receive_from)
+            rows = {u: [j for j in row if j in self.order or j in states] for u, row in self.rows.items()}
+            self.unseen = tuple(sorted({j for row in self.rows.values() for j in row} - set(self.order) - set(states)))
             self.boundary = tuple(sorted({j for row in rows.values() for j in row} - set(self.order)))
             inputs = self.order + self.boundary
             self.lap = laplacian(rows, inputs)[:len(self.order)]
@@ -122,6 +128,11 @@ class FormationTwin:
         self.k = step_index(t_s, self.dt_s)
         self.t_s = step_time(self.k, self.dt_s)
         self._points_t = None
+
+    def rows_of(self, receive_from: ReceiveFrom) -> dict[int, tuple[int, ...]]:
+        """The members' rows in ``receive_from``, without the UAVs no longer in it (a row a peer reported may
+        still name a UAV removed since); a twin of members flies these, and restarts when they change."""
+        return {u: tuple(j for j in receive_from.get(u, ()) if j in receive_from) for u in self.order}
 
     def advance_to(self, t_s: float, states: Mapping[int, np.ndarray] | None = None) -> None:
         """Step the nominal formation forward to ``t_s`` (whole control periods, on the shared step times);
@@ -191,15 +202,17 @@ class TwinPool:
             wind: WindEstimate | None = None, members: Sequence[int] | None = None) -> FormationTwin:
         """A twin reset at ``t_s`` from ``states`` on ``receive_from`` (built on first request), flying in
         a copy of the estimate ``wind`` (the one the monitor's previous twin held; a new one when ``None``
-        and ``estimate_wind``); of ``members`` only, when given (:meth:`FormationTwin.reset`)."""
-        if members is None:
-            order = tuple(sorted(receive_from))
-        else:
-            inner = tuple(sorted(members))
-            order = inner + tuple(sorted({j for u in inner for j in receive_from.get(u, ()) if j in states}
-                                         - set(inner)))
-        key = (t_s, None if members is None else tuple(sorted(members)),
-               tuple((u, tuple(receive_from.get(u, ()))) for u in (order if members is None else inner)),
+        and ``estimate_wind``); of ``members`` only, when given (:meth:`FormationTwin.reset`), and then made
+        for the one monitor that asks, not shared."""
+        if members is not None:  # each monitor its own: its boundary and its wind come from what it sees
+            twin = FormationTwin(*self._args)
+            if wind is not None:
+                wind = wind.copy()
+                wind.update(step_index(t_s, self._args[3]), states)
+            twin.reset(t_s, states, receive_from, wind, members)
+            return twin
+        order = tuple(sorted(receive_from))
+        key = (t_s, tuple((u, tuple(receive_from[u])) for u in order),
                np.array([states[u] for u in order], dtype=float).tobytes())
         twin = self._twins.get(key)
         if twin is None:
