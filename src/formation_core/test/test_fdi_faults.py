@@ -18,9 +18,10 @@ def _shares(sets, a, b):
     return any(a in s and b in s for s in sets.values())
 
 
+@pytest.mark.parametrize("method", ["conformance", "residual"])  # both local (fdi.local, the default)
 @pytest.mark.parametrize("failures", SEVERAL, ids=lambda fs: ",".join(f"{u}@{t:g}" for u, t in fs))
-def test_several_failures_are_each_isolated_within_their_floor_and_nothing_else(failures):
-    sc = S.load("paper")
+def test_several_failures_are_each_isolated_within_their_floor_and_nothing_else(failures, method):
+    sc = S.load("paper").with_overrides(method=method)
     buffer = sc.fdi.buffer_s
     sets = index_sets(sc.receive_from)
     last = max(t for _, t in failures)
