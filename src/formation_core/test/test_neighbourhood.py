@@ -163,14 +163,3 @@ def test_judges_that_cross_their_ranging_evidence_at_different_steps_agree_withi
     assert all(3 not in row for t in rec.topology[1:] for row in t.receive_from.values())
     assert set(judges) == {1, 3, 6} and all(m.local for m in monitors.values())
 
-
-def test_a_local_residual_monitor_that_hears_of_an_isolation_carries_its_suspects_over_it():
-    """UAV 6 stops 2 s after UAV 2. Its judges (6, 3, 5) do not judge UAV 2: they hear of its isolation.
-    Had they restarted UAV 6's timer then (a first version did), it would have been isolated at +8.95 s."""
-    sc = S.load("paper").with_overrides(failures=[S.Failure(2, 30.0, "stop"), S.Failure(6, 32.0, "stop")],
-                                        duration_s=46.0, noise_sigma_m=0.1)
-    sc = replace(sc, fdi=replace(sc.fdi, method="residual"))
-    assert sc.fdi.decides_locally and not {2} & {6, *sc.receive_from[6]}
-    rec = batch.run(sc)
-    assert [i.failed for i in rec.isolations] == [2, 6]
-    assert 5.0 <= rec.isolations[0].time_s - 30.0 <= 7.0 and 5.0 <= rec.isolations[1].time_s - 32.0 <= 7.0

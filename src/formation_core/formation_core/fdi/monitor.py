@@ -610,24 +610,18 @@ class MonitorCore:
         """``fdi.local``: take the rows the monitors heard share as theirs, then remove every UAV one of them
         has removed that this one has not (Eq. 32 rewires its own row if it received from it): in owner
         order, each owner's in its order.  Returns those removed."""
+        heard = [(uav, bool(left)) for owner, value in sorted(shared.items()) if owner != self.uav and len(value) >= 4
+                 for uav, left in value[3] if uav not in self.removed and uav in self.rows]
         for owner, value in sorted(shared.items()):
             if owner != self.uav and len(value) > 3 and owner in self.rows and owner not in self.removed:
                 self.rows[owner] = list(value[2])
         out: list[int] = []
-        for owner, value in sorted(shared.items()):
-            if owner == self.uav or len(value) < 4:
-                continue
-            for uav, left in value[3]:
-                if uav not in self.removed and uav in self.rows:
-                    # the residual index: the suspects this monitor would have carried over the isolation had it
-                    # decided it (section 3 of docs/design.md), carried over the one it hears of
-                    carry = (self._carried(self._live(shared), uav, now_s)
-                             if self.config.method == "residual" and not left and self.config.enabled else {})
-                    self._remove(uav, now_s, states, left=bool(left))
-                    if carry:
-                        self._carry = carry
-                        self._seed(carry)
-                    out.append(uav)
+        for uav, left in heard:
+            if uav not in self.removed and uav in self.rows:
+                # the residual index: no suspect is carried over an isolation heard of (docs/design.md, "The residual
+                # index's twin, local": carried here, a UAV the failed one dragged was isolated after it)
+                self._remove(uav, now_s, states, left=left)
+                out.append(uav)
         return tuple(out)
 
 
