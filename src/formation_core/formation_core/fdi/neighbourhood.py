@@ -41,10 +41,14 @@ TWIN_HOPS = 1
 def twin_members(uav: int, receive_from: ReceiveFrom, hops: int = TWIN_HOPS) -> tuple[int, ...]:
     """The UAVs monitor ``uav``'s local twin predicts: its index set ``{uav} U N_uav`` and ``hops`` rings of
     the UAVs they receive from (those of ``receive_from``)."""
-    members = {uav, *receive_from.get(uav, ())}
+    return tuple(sorted(_widened({uav, *receive_from.get(uav, ())}, receive_from, hops)))
+
+
+def _widened(members: set[int], receive_from: ReceiveFrom, hops: int) -> set[int]:
+    """``members`` and ``hops`` rings of the UAVs they receive from (those of ``receive_from``)."""
     for _ in range(hops):
-        members |= {j for i in members for j in receive_from.get(i, ()) if j in receive_from}
-    return tuple(sorted(members))
+        members = members | {j for i in members for j in receive_from.get(i, ()) if j in receive_from}
+    return members
 
 
 @dataclass(frozen=True)
@@ -84,9 +88,7 @@ def neighbourhood(uav: int, receive_from: ReceiveFrom, slots: Mapping[int, Seque
     for j in judged:
         hears.add(j)
         hears.update(obs.get(j, ()))
-    twin = set(judged)
-    for _ in range(twin_hops):  # the residual's twin: the rows of its members come from their own monitors
-        twin |= {j for i in twin for j in receive_from.get(i, ())}
+    twin = _widened(judged, receive_from, twin_hops)  # the residual's twin: its members' rows from their monitors
     hears |= twin
     hears = (hears & set(receive_from)) - {uav}
     # the radio ranges' least squares (formation_core.ranging) over every UAV within range of one it judges:

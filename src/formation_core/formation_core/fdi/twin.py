@@ -142,13 +142,10 @@ class FormationTwin:
         if self.wind is not None and states is not None:
             self.wind.update(target, states)
         while self.k < target:
-            if self.boundary:  # the members' laws read the boundary as last observed (Eq. 13 over order + boundary)
-                x = np.vstack([self.world.states, self._boundary_states])
-                u = formation_commands(self.t_s, self.order + self.boundary, x, self.lap, self.reference,
-                                       self.gains, self.vehicle)
-            else:
-                u = formation_commands(self.t_s, self.order, self.world.states, self.lap, self.reference,
-                                       self.gains, self.vehicle)
+            # the members' laws read the boundary as last observed (Eq. 13 over order + boundary)
+            x = np.vstack([self.world.states, self._boundary_states]) if self.boundary else self.world.states
+            u = formation_commands(self.t_s, self.order + self.boundary, x, self.lap, self.reference, self.gains,
+                                   self.vehicle)
             self.world.step(self.t_s, u, self.dt_s, self.substeps)
             self.k += 1
             self.t_s = step_time(self.k, self.dt_s)
@@ -198,6 +195,15 @@ class TwinPool:
         reference, gains, vehicle, dt_s, substeps = self._args
         return (reference.signature(), gains, vehicle, dt_s, substeps)
 
+    def _make(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom,
+              wind: WindEstimate | None, members: Sequence[int] | None) -> FormationTwin:
+        twin = FormationTwin(*self._args)
+        if wind is not None:
+            wind = wind.copy()
+            wind.update(step_index(t_s, self._args[3]), states)
+        twin.reset(t_s, states, receive_from, wind, members)
+        return twin
+
     def get(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom,
             wind: WindEstimate | None = None, members: Sequence[int] | None = None) -> FormationTwin:
         """A twin reset at ``t_s`` from ``states`` on ``receive_from`` (built on first request), flying in
@@ -205,22 +211,13 @@ class TwinPool:
         and ``estimate_wind``); of ``members`` only, when given (:meth:`FormationTwin.reset`), and then made
         for the one monitor that asks, not shared."""
         if members is not None:  # each monitor its own: its boundary and its wind come from what it sees
-            twin = FormationTwin(*self._args)
-            if wind is not None:
-                wind = wind.copy()
-                wind.update(step_index(t_s, self._args[3]), states)
-            twin.reset(t_s, states, receive_from, wind, members)
-            return twin
+            return self._make(t_s, states, receive_from, wind, members)
         order = tuple(sorted(receive_from))
         key = (t_s, tuple((u, tuple(receive_from[u])) for u in order),
                np.array([states[u] for u in order], dtype=float).tobytes())
         twin = self._twins.get(key)
         if twin is None:
-            twin = FormationTwin(*self._args)
-            if wind is not None:
-                wind = wind.copy()
-                wind.update(step_index(t_s, self._args[3]), states)
-            twin.reset(t_s, states, receive_from, wind, members)
+            twin = self._make(t_s, states, receive_from, wind, None)
             self._twins[key] = twin
             while len(self._twins) > self._keep:
                 self._twins.pop(next(iter(self._twins)))
