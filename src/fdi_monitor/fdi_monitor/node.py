@@ -77,7 +77,8 @@ class MonitorNode(FormationNode):
         self.core = MonitorCore(self.uav, m.graph, self.p.reference, fdi, self.p.vehicle, self.p.gains,
                                 self.p.dt_s, self.p.substeps, twins=twins, delay_steps=m.delay_steps)
         self.core.leave_s = m.leave_s
-        self.ranges: dict[int, Ranges] = {}  # step -> the radio ranges of its broadcast
+        #: step -> the radio ranges of its broadcast and the steps of the commands flown before it
+        self.ranges: dict[int, tuple[Ranges, dict[int, int]]] = {}
         # fdi.local: the states of the UAVs it sees and the indices of the monitors it hears, no more
         # (formation_core.fdi.neighbourhood); otherwise every UAV and every monitor
         self.hears = self.core.hears
@@ -132,11 +133,14 @@ class MonitorNode(FormationNode):
             states = shared.once(self.shared, cv.states_of, msg, self.p.ids)
             k = cv.grid_step(msg.header.stamp, self.p.dt_s)
             ranges = shared.once(self.shared, cv.ranges_of, msg, self.p.ids)
+            flown = shared.once(self.shared, cv.command_steps_of, msg, self.p.dt_s)
         except BadMessage as exc:
             self.drop("states", exc, names.STATES)
             return
         if k >= self.steps.k and len(self.ranges) < MAX_PENDING_RANGES:
-            self.ranges[k] = ranges  # the step's radio ranges come with its broadcast (formation_core.ranging)
+            # the step's radio ranges (formation_core.ranging) and the steps of the commands flown before it
+            # (fdi/conformance.py) come with its broadcast
+            self.ranges[k] = (ranges, flown)
         seen = self.steps.observed
         for u in seen:
             if u not in states:  # absent from the broadcast: its radio is lost
@@ -229,7 +233,8 @@ class MonitorNode(FormationNode):
         t = step_time(k, self.p.dt_s)
         leaving = [owner for owner, value in shared.items() if value[2]]
         shared = {owner: (value[0], value[1], value[3], value[4]) for owner, value in shared.items()}
-        step = self.core.step(t, states, shared, stale, leaving, ranges=self.ranges.pop(k, None))
+        ranges, flown = self.ranges.pop(k, (None, None))
+        step = self.core.step(t, states, shared, stale, leaving, ranges=ranges, flown=flown)
         for old in [j for j in self.ranges if j < k]:
             del self.ranges[old]
         if step.announces:

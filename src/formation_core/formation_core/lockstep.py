@@ -224,6 +224,37 @@ class AgentSteps:
             self.odometry.prune_sources(self.floor, self.k)
             self.monitor_epochs.pop(k - 1, None)
 
+    def realtime_snapshot(self, keep_steps: int) -> Optional[tuple[int, dict]]:
+        """Real time without link faults: ``(k, states)`` for the newest step ``k`` whose odometry of every UAV
+        needed has arrived, so that the command is the law on one broadcast and a monitor recomputes it from the
+        broadcast of its stamp (fdi/conformance.py); a UAV known silent (radio lost) at its last state.  None
+        while a UAV needed has no sample, or when that step is not newer than the last command's (the rest of a
+        newer step is on its way: the simulator holds the last command).  When no step of the last
+        ``keep_steps`` is complete (a UAV needed sends no more), the newest state of each, at the newest step
+        (zero-order hold).  Each UAV's samples of the last ``keep_steps`` are kept, a late one included."""
+        needed = self.needed()
+        latest = self.odometry.latest
+        if any(u not in latest for u in needed):
+            return None
+        newest = max(latest[u][0] for u in needed)
+        by_step = self.odometry.by_step
+        floor = newest - keep_steps + 1
+        self.floor = {u: floor for u in needed}
+        self.odometry.prune_sources(self.floor, floor)
+
+        def complete(m: int) -> bool:
+            return all((u, m) in by_step or self._silent(u, m) for u in needed)
+
+        k = next((m for m in range(newest, floor - 1, -1) if complete(m)), None)
+        if k is None:
+            k, states = newest, {u: latest[u][1] for u in needed}
+        else:
+            states = {u: by_step[(u, k)] if (u, k) in by_step else latest[u][1] for u in needed}
+        if k < self.k:
+            return None
+        self.k = k + 1
+        return k, states
+
     def realtime_links(self) -> Optional[tuple[int, dict, dict]]:
         """Real time with delay or loss on (formation_core.links): ``(k, states, sample_times)`` for the step
         of the newest odometry of the UAVs needed, each neighbour's state the sample its link gives at ``k``

@@ -182,3 +182,55 @@ def test_steps_a_late_monitor_did_not_see_are_flown_on_held_commands_and_never_j
     assert max(before) < 0.05  # healthy: the interpolated commands are close to what the agents computed
     assert min(np.linalg.norm(v[1]) for k, v in judged.items() if k > 140 and 1 in v) > 0.5  # UAV 1 stopped
     assert max(np.linalg.norm(v[u]) for k, v in judged.items() if k > 140 for u in v if u != 1) < 0.05
+
+
+def fly_late(seed: int, report: bool, failures=(), hang_s=None, steps=200):
+    """Real time: each agent's command of a step comes late at random (a step or two, one in three), and the
+    vehicle flies the newest that has come, as the simulator does; the monitor is told the step of the command
+    each UAV flew (``command_stamp_s``) when ``report``.  ``hang_s``: UAV 2's agent sends nothing from then on
+    (the vehicle holds its last command).  The residual norms (steps, 4)."""
+    rng = np.random.default_rng(seed)
+    pts = np.array([SLOTS[u] for u in IDS])
+    world = World(IDS, initial_states(IDS, pts, math.pi / 2, 2.0, V.d_m), V, failures)
+    agents = {u: AgentCore(u, RF[u], REF, G, V) for u in IDS}
+    conf = Conformance(REF, G, V, DT, SUB, 2.0)
+    arriving: dict[int, list] = {u: [] for u in IDS}  # (the step it is in force from, its step, command)
+    held = {u: (None, world.state_map()[u][3:5]) for u in IDS}
+    flown: dict[int, int] = {}
+    out = np.full((steps, len(IDS)), np.nan)
+    for k in range(steps):
+        t = step_time(k, DT)
+        obs = world.state_map()
+        vec = conf.step(k, t, obs, RF, IDS, flown if report else None)
+        out[k] = [np.linalg.norm(vec[u]) if u in vec else np.nan for u in IDS]
+        for u in IDS:
+            if not (u == 2 and hang_s is not None and t >= hang_s):
+                late = int(rng.choice([0, 0, 0, 0, 1, 2]))
+                arriving[u].append((k + late, k, agents[u].command(t, obs)))
+            for due, m, c in [a for a in arriving[u] if a[0] <= k]:
+                arriving[u].remove((due, m, c))
+                if held[u][0] is None or m > held[u][0]:
+                    held[u] = (m, c)
+        flown = {u: held[u][0] for u in IDS if held[u][0] is not None}
+        world.step(t, np.array([held[u][1] for u in IDS]), DT, SUB)
+    return out
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_in_real_time_a_uav_flying_a_late_command_obeys_the_law_of_the_step_it_reports(seed):
+    assert np.nanmax(fly_late(seed, report=True)) < 1e-9
+    # not told, the monitor predicts each UAV under the command of the step before, and the turn at 3 s shows it
+    assert np.nanmax(fly_late(seed, report=False)) > 0.02
+
+
+def test_in_real_time_a_stopped_uav_and_one_whose_agent_hung_still_disobey():
+    res = fly_late(1, report=True, failures=[Failure(1, 6.0, "stop")])
+    k = int(6.0 / DT)
+    assert np.nanmax(res[:k + 1]) < 1e-9 and res[k + 10, 0] > 0.5
+    assert np.nanmax(res[k:, 1:]) < 1e-9
+    # UAV 2's agent hangs before the turn: its vehicle holds the last command, which the law leaves within
+    # COMMAND_AGE_S, and from then on it is predicted under what its law asks
+    res = fly_late(1, report=True, hang_s=2.5)
+    k = int(2.5 / DT)
+    assert np.nanmax(res[:k + 1]) < 1e-9
+    assert np.nanmax(res[k:, 1]) > 0.1 and np.nanmax(res[:, [0, 2]]) < 1e-9

@@ -249,3 +249,35 @@ def test_a_slow_step_is_reported_once_with_whom_it_waits_for():
     b.begin(1)
     clock.t += 1.5
     assert b.slow() == ["a", "m"]
+
+
+def test_real_time_commands_on_the_newest_step_whose_odometry_is_all_in():
+    _, steps = agent_steps(uav=1, row=(2,))
+    for u in (1, 2):
+        steps.add_odometry(u, 0, f"{u}@0")
+    assert steps.realtime_snapshot(10) == (0, {1: "1@0", 2: "2@0"})
+    assert steps.realtime_snapshot(10) is None  # nothing newer: the simulator holds the command
+    steps.add_odometry(1, 1, "1@1")  # its own of step 1 first: the command waits for 2's
+    assert steps.realtime_snapshot(10) is None
+    steps.add_odometry(1, 2, "1@2")
+    steps.add_odometry(2, 1, "2@1")  # 2's of step 1 comes late, after 1's of step 2: kept, and step 1 is whole
+    assert steps.realtime_snapshot(10) == (1, {1: "1@1", 2: "2@1"})
+    steps.add_odometry(2, 2, "2@2")
+    assert steps.realtime_snapshot(10) == (2, {1: "1@2", 2: "2@2"})
+    # 2 sends no more: once no step of the last 10 is whole, the newest of each (zero-order hold)
+    for m in range(3, 12):
+        steps.add_odometry(1, m, f"1@{m}")
+        assert steps.realtime_snapshot(10) is None
+    steps.add_odometry(1, 12, "1@12")  # steps 3 to 12 lack 2's
+    assert steps.realtime_snapshot(10) == (12, {1: "1@12", 2: "2@2"})
+    assert len(steps.odometry.by_step) <= 10  # and nothing older than the last 10 steps is kept
+
+
+def test_real_time_holds_a_neighbour_known_silent_at_its_last_state():
+    _, steps = agent_steps(uav=1, row=(2,))
+    for u in (1, 2):
+        steps.add_odometry(u, 0, f"{u}@0")
+    steps.realtime_snapshot(10)
+    steps.add_silence(2, 1)
+    steps.add_odometry(1, 1, "1@1")
+    assert steps.realtime_snapshot(10) == (1, {1: "1@1", 2: "2@0"})

@@ -9,7 +9,7 @@ attributes, so they work on rclpy messages and on the messages the ``rosbags`` r
 |---|---|
 | ``builtin_interfaces/Time`` | seconds (:func:`set_stamp`, :func:`stamp_s`, :func:`grid_step`) |
 | ``nav_msgs/Odometry`` | state ``(x, y, psi, v, omega)`` (:func:`odometry_msg`, :func:`state_of`) |
-| ``formation_msgs/FormationStates`` | UAV id -> state, of one step (:func:`states_msg`, :func:`states_of`) |
+| ``formation_msgs/FormationStates`` | UAV id -> state, of one step (:func:`states_msg`, :func:`states_of`, ...) |
 | ``geometry_msgs/TwistStamped`` | command ``(v_c, omega_c)`` (:func:`command_msg`, :func:`command_of`) |
 | ``formation_msgs/Adjacency`` | :class:`~formation_core.fdi.monitor.AdjacencyRow` |
 | ``formation_msgs/FdiIndexArray`` | :class:`~formation_core.fdi.indices.IndexArray` |
@@ -154,9 +154,11 @@ def state_of(msg: Any, uav: Optional[int] = None) -> np.ndarray:
 
 # -- the positioning broadcast <-> states ----------------------------------------------------------
 def states_msg(ids: Sequence[int], states: np.ndarray, t_s: float,
-               msg: Optional[FormationStates] = None, ranges: Ranges = NO_RANGES) -> FormationStates:
+               msg: Optional[FormationStates] = None, ranges: Ranges = NO_RANGES,
+               command_stamps: Sequence[float] = ()) -> FormationStates:
     """``formation_msgs/FormationStates`` of the states ``(n, 5)`` of UAVs ``ids`` (in row order) at ``t_s``,
-    with the step's radio ``ranges``."""
+    with the step's radio ``ranges`` and the stamp of the command each flew over the period before
+    (``command_stamps`` [s], NaN for none; empty: not reported)."""
     msg = FormationStates() if msg is None else msg
     set_stamp(msg.header.stamp, t_s)
     msg.header.frame_id = WORLD_FRAME
@@ -164,7 +166,37 @@ def states_msg(ids: Sequence[int], states: np.ndarray, t_s: float,
     msg.uav_ids = [int(u) for u in ids]
     msg.x_m, msg.y_m, msg.psi_rad, msg.v_m_s, msg.omega_rad_s = (c.tolist() for c in cols)
     msg.range_a_ids, msg.range_b_ids, msg.range_m = list(ranges.a), list(ranges.b), list(ranges.r_m)
+    msg.command_stamp_s = [float(c) for c in command_stamps]
     return msg
+
+
+def command_steps_of(msg: Any, dt_s: float) -> dict[int, int]:
+    """UAV id -> the control step of the command it flew over the period that ended at this broadcast's
+    step (``command_stamp_s``), for the UAVs that report one (NaN: none); empty when the field is (a bag
+    recorded before it existed).
+
+    Raises
+    ------
+    BadMessage : a length other than that of ``uav_ids``, a stamp that is infinite, off the grid of
+        ``dt_s``, or not before the broadcast's own step
+    """
+    stamps = list(getattr(msg, "command_stamp_s", ()))
+    if not stamps:
+        return {}
+    uavs = list(msg.uav_ids)
+    if len(stamps) != len(uavs):
+        raise BadMessage(f"{len(uavs)} uav_ids but {len(stamps)} command_stamp_s")
+    now = grid_step(msg.header.stamp, dt_s)
+    out = {}
+    for u, t in zip(uavs, stamps):
+        if math.isnan(t):
+            continue
+        k = step_index(t, dt_s) if math.isfinite(t) else None
+        if k is None or step_time(k, dt_s) != t or not 0 <= k < now:
+            raise BadMessage(f"command_stamp_s {t!r} of UAV {int(u)}: allowed: NaN or a stamp on the grid of "
+                             f"{dt_s} s before the broadcast's {step_time(now, dt_s)} s")
+        out[int(u)] = k
+    return out
 
 
 def ranges_of(msg: Any, ids: Optional[Sequence[int]] = None) -> Ranges:

@@ -85,6 +85,26 @@ def test_the_radio_ranges_ride_the_broadcast_exactly():
     assert len(cv.ranges_of(cv.states_msg([1, 2, 3], np.zeros((3, 5)), 0.0), [1, 2, 3])) == 0
 
 
+def test_the_steps_of_the_commands_flown_ride_the_broadcast_and_nan_is_none():
+    msg = cv.states_msg([1, 2, 3], np.zeros((3, 5)), step_time(40, 0.05),
+                        command_stamps=[step_time(39, 0.05), math.nan, step_time(31, 0.05)])
+    assert cv.command_steps_of(msg, 0.05) == {1: 39, 3: 31}
+    assert cv.command_steps_of(cv.states_msg([1, 2, 3], np.zeros((3, 5)), 2.0), 0.05) == {}  # not reported
+
+
+@pytest.mark.parametrize("stamps, words", [
+    ([1.95, 1.95], "3 uav_ids but 2 command_stamp_s"),
+    ([1.95, 1.951, 1.9], "command_stamp_s 1.951 of UAV 2: allowed: NaN or a stamp on the grid"),
+    ([1.95, 2.0, 1.9], "command_stamp_s 2.0 of UAV 2"),  # not flown before the step it is stamped
+    ([1.95, math.inf, 1.9], "command_stamp_s inf of UAV 2"),
+    ([-0.05, 1.95, 1.9], "command_stamp_s -0.05 of UAV 1"),
+])
+def test_a_malformed_command_stamp_is_a_bad_message(stamps, words):
+    msg = cv.states_msg([1, 2, 3], np.zeros((3, 5)), 2.0, command_stamps=stamps)
+    with pytest.raises(BadMessage, match=words):
+        cv.command_steps_of(msg, 0.05)
+
+
 @pytest.mark.parametrize("change, words", [
     (lambda m: setattr(m, "range_m", [1.0]), "2 range_a_ids, 2 range_b_ids and 1 range_m"),
     (lambda m: setattr(m, "range_b_ids", [2, 9]), "ranges between UAVs \\[9\\]"),

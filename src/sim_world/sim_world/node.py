@@ -28,8 +28,9 @@ them, which is not a loss).  Its true state stays on ``/uavN/ground_truth``.
 
 from __future__ import annotations
 
+import math
 import time
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 from geometry_msgs.msg import TwistStamped
@@ -122,6 +123,9 @@ class SimNode(FormationNode):
         self.commands: StepInbox = StepInbox(self.health, "cmd")
         # Real time, before an agent's first command: each autopilot holds its speed and turn rate.
         self.latest_cmd = {u: self.world.states[r, 3:5].copy() for r, u in enumerate(ids)}
+        # the stamp of the agent command each UAV flew over the last period [s] (NaN: none of its agent's),
+        # reported in the next broadcast (FormationStates.command_stamp_s: the setpoint its autopilot flies)
+        self.flown_stamps = np.full(len(ids), math.nan)
         participants = [names.agent_name(u) for u in self.agents] + [names.monitor_name(u) for u in self.monitors]
         self.barrier = Barrier(participants, timeout_s=self.p.timeout_s, health=self.health)
         # what `param set` may change in flight: neither enters the states, the commands or the decisions
@@ -238,7 +242,8 @@ class SimNode(FormationNode):
                 self.odom_pubs[u].publish(cv.odometry_msg(u, obs[r], t, self.odom_msgs[u]))
         rows = [r for r, u in enumerate(self.ids) if u not in self.silent]
         ranges = self.ranger.measure(self.world.states, tuple(self.silent)) if self.ranger is not None else NO_RANGES
-        self.states_pub.publish(cv.states_msg([self.ids[r] for r in rows], obs[rows], t, self.states_msg, ranges))
+        self.states_pub.publish(cv.states_msg([self.ids[r] for r in rows], obs[rows], t, self.states_msg, ranges,
+                                              self.flown_stamps[rows]))
         for f in failed + [f for f in self.process_faults.values() if f.time_s <= t]:
             if f.uav not in self.announced:
                 self.announced.add(f.uav)
@@ -257,8 +262,11 @@ class SimNode(FormationNode):
                 self.world.inject(Failure(u, t, "stop"))  # no commands any more: held at zero
                 self.get_logger().error(f"UAV {u} receives no commands: held at zero command from {t:.2f} s")
 
-    def integrate(self, k: int, commands: np.ndarray) -> None:
+    def integrate(self, k: int, commands: np.ndarray, stamps: Sequence[Optional[int]]) -> None:
+        """Fly the period after step ``k`` under ``commands``, the agents' commands of the steps ``stamps``
+        (None: none of its agent's)."""
         self.world.step(step_time(k, self.p.dt_s), commands, self.p.dt_s, self.p.substeps)
+        self.flown_stamps = np.array([math.nan if m is None else step_time(m, self.p.dt_s) for m in stamps])
         self.commands.prune(k + 1)
 
     def spin_until(self, executor, done, timeout_s: float) -> bool:
@@ -341,7 +349,9 @@ class SimNode(FormationNode):
                 self.slowest = (wall, k)
             if k == self.n_steps:
                 break
-            self.integrate(k, np.array([self.commands.get(u, k, np.zeros(2)) for u in self.ids]))
+            got = [self.commands.get(u, k) for u in self.ids]
+            self.integrate(k, np.array([np.zeros(2) if c is None else c for c in got]),
+                           [None if c is None else k for c in got])
 
     def run_realtime(self, executor) -> None:
         t0 = time.monotonic()
@@ -351,7 +361,8 @@ class SimNode(FormationNode):
             if k == self.n_steps:
                 break
             self.spin_until(executor, lambda: False, max(0.0, t0 + (k + 1) * self.p.dt_s - time.monotonic()))
-            self.integrate(k, np.array([self.latest_cmd[u] for u in self.ids]))
+            self.integrate(k, np.array([self.latest_cmd[u] for u in self.ids]),
+                           [self.commands.latest[u][0] if u in self.commands.latest else None for u in self.ids])
 
 
 def main(args: Optional[list[str]] = None) -> int:

@@ -9,7 +9,9 @@ adjacency or any ground truth.
 
 The command is :meth:`formation_core.consensus.AgentCore.command`, what the in-process run calls;
 the lockstep rule (when step ``k`` is due) is :class:`formation_core.lockstep.AgentSteps`.  Real
-time: a timer on the ROS clock uses the latest data (zero-order hold).
+time: a timer on the ROS clock commands on the newest step whose odometry is all in (one broadcast, so a
+monitor recomputes the command from the broadcast of its stamp; ``AgentSteps.realtime_snapshot``), and the
+simulator holds the last command until a newer one comes (zero-order hold).
 
 Communication faults (formation_core.links): the agent emulates its links at the receiver.
 DDS delivers every sample reliably; the agent's :class:`~formation_core.links.LinkReceiver` picks which
@@ -30,6 +32,7 @@ from nav_msgs.msg import Odometry
 
 from formation_core.consensus import AgentCore
 from formation_core.errors import BadMessage
+from formation_core.fdi.conformance import COMMAND_AGE_S
 from formation_core.links import LinkReceiver
 from formation_core.lockstep import AgentSteps
 from formation_core.plausibility import Plausibility, Screen
@@ -71,6 +74,8 @@ class AgentNode(FormationNode):
                                    "departing": str(self.core.departing).lower()},
                           self.steps.waiting_for if self.lockstep else None, lambda: self.steps.k)
         if not self.lockstep:
+            #: real time: the steps of odometry kept to command on one broadcast (AgentSteps.realtime_snapshot)
+            self.keep_steps = max(1, round(COMMAND_AGE_S / self.p.dt_s))
             self.create_timer(self.p.dt_s, self.realtime_tick)
 
     # -- subscriptions ----------------------------------------------------------------------
@@ -175,16 +180,13 @@ class AgentNode(FormationNode):
         latest = self.steps.odometry.latest
         if not latest:
             return
-        states = {u: latest[u][1] for u in self.core.needed() if u in latest}
-        if len(states) < len(self.core.needed()):
+        if any(u not in latest for u in self.core.needed()):
             self.health.count("waiting_for_odometry")
             return
-        k = max(latest[u][0] for u in states)
-        self.steps.odometry.prune(k)  # real time keeps only each UAV's latest
-        if k < self.steps.k:
-            return  # no newer odometry since the last command: the simulator holds that one
-        self.steps.k = k + 1
-        self.publish_command(step_time(k, self.p.dt_s), states)
+        # the newest step whose odometry is all in (no newer one since the last command: the simulator holds it)
+        picked = self.steps.realtime_snapshot(self.keep_steps)
+        if picked is not None:
+            self.publish_command(step_time(picked[0], self.p.dt_s), picked[1])
 
     def publish_command(self, t_s: float, states: dict, sample_times: Optional[dict] = None) -> None:
         self.cmd_pub.publish(cv.command_msg(self.uav, self.core.command(t_s, states, sample_times), t_s))

@@ -44,6 +44,11 @@ from formation_core.wind import air_displacement
 #: the residual differences two fixes: its noise is sqrt(2) times the position noise per axis
 FIX_PAIR = math.sqrt(2.0)
 
+#: real time: a UAV reported flying an agent command of a step older than this (or none) is predicted under the
+#: command its law asks at the step before, so its departure shows: a command that old is no longer the law's
+#: (the staleness bound of the shared entries, formation_core.fdi.monitor.STALE_AFTER_S) [s]
+COMMAND_AGE_S = 0.5
+
 
 class Conformance:
     """One monitor's predictions of the UAVs it judges, each flown from its fix ``W`` steps ago.
@@ -64,7 +69,12 @@ class Conformance:
         #: the agents' neighbour information is this many steps old (links.delay_steps, a known latency):
         #: their commands are recomputed on the broadcast of then (a lost sample, random, is not known)
         self.delay = int(delay_steps)
-        self._history: deque = deque(maxlen=self.delay + 1)  #: (step, states) of the last D + 1 steps
+        #: real time: the oldest command a UAV may be reported flying that is still its law's, in steps
+        self.max_age = max(1, int(round(COMMAND_AGE_S / dt_s)))
+        #: (step, states) of the last D + 1 steps, and as many more as a command flown may be old
+        self._history: deque = deque(maxlen=self.delay + 1 + self.max_age)
+        #: UAV -> (row, seen, fix) of the prediction asked for it last step (to ask again under the command flown)
+        self._asks: dict[int, tuple] = {}
         #: the residual is the mean of the last ``smooth`` vectors: the noise of independent fixes averages
         #: down by ``sqrt(smooth)``, a failure's departure (slow against a period) does not
         self.smooth = max(1, int(round(smooth_s / dt_s)))
@@ -84,7 +94,7 @@ class Conformance:
         self._fixes: dict[int, deque] = {}
 
     def step(self, k: int, t_s: float, states: Mapping[int, np.ndarray], rows: ReceiveFrom,
-             judged: Sequence[int]) -> dict[int, np.ndarray]:
+             judged: Sequence[int], flown: Optional[Mapping[int, int]] = None) -> dict[int, np.ndarray]:
         """Take the broadcast ``states`` of step ``k``: return each judged UAV's residual vector now (observed
         minus predicted output point, [m]; a UAV judged for less than ``W`` steps has none yet: a shorter
         window would show a failure smaller and exonerate it), then start its prediction
@@ -94,7 +104,10 @@ class Conformance:
         Real time: steps this monitor did not see (it was late, and takes the newest broadcast) are flown
         on the commands recomputed from the states interpolated between the broadcasts around them, and a
         prediction started in one is never judged.  A gap of a whole window or more starts every
-        prediction again."""
+        prediction again.  ``flown``: UAV -> the step of the agent command it flew over the last period (the
+        broadcast's ``command_stamp_s``): in real time a late command leaves the one before it in force, and
+        each prediction is flown under the command its agent computed at that step, recomputed from this
+        monitor's broadcast of then (:meth:`_fly_as_flown`); in lockstep it is always ``k - 1``."""
         if self._k is not None and k > self._k + 1:
             if k - self._k >= self.window:
                 self._keys = {}
@@ -105,8 +118,47 @@ class Conformance:
                     self._advance(m, step_time(m, self.dt_s), between, rows, list(self._keys), seen=False)
         elif self._k is not None and k != self._k + 1:
             self._keys = {}
+            self._history.clear()
         self._held = states
+        if flown and self._keys:
+            self._fly_as_flown(k, flown)
         return self._advance(k, t_s, states, rows, judged)
+
+    def _fly_as_flown(self, k: int, flown: Mapping[int, int]) -> None:
+        """Ask again, under the command flown, each prediction of the last period whose UAV flew an older
+        command of its agent than that of the last step (real time: its agent's command came late), when that
+        command is at most ``COMMAND_AGE_S`` old and this monitor holds the broadcast it was computed on.  A
+        UAV that flew none of its agent's, or one older, keeps the prediction under what its law asked."""
+        last = k - 1
+        for j, key in list(self._keys.items()):
+            m = flown.get(j)
+            ask = self._asks.get(j)
+            if m is None or m == last or not 0 < last - m <= self.max_age or ask is None:
+                continue
+            row, seen, fix = ask
+            at_m = next((st for s, st in self._history if s == m), None)
+            if at_m is None or j not in at_m or any(u not in at_m for u in row):
+                continue
+            m_then, then = self._then(m, at_m)
+            needed = self._inputs(j, row, at_m, then)
+            again = (key[0], last, self.window, row, seen, m_then, needed.tobytes(), m)
+            self._keys[j] = again
+            if not self.pool.has(again):
+                times = {u: step_time(m_then, self.dt_s) for u in row} if m_then != m else None
+                self.pool.ask(last, again, self._restarted(j, fix),
+                              self._command(step_time(m, self.dt_s), j, row, needed, times))
+
+    def _then(self, m: int, at_m: Mapping[int, np.ndarray]) -> tuple[int, Mapping[int, np.ndarray]]:
+        """The step of the neighbours' states an agent commands on at step ``m`` (``links.delay_steps`` older;
+        at the start, the first step, as the agents: links.LinkModel.source_step without its losses) and the
+        broadcast of that step (``at_m``, the broadcast of ``m``, when this monitor does not hold it)."""
+        target = max(m - self.delay, 0)
+        return next(((s, st) for s, st in self._history if s >= target), (m, at_m))
+
+    @staticmethod
+    def _inputs(j: int, row: tuple, at_m: Mapping[int, np.ndarray], then: Mapping[int, np.ndarray]) -> np.ndarray:
+        """The states ``j``'s agent commands on: its own of the step (``at_m``), its neighbours' of ``then``."""
+        return np.array([at_m[j], *(then.get(u, at_m[u]) for u in row)], dtype=float)
 
     def _advance(self, k: int, t_s: float, states: Mapping[int, np.ndarray], rows: ReceiveFrom,
                  judged: Sequence[int], seen: bool = True) -> dict[int, np.ndarray]:
@@ -140,22 +192,20 @@ class Conformance:
                 ring.append((k, vec))
         # the next predictions are a function of the last ones and of this broadcast: a pool shares them,
         # and flies all it was asked for at once when the next step first needs them
-        keys, valid = {}, {}
+        keys, valid, asks = {}, {}, {}
         self._history.append((k, states))
-        # the neighbours' step the agents use (links.LinkModel.source_step without its losses); at the start,
-        # the first step, as the agents
-        target = max(k - self.delay, 0)
-        m, then = next(((s, st) for s, st in self._history if s >= target), (k, states))
+        m, then = self._then(k, states)
         for j in judged:
             row = tuple(sorted(rows.get(j, ())))
-            needed = np.array([states[j], *(then.get(u, states[u]) for u in row)], dtype=float)
+            needed = self._inputs(j, row, states, then)
             flags = self._valid.get(j, deque()) if j in self._tracks else deque()
             valid[j] = deque([*flags, seen][-self.window:])
+            asks[j] = (row, seen, states[j])
             key = keys[j] = (id(self._tracks.get(j)), k, self.window, row, seen, m, needed.tobytes())
             if not self.pool.has(key):
                 times = {u: step_time(m, self.dt_s) for u in row} if m != k else None
                 self.pool.ask(k, key, self._restarted(j, states[j]), self._command(t_s, j, row, needed, times))
-        self._keys, self._valid = keys, valid
+        self._keys, self._valid, self._asks = keys, valid, asks
         return out
 
     def smoothed(self, j: int) -> tuple[tuple[float, float], int]:

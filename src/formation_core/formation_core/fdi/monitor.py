@@ -530,7 +530,8 @@ class MonitorCore:
 
     def step(self, now_s: float, states: Mapping[int, np.ndarray],
              shared: Mapping[int, tuple[int, Sequence[IndexEntry]]], stale: Sequence[int] = (),
-             leaving: Sequence[int] = (), ranges: Optional[Ranges] = None) -> MonitorStep:
+             leaving: Sequence[int] = (), ranges: Optional[Ranges] = None,
+             flown: Optional[Mapping[int, int]] = None) -> MonitorStep:
         """One control period: remove the UAVs whose monitors announced a leave at the last period
         (``leaving``), else decide from last period's shared entries; then compute this period's.
 
@@ -539,7 +540,10 @@ class MonitorCore:
         (epoch, entries[, row, removed]) of the last period (the last two with ``fdi.local``: the owner's own
         receive-from row and the UAVs it has removed, :class:`MonitorStep`).  With ``fdi.local`` only the
         states of the UAVs it sees and the arrays of the monitors it hears count (given more, it leaves the
-        rest out, so the in-process run, which hands every monitor everything, computes what a node does)."""
+        rest out, so the in-process run, which hands every monitor everything, computes what a node does).
+        ``flown``: UAV -> the step of the agent command it flew over the last period, as the broadcast reports it
+        (real time, where a late command leaves the one before it in force: fdi/conformance.py); None or a
+        UAV left out: the step before, as in lockstep."""
         k = step_index(now_s, self.dt_s)
         heard: tuple[int, ...] = ()
         if self.local:
@@ -590,7 +594,7 @@ class MonitorCore:
         elif self.conformance is not None:
             self._carry = {}
             judged = () if self.uav in self.removed else index_members(self.uav, self.rows)
-            self._vectors = self.conformance.step(k, now_s, states, agents_rows, judged)
+            self._vectors = self.conformance.step(k, now_s, states, agents_rows, judged, flown)
         announces = (self.leave_s is not None and not self.announced and now_s >= self.leave_s
                      and self.uav not in self.removed)
         self.announced = self.announced or announces
