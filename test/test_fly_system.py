@@ -23,6 +23,8 @@ import pytest
 from reference_runs import reference_run
 
 from formation_core import scenario as S
+from formation_ros import conversions as cv
+from formation_ros import names
 from formation_tools import results
 from formation_tools.processes import RosProcess, find_executable
 from ros_process import TestNode
@@ -118,6 +120,14 @@ def test_every_layout_flies_the_same_numbers_as_the_in_process_run(tmp_path, lay
     assert health == {}
     assert set(got["memory"]["rss_mb"]) == {"sim_world"} | {f"uav{u}/{k}" for u in range(1, 7)
                                                              for k in ("uav_agent", "fdi_monitor")}
+    # the broadcast says which agent command each UAV flew over the period before: in lockstep, that of the
+    # step before (none before the first; a stopped vehicle's agent still commands)
+    from formation_tools.bags.read import read_messages
+
+    flown = {cv.grid_step(m.header.stamp, sc.dt_s): cv.command_steps_of(m, sc.dt_s)
+             for _t, _ty, _ns, m in read_messages(run_dir / "bag", topics=[names.STATES])}
+    assert len(flown) == sc.n_steps + 1 and flown[0] == {}
+    assert all(flown[k] == dict.fromkeys(range(1, 7), k - 1) for k in range(1, sc.n_steps + 1))
 
 
 def fly_under_load(tmp_path: Path, busy_loops: int, timeout_s: float, *args: str) -> Path:
@@ -191,8 +201,6 @@ def monitors_heard(sc: S.Scenario) -> dict[int, tuple[int, ...]]:
 @pytest.mark.parametrize("local", [True, False], ids=["local", "formation_wide"])
 def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_that_uav_on_one_graph(
         tmp_path, ros_node, local):
-    from formation_ros import conversions as cv
-    from formation_ros import names
     from formation_tools.bags.read import read_messages
 
     # the link model in real time too: each agent picks, of what has arrived, the sample its link gives;

@@ -4,6 +4,7 @@ probe_node runs as a real process publishing formation_msgs/Adjacency on /probe/
 the FdiIndexArray test publishes from the pytest process and echoes in a subprocess.
 """
 
+import os
 import sys
 import time
 
@@ -32,10 +33,13 @@ def _first_block(out: str) -> dict:
     return yaml.safe_load(out.split("\n---", 1)[0])
 
 
-def test_echo_once_prints_yaml_block_of_adjacency(probe, capsys):
+def test_echo_once_prints_yaml_block_of_adjacency(probe, capsys, monkeypatch):
+    monkeypatch.delenv("FASTDDS_BUILTIN_TRANSPORTS", raising=False)
     rc = topic.echo(TOPIC, once=True, timeout_s=20)
     out = capsys.readouterr().out
-    assert rc == 0, out
+    assert rc == 0, out  # the tool talked UDP only to a node with shared memory and UDP
+    # and its transports were set only while its participant was made: what this process starts later is as before
+    assert "FASTDDS_BUILTIN_TRANSPORTS" not in os.environ
     assert out.endswith("---\n"), out
     assert out.count("---") == 1, out
     d = _first_block(out)

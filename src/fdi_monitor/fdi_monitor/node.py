@@ -235,6 +235,9 @@ class MonitorNode(FormationNode):
         shared = {owner: (value[0], value[1], value[3], value[4]) for owner, value in shared.items()}
         ranges, flown = self.ranges.pop(k, (None, None))
         step = self.core.step(t, states, shared, stale, leaving, ranges=ranges, flown=flown)
+        if len(self.core.sees) != len(self.steps.observed):  # an Eq. 32 link reached past what it saw
+            self.steps.observed = tuple(self.core.sees)
+            self.get_logger().info(f"t={t:.2f} s: now sees UAVs {', '.join(map(str, self.core.sees))}")
         for old in [j for j in self.ranges if j < k]:
             del self.ranges[old]
         if step.announces:

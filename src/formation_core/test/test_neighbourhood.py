@@ -163,3 +163,34 @@ def test_judges_that_cross_their_ranging_evidence_at_different_steps_agree_withi
     assert all(3 not in row for t in rec.topology[1:] for row in t.receive_from.values())
     assert set(judges) == {1, 3, 6} and all(m.local for m in monitors.values())
 
+
+
+@pytest.mark.parametrize("method", ["conformance", "residual"])
+def test_a_monitor_sees_every_uav_the_rows_it_needs_name_after_an_eq32_link_reaches_past_it(tmp_path, method):
+    # a generated grid of 25 UAVs with 3 neighbours: with the residual index, monitor 25 hearing that UAV 14 was
+    # removed rewires 14's receivers to UAVs (8, 12) beyond its initial neighbourhood, which its twin reads
+    from formation_tools.calibrate import floor_table
+
+    path = tmp_path / "g25.yaml"
+    path.write_text(generate.generate("g25", 25, shape="grid", neighbours=3, failures=()).text)
+    sc = S.load(str(path), require_thresholds=False)
+    (tmp_path / "g25.thresholds.yaml").write_text(yaml.safe_dump(floor_table(sc), sort_keys=False))
+    sc = S.load(str(path))
+    sc = replace(sc, fdi=replace(sc.fdi, method=method))
+    states = dict(zip(sc.ids, sc.initial_states()))
+    widened = []
+    for m in (25, 13, 1):
+        for f in sorted(set(_core(sc, m).hears) - {m}):
+            core = _core(sc, m)
+            before = set(core.sees)
+            core.step(0.0, states, {})
+            core.step(sc.dt_s, states, {f: (0, (), tuple(sc.receive_from[f]), ((f, False),))})
+            assert f in core.removed
+            core.step(2 * sc.dt_s, states, {})
+            members = twin_members(m, core.rows) if method == "residual" else index_members(m, core.rows)
+            assert {n for j in members for n in core.rows[j]} <= set(core.sees)
+            if method == "residual":
+                assert core.twin.unseen == ()  # restarted on the new rows, every member's neighbour in view
+            widened += [(m, f)] if set(core.sees) > before else []
+    if method == "residual":
+        assert (25, 14) in widened

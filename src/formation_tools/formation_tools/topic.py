@@ -143,6 +143,14 @@ def _resolve(topic: str) -> str:
     return topic if topic.startswith("/") else "/" + topic
 
 
+#: the transports of the command-line tools' participants, unless the user's environment names its own: UDP only
+#: (loopback with the default localhost discovery).  A tool's participant lives a second or two beside a flight's;
+#: with shared memory it opens the port of every node it talks to, and under load one (a ``param set``, in CI on
+#: 2026-12-18) waited past Fast DDS's 2 s for a port's lock (``Failed init_port ... open_and_lock_file failed``),
+#: after which the agent it had talked to stopped asserting liveliness (README, "Reliability")
+TOOL_TRANSPORTS = "UDPv4"
+
+
 class _Session:
     """A Context, a hidden node and an executor, shut down on close()."""
 
@@ -150,10 +158,14 @@ class _Session:
         global _node_counter
         _node_counter += 1
         self.context = Context()
-        rclpy.init(context=self.context)
         self.node = None
         self.executor = None
+        # only while the participant is made: a tool called inside a longer process (a test) leaves the
+        # transports of the processes it starts later as they were
+        user = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS")
+        os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = user or TOOL_TRANSPORTS
         try:
+            rclpy.init(context=self.context)
             self.node = Node(f"_formation_topic_{purpose}_{os.getpid()}_{_node_counter}",
                              context=self.context, start_parameter_services=False,
                              enable_rosout=False)
@@ -162,6 +174,9 @@ class _Session:
         except BaseException:
             self.close()
             raise
+        finally:
+            if user is None:
+                del os.environ["FASTDDS_BUILTIN_TRANSPORTS"]
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds

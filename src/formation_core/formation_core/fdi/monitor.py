@@ -601,10 +601,25 @@ class MonitorCore:
         # the flag stays on in every later index array: a real-time peer that missed one still sees it
         entries = self.entries(now_s, states)
         self.update_ranging(now_s, states, ranges)
+        if self.local:
+            self._widen_sees()
         return MonitorStep(entries=entries, epoch=self.epoch, isolation=isolation,
                            leaving=self.announced, announces=announces, left=left,
                            row=tuple(self.neighbours) if self.local else (),
                            removed=self.removals() if self.local else (), heard=heard)
+
+    def _widen_sees(self) -> None:
+        """``fdi.local``: see from the next step on every UAV the rows of the UAVs it judges (with the residual
+        index, of its twin's members) name.  An Eq. 32 link joins a UAV to one within ``R`` of it, which can be
+        further from this monitor than the initial neighbourhood reaches (2 R): a judged UAV's new neighbour
+        unseen, its law could not be recomputed and it went unjudged, and a twin left it out of its member's
+        law (docs/design.md, "Local information").  It only grows."""
+        members = twin_members(self.uav, self.rows) if self.config.method == "residual" else \
+            index_members(self.uav, self.rows)
+        need = {n for j in members for n in self.rows.get(j, ())}
+        if not need <= self._seen_set:
+            self._seen_set = self._seen_set | need
+            self.sees = tuple(sorted(self._seen_set))
 
     def removals(self) -> tuple[tuple[int, bool], ...]:
         """The UAVs this monitor has removed, in order, each with whether it left (else it was isolated)."""

@@ -20,7 +20,9 @@ of UAVs: it is set by the range, the slot spacing and the graph's degree.  What 
 that a later Eq. 32 link brings to a UAV the monitor judges, when that observer is further than ``R``
 from the monitor.  Its entry about that UAV is then not in the monitor's decision; every observer
 computes the same conformance vector from the same broadcast, and the new observer's timer is the
-youngest, so the monitor decides no later than it would with that entry (docs/design.md).
+youngest, so the monitor decides no later than it would with that entry (docs/design.md).  The states it
+keeps grow with such links (``MonitorCore._widen_sees``): every UAV the rows of the UAVs it judges, or its twin
+predicts, name.
 """
 
 from __future__ import annotations
