@@ -7,6 +7,30 @@ import pytest
 from ros_process import RosProcess, TestNode
 
 
+@pytest.fixture(autouse=True)
+def no_process_outlives_its_test(monkeypatch):
+    """Every process a test starts (``RosProcess.start``) is stopped when the test ends, pass or fail.
+
+    A test that failed before it waited for its ``fly`` left that flight running: in CI on 2026-12-18 the next
+    two tests found it on their ROS domain (``another flight is on ROS domain 1``), and one of them had already
+    injected a failure into it.  Processes of module-scoped fixtures are started before this fixture and left
+    to them (pytest sets up the larger scopes first)."""
+    from formation_tools.processes import RosProcess as Process
+
+    started: list = []
+    start = Process.start
+
+    def tracked(self, *args, **kwargs):
+        out = start(self, *args, **kwargs)
+        started.append(self)
+        return out
+
+    monkeypatch.setattr(Process, "start", tracked)
+    yield
+    for proc in started:
+        proc.stop()
+
+
 @pytest.fixture
 def ros_node():
     """An rclpy node in the pytest process, on a fresh Context, shut down after the test."""

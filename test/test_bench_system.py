@@ -1,8 +1,8 @@
 """``scripts/formation bench --quick``: it runs and writes every figure (never a timing assertion).
 
 Two layouts and both executors (the uav layout is flown by test_fly_system), and the lockstep
-skeleton in both layouts and with the graph before the positioning broadcast, so it stays near a
-minute and a half.
+skeleton in both layouts, with the graph before the positioning broadcast, and with one message per
+pod and step, so it stays near a minute and a half.
 """
 
 from __future__ import annotations
@@ -32,7 +32,13 @@ def test_the_quick_bench_measures_the_round_trip_the_sim_and_every_layout(tmp_pa
                for executor in ("single", "lean")}
     skeletons = {"skeleton --layout processes, lean executor", "skeleton --layout pods, lean executor"}
     old_graph = "skeleton --layout processes, lean executor, monitors on every /uavN/odom (no broadcast)"
-    assert set(cases) == {"sim (in-process)", old_graph} | flights | skeletons
+    batched = "skeleton --layout pods, lean executor, one message per pod and step (pod transport)"
+    assert set(cases) == {"sim (in-process)", old_graph, batched} | flights | skeletons
+    # one message per pod and step: each of the pods takes the broadcast and the other pods' index arrays, and
+    # the simulator each pod's two answers, whatever the number of UAVs
+    pods = cases[batched]["processes"] - 1
+    assert pods == min(6, cases["fly --layout pods, lean executor"]["processes"] - 2)
+    assert abs(cases[batched]["callbacks_per_step"] - (pods * pods + 2 * pods)) <= 0.5
     assert cases["fly --layout processes, single executor"]["processes"] == 14
     assert cases["skeleton --layout processes, lean executor"]["processes"] == 13
     # the positioning broadcast: each of the 6 monitors takes one message a step instead of 6 odometries

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rclpy.node import NodeNameNonExistentError
 from reference_runs import reference_run
 
 from formation_core import scenario as S
@@ -215,16 +216,27 @@ def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_t
     sc = S.load("paper")
     hears = monitors_heard(sc)
     for u in sc.ids:
-        topics = {t for t, _ in ros_node.node.get_subscriber_names_and_types_by_node(names.MONITOR_NODE,
-                                                                                     names.namespace(u))}
-        indices = {v for v in sc.ids if names.fdi_index_topic(v) in topics}
-        reports = {v for v in sc.ids if names.failure_topic(v) in topics}
         others = set(sc.ids) - {u}
-        if local:
-            assert indices == set(hears[u]), (u, topics)
-            assert reports == set(), (u, topics)
-        else:
-            assert indices == others and reports == others, (u, topics)
+        want = (set(hears[u]), set()) if local else (others, others)
+        got: dict = {}
+
+        def listened(u=u, want=want, got=got) -> bool:
+            # the probe node learns the monitors' subscriptions by discovery, a node and its readers at a time:
+            # in CI it had not seen /uav6/fdi_monitor yet at 1 s of sim time (NodeNameNonExistentError)
+            try:
+                topics = {t for t, _ in ros_node.node.get_subscriber_names_and_types_by_node(
+                    names.MONITOR_NODE, names.namespace(u))}
+            except NodeNameNonExistentError:
+                return False
+            got.update(topics=topics, sets=({v for v in sc.ids if names.fdi_index_topic(v) in topics},
+                                            {v for v in sc.ids if names.failure_topic(v) in topics}))
+            return got["sets"] == want
+
+        deadline = time.monotonic() + 10.0
+        while not listened() and time.monotonic() < deadline:
+            fly.check_alive()
+            ros_node.executor.spin_once(timeout_sec=0.05)
+        assert got.get("sets") == want, (u, got.get("topics"))
     assert sum(map(len, hears.values())) < 30  # some monitor is left out (1, 4 and 6 hear four of five)
     assert fly.wait(timeout_s=120) == 0, fly.log_tail(40)
     node_logs_are_clean(run_dir)

@@ -220,6 +220,11 @@ def scale_case(formation: Path, n: int, duration: float, out: Path, progress=pri
     sim = in_process(str(path), duration)
     progress(f"bench: {n} UAVs: the lockstep skeleton, --layout {layout} ...")
     frame = skel.run(sc, layout, round(duration / dt_s), out / f"skeleton-{n}uavs-{layout}")
+    batched = None
+    if layout == "pods":  # what the framework would cost with one message per pod and step (not flown by fly)
+        progress(f"bench: {n} UAVs: the lockstep skeleton, --layout pods, one message per pod and step ...")
+        batched = skel.run(sc, layout, round(duration / dt_s), out / f"skeleton-{n}uavs-pod-transport",
+                           transport="pod")
     progress(f"bench: {n} UAVs: fly --layout {layout} ...")
     folder = out / (f"fly-{n}uavs" if layout == "processes" else f"fly-{n}uavs-{layout}")
     fly = fly_case(formation, str(path), layout, "lean", duration, folder, 1.0)
@@ -240,6 +245,8 @@ def scale_case(formation: Path, n: int, duration: float, out: Path, progress=pri
             "fly_ms_per_step": fly["ms_per_step"], "fly_real_time_factor": fly["real_time_factor"],
             "fly_cpu_s_per_step": fly["cpu_s_per_step"], "callbacks_per_step": fly["callbacks_per_step"],
             "skeleton_ms_per_step": frame["ms_per_step"], "skeleton_cpu_s_per_step": frame["cpu_s_per_step"],
+            **({"pod_transport_skeleton_ms_per_step": batched["ms_per_step"],
+                "pod_transport_skeleton_cpu_s_per_step": batched["cpu_s_per_step"]} if batched else {}),
             "rss_mb_per_uav": round(sum(per_uav) / len(per_uav), 1) if per_uav else None,
             "rss_mb_sim_world": rss.get("sim_world", [None])[-1], "flight_wall_s": fly["flight_wall_s"],
             "run_dir": fly["run_dir"]}
@@ -255,14 +262,16 @@ def scale_table(result: dict) -> str:
              f"(wedge, 2 neighbours), {result['duration_s']:g} s flights, --layout "
              f"{result['scale'][0].get('layout', 'processes') if result['scale'] else ''}; load average before "
              f"{result['load_average']['before']}, after {result['load_average']['after']}", "",
-             "| UAVs | processes | sim ms/step | sim x real time | skeleton ms/step median | fly ms/step median | p95 "
+             "| UAVs | processes | sim ms/step | sim x real time | skeleton ms/step median "
+             "| skeleton, one message per pod, ms/step median | fly ms/step median | p95 "
              "| fly x real time | CPU s/step (skeleton, fly) | callbacks/step | RSS MB per UAV (agent + monitor) "
              "| RSS MB sim_world |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in result["scale"]:
         frame = c.get("skeleton_ms_per_step", {}).get("median")
+        batched = c.get("pod_transport_skeleton_ms_per_step", {}).get("median")
         lines.append(f"| {c['uavs']} | {c['processes']} | {c['sim_ms_per_step']:.2f} | {c['sim_real_time_factor']:g} | "
-                     f"{'' if frame is None else f'{frame:.1f}'} | "
+                     f"{'' if frame is None else f'{frame:.1f}'} | {'' if batched is None else f'{batched:.1f}'} | "
                      f"{c['fly_ms_per_step']['median']:.1f} | {c['fly_ms_per_step']['p95']:.1f} | "
                      f"{c['fly_real_time_factor']:.2f} | {_cpu(c.get('skeleton_cpu_s_per_step'))}, "
                      f"{c['fly_cpu_s_per_step']:.3f} | "
@@ -326,6 +335,10 @@ def run(scenario: str = "paper", layouts: tuple[str, ...] = ("processes", "uav",
             progress(f"bench: the lockstep skeleton, --layout {layout}{'' if broadcast else ', no broadcast'} ...")
             cases.append(skel.run(sc, layout, steps, out / f"skeleton-{layout}{'' if broadcast else '-odometry'}",
                                   broadcast=broadcast, rtt_ms=rtt["median_ms"]))
+        if "pods" in layouts:  # a transport fly does not have: one message per pod and step each way
+            progress("bench: the lockstep skeleton, --layout pods, one message per pod and step ...")
+            cases.append(skel.run(sc, "pods", steps, out / "skeleton-pod-transport", rtt_ms=rtt["median_ms"],
+                                  transport="pod"))
     for executor in executors:
         for layout in layouts:
             progress(f"bench: fly --layout {layout}, {executor} executor ...")

@@ -23,6 +23,15 @@ The stand-ins of one process subscribe through one shared reader per topic, as t
 
 The answers carry zeros: nothing is computed, converted or checked.  Each process writes its
 callbacks and CPU seconds over the measured steps to a JSON file in the output folder.
+
+``transport="pod"`` measures a transport the flight does not have (yet): one message per pod and step
+each way instead of one per UAV.  Each process is one stand-in for its pod's agents and monitors: it
+answers step ``k`` once it has the positioning broadcast of ``k`` and the other pods' index arrays of
+``k - 1``, with one command array (``/podI/cmd``, a ``FormationStates`` whose ``v_m_s`` and
+``omega_rad_s`` would carry its UAVs' commands) and one index array (``/podI/fdi/index``, as many entries
+as its monitors publish); the simulator still publishes every ``/uavN/odom`` (for the recorder and a
+user's ``topic echo``) and waits for the pods' two answers each.  What it leaves out is the application's
+work, as the per-UAV skeleton does (docs/design.md, "Scale and hosts").
 """
 
 from __future__ import annotations
@@ -180,8 +189,71 @@ def _graph_nodes(context, dt_s: float, ids: Sequence[int], receive_from: dict[in
     return nodes
 
 
+def _pod_node(context, dt_s: float, pod: int, pods: int, uavs: Sequence[int], receive_from: dict[int, list[int]],
+              meter: _Meter) -> list:
+    """The pod-transport stand-in of pod ``pod`` of ``pods``, for the agents and monitors of ``uavs``."""
+    from rclpy.node import Node
+
+    from formation_msgs.msg import FdiIndex, FdiIndexArray, FormationStates
+    from formation_ros import conversions as cv
+    from formation_ros import names, qos
+
+    node = Node(f"pod_{pod}", context=context)
+    cmd_pub = node.create_publisher(FormationStates, pod_cmd_topic(pod), qos.STREAM)
+    index_pub = node.create_publisher(FdiIndexArray, pod_index_topic(pod), qos.STREAM)
+    n = len(uavs)
+    cmd = FormationStates(uav_ids=list(uavs), x_m=[0.0] * n, y_m=[0.0] * n, psi_rad=[0.0] * n,
+                          v_m_s=[0.0] * n, omega_rad_s=[0.0] * n)
+    cmd.header.frame_id = names.WORLD_FRAME
+    index = FdiIndexArray(owner_id=0, method="residual")
+    index.header.frame_id = names.WORLD_FRAME
+    index.indices = [FdiIndex(owner_id=u, member_ids=[j]) for u in uavs for j in sorted({u, *receive_from[u]})]
+    others = set(range(pods)) - {pod}
+    seen: set[int] = set()     # the steps whose broadcast is in
+    heard: dict[int, set[int]] = {}  # step -> the other pods whose index arrays of that step are in
+    state = {"k": 0}
+
+    def try_answer() -> None:
+        while True:
+            k = state["k"]
+            if k not in seen or (k > 0 and heard.get(k - 1, set()) < others):
+                return
+            for msg in (cmd, index):
+                cv.set_stamp(msg.header.stamp, step_time(k, dt_s))
+            cmd_pub.publish(cmd)
+            index_pub.publish(index)
+            meter.step_seen(k)
+            seen.discard(k)
+            heard.pop(k - 1, None)
+            state["k"] = k + 1
+
+    def on_states(msg) -> None:
+        meter.callbacks += 1
+        seen.add(cv.grid_step(msg.header.stamp, dt_s))
+        try_answer()
+
+    def on_index(msg, j) -> None:
+        meter.callbacks += 1
+        heard.setdefault(cv.grid_step(msg.header.stamp, dt_s), set()).add(j)
+        try_answer()
+
+    node.create_subscription(FormationStates, names.STATES, on_states, qos.STREAM)
+    for j in sorted(others):
+        node.create_subscription(FdiIndexArray, pod_index_topic(j), lambda m, j=j: on_index(m, j), qos.STREAM)
+    return [node]
+
+
+def pod_cmd_topic(pod: int) -> str:
+    return f"/pod{pod}/cmd"
+
+
+def pod_index_topic(pod: int) -> str:
+    return f"/pod{pod}/fdi/index"
+
+
 def _world(context, dt_s: float, ids: Sequence[int], steps: int, markers_every: int, meter: _Meter,
-           participants: int, broadcast: bool = False, ready_timeout_s: float = 60.0) -> list[float]:
+           participants: int, broadcast: bool = False, ready_timeout_s: float = 60.0,
+           pods: Optional[int] = None) -> list[float]:
     """The simulator stand-in: steps ``0..steps`` in lockstep; returns each step's wall time [ms]."""
     from geometry_msgs.msg import TwistStamped
     from nav_msgs.msg import Odometry
@@ -206,19 +278,26 @@ def _world(context, dt_s: float, ids: Sequence[int], steps: int, markers_every: 
         k = cv.grid_step(msg.header.stamp, dt_s)
         answers[k] = answers.get(k, 0) + 1
 
-    for u in ids:
-        node.create_subscription(TwistStamped, names.cmd_topic(u), on_answer, qos.STREAM)
-        node.create_subscription(FdiIndexArray, names.fdi_index_topic(u), on_answer, qos.STREAM)
+    if pods is None:
+        answer_topics = [(names.cmd_topic(u), names.fdi_index_topic(u)) for u in ids]
+        for u in ids:
+            node.create_subscription(TwistStamped, names.cmd_topic(u), on_answer, qos.STREAM)
+            node.create_subscription(FdiIndexArray, names.fdi_index_topic(u), on_answer, qos.STREAM)
+    else:
+        answer_topics = [(pod_cmd_topic(i), pod_index_topic(i)) for i in range(pods)]
+        for i in range(pods):
+            node.create_subscription(FormationStates, pod_cmd_topic(i), on_answer, qos.STREAM)
+            node.create_subscription(FdiIndexArray, pod_index_topic(i), on_answer, qos.STREAM)
     executor = LeanExecutor(context=context)
     executor.add_node(node)
     # ready: every answer topic has its writer, every odometry its readers, the recorder is on
     deadline = time.monotonic() + ready_timeout_s
-    while not (all(node.count_publishers(names.cmd_topic(u)) and node.count_publishers(names.fdi_index_topic(u))
-                   for u in ids) and marker_pub.get_subscription_count() > 0
-               and sum(p.get_subscription_count() for p in odom_pubs.values()) >= participants):
+    while not (all(node.count_publishers(a) and node.count_publishers(b) for a, b in answer_topics)
+               and marker_pub.get_subscription_count() > 0
+               and sum(p.get_subscription_count() for p in odom_pubs.values()) >= participants
+               and (states_pub is None or states_pub.get_subscription_count() > (pods or 0))):
         if time.monotonic() > deadline:
-            writers = [(node.count_publishers(names.cmd_topic(u)), node.count_publishers(names.fdi_index_topic(u)))
-                       for u in ids]
+            writers = [(node.count_publishers(a), node.count_publishers(b)) for a, b in answer_topics]
             raise RuntimeError(
                 f"the skeleton's nodes did not connect within {ready_timeout_s:g} s: odometry readers "
                 f"{sum(p.get_subscription_count() for p in odom_pubs.values())} of {participants}, markers readers "
@@ -237,7 +316,7 @@ def _world(context, dt_s: float, ids: Sequence[int], steps: int, markers_every: 
                              psi_rad=[0.0] * len(ids), v_m_s=[0.0] * len(ids), omega_rad_s=[0.0] * len(ids))
     states.header.frame_id = names.WORLD_FRAME
     wall = []
-    want = 2 * len(ids)
+    want = 2 * (len(ids) if pods is None else pods)
     for k in range(steps + 1):
         t0 = time.monotonic()
         cv.set_stamp(clock.clock, step_time(k, dt_s))
@@ -272,6 +351,7 @@ def process_main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--graph", required=True, help="JSON: dt_s, ids, receive_from, steps, markers_every")
     ap.add_argument("--world", action="store_true")
     ap.add_argument("--roles", default="")
+    ap.add_argument("--pod", type=int, default=0, help="with the pod transport: this process's pod")
     ap.add_argument("--report", required=True, type=Path)
     args = ap.parse_args(argv)
     g = json.loads(args.graph)
@@ -286,14 +366,18 @@ def process_main(argv: Optional[Sequence[str]] = None) -> int:
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     report: dict = {}
     try:
+        pods = g.get("pods")
         if args.world:
             readers = int(g["odom_readers"])
             report["step_ms"] = _world(context, dt_s, ids, steps, int(g["markers_every"]), meter, readers,
-                                       bool(g["broadcast"]))
+                                       bool(g["broadcast"]), pods=pods)
         else:
             roles = [(kind, int(u)) for kind, u in (r.split(":") for r in args.roles.split(","))]
             hears = None if g.get("hears") is None else {int(u): list(h) for u, h in g["hears"].items()}
-            nodes = _graph_nodes(context, dt_s, ids, receive_from, roles, meter, bool(g["broadcast"]), hears)
+            if pods is not None:
+                nodes = _pod_node(context, dt_s, args.pod, pods, sorted({u for _k, u in roles}), receive_from, meter)
+            else:
+                nodes = _graph_nodes(context, dt_s, ids, receive_from, roles, meter, bool(g["broadcast"]), hears)
             executor = LeanExecutor(context=context)
             for n in nodes:
                 executor.add_node(n)
@@ -308,12 +392,16 @@ def process_main(argv: Optional[Sequence[str]] = None) -> int:
     return 0
 
 
-def run(sc, layout: str, steps: int, out: Path, broadcast: bool = True, rtt_ms: Optional[float] = None) -> dict:
+def run(sc, layout: str, steps: int, out: Path, broadcast: bool = True, rtt_ms: Optional[float] = None,
+        transport: str = "uav") -> dict:
     """Fly the skeleton of scenario ``sc`` in ``layout`` (the groups of :func:`formation_tools.fly.pods`)
     for ``steps`` steps; the figures the bench tabulates.  ``broadcast``: the monitors observe the
     positioning broadcast, as the real ones do; without it, every UAV's odometry (the graph before
     the broadcast, kept to measure that lever).  The monitors hear what the scenario's monitors hear
-    (their neighbourhoods with ``fdi.local``, the default; every other monitor without)."""
+    (their neighbourhoods with ``fdi.local``, the default; every other monitor without).  ``transport="pod"``:
+    one message per pod and step each way (module docstring); the layout's groups are the pods."""
+    if transport not in ("uav", "pod"):
+        raise ValueError(f"transport {transport!r}: allowed: 'uav' (the flight's per-UAV topics) or 'pod'")
     from formation_core.fdi.monitor import MonitorCore
     from formation_ros import shared
     from formation_tools.fly import pods
@@ -334,11 +422,12 @@ def run(sc, layout: str, steps: int, out: Path, broadcast: bool = True, rtt_ms: 
         nodes = [(i, kind, a) for i, group in enumerate(groups) for kind, a in group
                  if (kind == "uav_agent" and (u == a or u in sc.receive_from[a]))
                  or (kind == "fdi_monitor" and not broadcast)]
-        readers += 1 + (len({i for i, _k, _a in nodes}) if shared.enabled() else len(nodes))
+        readers += 1 + (0 if transport == "pod" else
+                        len({i for i, _k, _a in nodes}) if shared.enabled() else len(nodes))
     graph = json.dumps({"dt_s": sc.dt_s, "ids": list(sc.ids), "steps": steps,
                         "receive_from": {str(u): list(sc.receive_from[u]) for u in sc.ids},
                         "markers_every": max(1, round(0.1 / sc.dt_s)), "broadcast": broadcast, "hears": hears,
-                        "odom_readers": readers})
+                        "odom_readers": readers, "pods": len(groups) if transport == "pod" else None})
     base = [sys.executable, "-m", "formation_tools.skeleton", "--graph", graph]
     recorder = RosProcess([find_executable("formation_tools", "bag_recorder"), "-a", "-o", str(out / "bag")],
                           out / "bag_recorder.log").start()
@@ -347,7 +436,7 @@ def run(sc, layout: str, steps: int, out: Path, broadcast: bool = True, rtt_ms: 
     procs = []
     for i, group in enumerate(groups):
         roles = ",".join(f"{kind}:{u}" for kind, u in group)
-        procs.append(RosProcess([*base, "--roles", roles, "--report", str(out / f"nodes-{i}.json")],
+        procs.append(RosProcess([*base, "--roles", roles, "--pod", str(i), "--report", str(out / f"nodes-{i}.json")],
                                 out / f"nodes-{i}.log", stack_dump_on_kill=True).start())
     world = RosProcess([*base, "--world", "--report", str(out / "world.json")], out / "world.log",
                        stack_dump_on_kill=True).start()
@@ -376,6 +465,7 @@ def run(sc, layout: str, steps: int, out: Path, broadcast: bool = True, rtt_ms: 
     median = statistics.median(measured)
     p95 = sorted(measured)[int(0.95 * (len(measured) - 1))]
     graph_note = "" if broadcast else ", monitors on every /uavN/odom (no broadcast)"
+    graph_note += ", one message per pod and step (pod transport)" if transport == "pod" else ""
     return {"case": f"skeleton --layout {layout}, lean executor{graph_note}", "layout": layout, "executor": "lean",
             "skeleton": True, "processes": len(groups) + 1, "steps": steps + 1,
             "ms_per_step": {"median": round(median, 3), "p95": round(p95, 3)},
