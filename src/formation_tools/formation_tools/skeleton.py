@@ -31,7 +31,7 @@ answers step ``k`` once it has the positioning broadcast of ``k`` and the other 
 ``omega_rad_s`` would carry its UAVs' commands) and one index array (``/podI/fdi/index``, as many entries
 as its monitors publish); the simulator still publishes every ``/uavN/odom`` (for the recorder and a
 user's ``topic echo``) and waits for the pods' two answers each.  What it leaves out is the application's
-work, as the per-UAV skeleton does (docs/design.md, "Scale and hosts").
+work, as the per-UAV skeleton does (docs/design.md, "Speed: the levers").
 """
 
 from __future__ import annotations
