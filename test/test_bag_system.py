@@ -263,3 +263,29 @@ def test_recorder_refuses_existing_output_dir(ros_process, recorder_exe, tmp_pat
     assert str(bag_dir) in log and "already exists" in log, log
     assert "Traceback" not in log, log
     assert sorted(p.name for p in bag_dir.iterdir()) == ["keep.txt"]
+
+
+def test_a_recorder_whose_dds_teardown_hangs_has_closed_its_bag_first(ros_node, ros_process, recorder_exe, tmp_path):
+    """In CI a recorder hung in ``destroy_subscription`` after a flight until it was killed, and the flight's bag
+    was lost: the bag is now closed before any DDS teardown, and the teardown is bounded."""
+    import os
+
+    from formation_ros.node import TEARDOWN_TIMEOUT_MARK
+    from formation_tools.bags.record import BAG_CLOSED, RECORDER_TEARDOWN_S
+
+    bag_dir = tmp_path / "hung"
+    rec = ros_process([recorder_exe, CHATTER, "-o", bag_dir], log_name="bag_recorder",
+                      env={**os.environ, "FORMATION_RECORDER_TEARDOWN_HANG_S": "600"})
+    ros_node.spin_until(lambda: "recording" in rec.log_text(), 30, "the recorder to start", [rec])
+    pub = ros_node.node.create_publisher(String, CHATTER, QoSProfile(depth=50))
+    wait_matched(ros_node, [pub], [rec])
+    for i in range(10):
+        pub.publish(String(data=f"m{i}"))
+        spin_for(ros_node, 0.02)
+    spin_for(ros_node, 0.5)
+    t0 = time.monotonic()
+    code = rec.stop(sigint_timeout_s=RECORDER_TEARDOWN_S + 20.0)
+    log = rec.log_text()
+    assert code == 1 and TEARDOWN_TIMEOUT_MARK in log and BAG_CLOSED in log, log[-3000:]
+    assert time.monotonic() - t0 < RECORDER_TEARDOWN_S + 10.0  # bounded, not the 600 s hang
+    assert [m.data for _, _, _, m in read_messages(bag_dir, topics=[CHATTER])] == [f"m{i}" for i in range(10)]

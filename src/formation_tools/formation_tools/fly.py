@@ -43,6 +43,7 @@ from formation_ros.node import (
     teardown_limit_s,
 )
 from formation_ros.params import parameter_file, write_parameter_file
+from formation_tools.bags.record import BAG_CLOSED
 from formation_tools.foxglove_bridge import start_bridge
 from formation_tools.netns import SIM_HOST, Hosts
 from formation_tools.processes import RosProcess, find_executable
@@ -502,6 +503,14 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         say(f"fly: the Foxglove bridge exited with code {codes['foxglove_bridge']}; "
             f"log {log_dir / 'foxglove_bridge.log'}")
     if codes.get("bag_recorder") not in (0, None):
-        flight.died["bag_recorder"] = codes["bag_recorder"]
-        say(f"fly: the bag recorder exited with code {codes['bag_recorder']}; log {log_dir / 'bag_recorder.log'}")
+        log = flight.recorder.log_tail(200) if flight.recorder is not None else ""
+        if BAG_CLOSED in log and codes["bag_recorder"] in (1, -9):
+            # its bag was complete before DDS's teardown hung: a warning, as for a node's
+            (flight.forced if codes["bag_recorder"] == 1 else flight.hung).append("bag_recorder")
+            say(f"fly: warning: the bag recorder closed its bag, then hung in its DDS teardown and was "
+                f"{'stopped by its time limit' if codes['bag_recorder'] == 1 else 'killed'}; its stacks are at the "
+                f"end of {log_dir / 'bag_recorder.log'}")
+        else:
+            flight.died["bag_recorder"] = codes["bag_recorder"]
+            say(f"fly: the bag recorder exited with code {codes['bag_recorder']}; log {log_dir / 'bag_recorder.log'}")
     return flight, wall

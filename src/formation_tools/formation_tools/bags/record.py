@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
+import os
 import re
 import signal
 import sys
@@ -37,7 +38,7 @@ from rosbags.typesys.store import Typestore
 from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
 from formation_ros.conversions import message_class
 from formation_ros.names import stream_writer
-from formation_ros.node import announce_up, make_executor, wait_for_release
+from formation_ros.node import announce_up, make_executor, teardown_limit_s, wait_for_release
 from formation_tools.bags.qos import SUBSCRIPTION_DEPTH, qos_from_endpoint, subscription_qos
 from formation_tools.bags.typestore import typestore, usable_type
 
@@ -55,6 +56,11 @@ FOREIGN_PREFIX = "/_foreign"
 BAG_VERSION = 9
 #: the ROS distro written into metadata.yaml (the wheels of requirements.txt are Jazzy's)
 ROS_DISTRO = "jazzy"
+#: printed once the bag is complete on disk (``fly`` then keeps it whatever the DDS teardown after does)
+BAG_CLOSED = "bag closed: summary and metadata.yaml written"
+#: the DDS teardown after the bag is closed may take this long more than a node's (destroying each of a large
+#: flight's hundreds of subscriptions republishes the recorder's entities) [s]
+RECORDER_TEARDOWN_S = 10.0
 
 
 class _Recording:
@@ -232,6 +238,8 @@ class BagRecorder(Node):
         now = self._clock.now
 
         def on_message(data: bytes) -> None:
+            if self._closed:
+                return
             t_ns = now().nanoseconds
             write(connection, t_ns, data)
             rec.count += 1
@@ -278,16 +286,19 @@ class BagRecorder(Node):
         return dict(sorted(out.items()))
 
     def close(self) -> None:
-        """Stop recording; write the MCAP summary and metadata.yaml. Idempotent."""
+        """Stop recording; write the MCAP summary and metadata.yaml, and only then destroy the subscriptions.
+        Idempotent.  The bag comes first: in CI (2026-12-18) a recorder hung in ``destroy_subscription`` (inside
+        DDS) until it was killed, and with the bag closed after the subscriptions the flight's bag was lost."""
         if self._closed:
             return
-        self._closed = True
+        self._closed = True  # nothing is written from now on: no callback runs after the last spin
+        self.writer.close()
+        _set_ros_distro(Path(self.output) / "metadata.yaml")
+        print(BAG_CLOSED, flush=True)
         for rec in self.recordings.values():
             if rec.subscription is not None:
                 self.destroy_subscription(rec.subscription)
                 rec.subscription = None
-        self.writer.close()
-        _set_ros_distro(Path(self.output) / "metadata.yaml")
 
     def destroy_node(self) -> None:
         try:
@@ -383,9 +394,15 @@ def record_main(argv: Optional[Sequence[str]] = None, prog: str = "bag_recorder"
         try:
             if recorder is not None:
                 executor.remove_node(recorder)
-                recorder.destroy_node()  # closes the bag: summary + metadata.yaml
+                recorder.close()  # the bag: summary + metadata.yaml, before any DDS teardown
+                # the rest is DDS's: bounded as a node's teardown is (formation_ros.node.teardown_limit_s), the
+                # stacks to the log if it passes the limit; the bag is safe either way
+                faulthandler.dump_traceback_later(teardown_limit_s(1) + RECORDER_TEARDOWN_S, exit=True)
+                time.sleep(float(os.environ.get("FORMATION_RECORDER_TEARDOWN_HANG_S", "0")))  # tests: a hung teardown
+                recorder.destroy_node()
             executor.shutdown()
             context.try_shutdown()
+            faulthandler.cancel_dump_traceback_later()
         finally:
             # Only now: a second Ctrl-C while the bag is being closed must not interrupt it.
             for signum, handler in previous.items():
