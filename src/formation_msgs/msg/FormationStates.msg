@@ -25,8 +25,9 @@ float64[] range_m
 
 # The stamp (sim time [s]) of the agent command each UAV, in the order of uav_ids, flew over the period
 # that ended at this step: the setpoint stamp its autopilot reports. In lockstep it is always the step
-# before; in real time a late command leaves the one before it in force. NaN while the UAV flies no
-# command of its agent (before the first one, or once its agent is lost). Empty: not reported (a bag
+# before; in real time a late command leaves the one before it in force, and a lost agent's last one
+# stays (older than the monitors take). NaN while the UAV flies no command of its agent (before the
+# first one; in lockstep, once its agent is lost). Empty: not reported (a bag
 # recorded before this field existed); monitors then take the step before. The conformance index
 # recomputes each UAV's command from the broadcast of this stamp (docs/design.md, "Real time: the
 # command in force").
