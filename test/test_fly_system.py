@@ -101,11 +101,15 @@ def test_the_paper_scenario_in_lockstep_reproduces_the_in_process_run(tmp_path, 
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("layout", ["uav", "pods"])
-def test_every_layout_flies_the_same_numbers_as_the_in_process_run(tmp_path, layout):
+@pytest.mark.parametrize("layout,transport", [("uav", "topics"), ("pods", "topics"), ("pods", "pod")],
+                         ids=["uav", "pods", "pods-pod-transport"])
+def test_every_layout_flies_the_same_numbers_as_the_in_process_run(tmp_path, layout, transport):
     # Several nodes per process (as ROS 2 composition loads them): only the process boundary moves,
-    # each node keeps its name, namespace, parameters and topics, and lockstep still equals sim.
-    fly, run_dir = start_fly(tmp_path, "--layout", layout, "--fail", "2@3", "--duration", "12")
+    # each node keeps its name, namespace, parameters and topics, and lockstep still equals sim. With the pod
+    # transport the commands and index arrays travel as one message per pod and step, and the agents read the
+    # positioning broadcast: the same numbers again.
+    fly, run_dir = start_fly(tmp_path, "--layout", layout, "--transport", transport, "--fail", "2@3",
+                             "--duration", "12")
     assert fly.wait(timeout_s=240) == 0, fly.log_tail(40)
     logs = sorted(p.name for p in (run_dir / "logs").glob("*.log"))
     expected_pods = 6 if layout == "uav" else min(os.cpu_count() or 1, 6)
@@ -116,11 +120,18 @@ def test_every_layout_flies_the_same_numbers_as_the_in_process_run(tmp_path, lay
     got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
     assert [d["uav"] for d in got["detections"]] == [2]
     assert got["resources"]["layout"] == layout and got["resources"]["processes"] == expected_pods + 2
-    # every node still reports under its own name
+    assert got["resources"]["transport"] == transport
+    # every node still reports under its own name (and, with the pod transport, each pod's own node)
     health = got["integrity"]["dropped_by_nodes"]  # empty: nothing dropped
     assert health == {}
-    assert set(got["memory"]["rss_mb"]) == {"sim_world"} | {f"uav{u}/{k}" for u in range(1, 7)
-                                                             for k in ("uav_agent", "fdi_monitor")}
+    pod_nodes = {f"pods/pod{i}" for i in range(1, expected_pods + 1)} if transport == "pod" else set()
+    assert set(got["memory"]["rss_mb"]) == {"sim_world"} | pod_nodes | {f"uav{u}/{k}" for u in range(1, 7)
+                                                                        for k in ("uav_agent", "fdi_monitor")}
+    meta = (run_dir / "bag" / "metadata.yaml").read_text()
+    per_uav = ("name: /uav3/cmd_vel\n" in meta, "name: /uav3/fdi/index\n" in meta)
+    per_pod = ("name: /pods/pod1/cmd_vel\n" in meta, "name: /pods/pod1/fdi/index\n" in meta)
+    assert (per_uav, per_pod) == (((True, True), (False, False)) if transport == "topics" else
+                                  ((False, False), (True, True)))
     # the broadcast says which agent command each UAV flew over the period before: in lockstep, that of the
     # step before (none before the first; a stopped vehicle's agent still commands)
     from formation_tools.bags.read import read_messages

@@ -4,6 +4,7 @@ project(formation_msgs)
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
+find_package(geometry_msgs REQUIRED)
 find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
@@ -15,9 +16,11 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/FormationStates.msg"
   "msg/LeaveNotice.msg"
   "msg/LockstepAck.msg"
+  "msg/PodCommands.msg"
+  "msg/PodIndices.msg"
   "srv/InjectFailure.srv"
   "srv/LeaveFormation.srv"
-  DEPENDENCIES builtin_interfaces std_msgs
+  DEPENDENCIES builtin_interfaces geometry_msgs std_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -82,6 +82,34 @@ def failure_topic(uav: int) -> str:
     return uav_topic(uav, FDI_FAILURE)
 
 
+# -- a pod's topics (formation_ros.podlink: fly --layout pods --transport pod) -----------------------
+PODS_NAMESPACE = "/pods"  #: the namespace of a pod process's own node (/pods/pod1)
+
+
+def pod_node(pod: str) -> str:
+    """``/pods/<pod>``: the pod's own node, the writer of its messages."""
+    return f"{PODS_NAMESPACE}/{pod}"
+
+
+def pod_cmd_topic(pod: str) -> str:
+    """``/pods/<pod>/cmd_vel``: the pod's agent commands (formation_msgs/PodCommands)."""
+    return f"{pod_node(pod)}/{CMD_VEL}"
+
+
+def pod_index_topic(pod: str) -> str:
+    """``/pods/<pod>/fdi/index``: the pod's monitors' index arrays (formation_msgs/PodIndices)."""
+    return f"{pod_node(pod)}/{FDI_INDEX}"
+
+
+def pod_of_topic(topic: str) -> "str | None":
+    """The pod of ``/pods/<pod>/cmd_vel`` or ``/pods/<pod>/fdi/index``, else None."""
+    prefix = PODS_NAMESPACE + "/"
+    if not topic.startswith(prefix):
+        return None
+    pod, _, rel = topic[len(prefix):].partition("/")
+    return pod if pod and rel in (CMD_VEL, FDI_INDEX) else None
+
+
 def body_frame(uav: int) -> str:
     """``uavN/base_link``: the child frame of UAV ``uav``'s odometry."""
     return f"uav{uav}/base_link"
@@ -102,6 +130,9 @@ def stream_writer(topic: str) -> "str | None":
     or None for a topic with many writers (``/diagnostics``, ``/lockstep/ready``, ...)."""
     if topic in (CLOCK, STATES):
         return "/" + SIM_NODE
+    pod = pod_of_topic(topic)
+    if pod is not None:
+        return pod_node(pod)
     head, _, rel = topic.strip("/").partition("/")
     try:
         uav_of_namespace(head)

@@ -34,7 +34,7 @@ from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
 from formation_core.reference import step_index
 from formation_msgs.msg import LockstepAck
 from formation_ros import conversions as cv
-from formation_ros import qos, shared
+from formation_ros import podlink, qos, shared
 from formation_ros.names import DIAGNOSTICS, LOCKSTEP_READY, input_topic, odom_topic, stream_writer
 
 #: wall-clock period of the /diagnostics report [s]
@@ -175,6 +175,8 @@ class FormationNode(Node):
         super().__init__(node_name, **node_kw)
         #: the process's shared readers (formation_ros.shared), when it holds several nodes
         self.shared = shared.current()
+        #: the pod transport of its process (formation_ros.podlink: one message per pod and step), or None
+        self.pod_link = podlink.current()
         self.health = Health(health_name or self.get_fully_qualified_name().lstrip("/"))
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_pub = self.pub(DiagnosticArray, DIAGNOSTICS, qos.STATUS)
@@ -203,6 +205,8 @@ class FormationNode(Node):
         self._guarded = {t: g for t, g in self._guarded.items() if g[1] is not subscription}
         if isinstance(subscription, shared.SharedSubscription):
             return subscription.hub.unsubscribe(subscription)
+        if isinstance(subscription, podlink.LinkSubscription):
+            return subscription.link.unsubscribe(subscription)
         return self._entities_changed(super().destroy_subscription(subscription))
 
     def _subscribe(self, msg_type, topic: str, resolved: str, callback, qos_profile, events, with_info: bool,
@@ -244,6 +248,12 @@ class FormationNode(Node):
         return self._entities_changed(super().remove_waitable(waitable))
 
     def pub(self, msg_type, topic: str, qos_profile):
+        """A publisher without event handlers; in a pod with the pod transport, a node's own ``cmd_vel`` and
+        ``fdi/index`` go out in the pod's messages (formation_ros.podlink)."""
+        if self.pod_link is not None:
+            resolved = self.resolve_topic_name(topic)
+            if podlink.batched_uav(resolved) is not None:
+                return self.pod_link.publisher(resolved)
         return self.create_publisher(msg_type, topic, qos_profile,
                                      event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
 
@@ -260,6 +270,14 @@ class FormationNode(Node):
         expected = stream_writer(resolved)
         counters = self.health.counters
         counters.setdefault("callbacks", 0)
+        if self.pod_link is not None and podlink.batched_uav(resolved) is not None and liveliness is None and not kw:
+            # the pod transport: from the pod's own nodes, or from another pod's message (whose writer the pod's
+            # node checks as any stream's)
+            def delivered(msg) -> None:
+                counters["callbacks"] += 1
+                callback(msg)
+
+            return self.pod_link.subscribe(resolved, delivered)
         if expected is None:
             def counted(msg) -> None:
                 counters["callbacks"] += 1
@@ -465,7 +483,7 @@ def node_arguments(namespace: str, params_file: str) -> dict:
 
 
 def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], FormationNode]],
-             args: Optional[list[str]] = None) -> int:
+             args: Optional[list[str]] = None, pod: Optional[tuple[str, Sequence[str]]] = None) -> int:
     """The house-style ``main``: init, build, spin, then flush, destroy and shut down, in that order.
 
     ``make_node`` may be several factories: the nodes then share the process and one executor
@@ -486,7 +504,11 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     ``FORMATION_PROFILE=DIR`` profiles the process with cProfile from start to stop, timed by the CPU
     time of the Python thread (a wait, or another process running meanwhile, costs nothing: on 2
     cores a publish that wakes a reader is otherwise charged the reader's work), and writes
-    ``DIR/<node names>-<pid>.prof`` (read it with ``python -m pstats``; docs/design.md, "Speed")."""
+    ``DIR/<node names>-<pid>.prof`` (read it with ``python -m pstats``; docs/design.md, "Speed").
+
+    ``pod``: ``(name, every pod of the flight)`` gives the process the pod transport
+    (:class:`formation_ros.podlink.PodLink`, on the node ``/pods/<name>``): its nodes' ``cmd_vel`` and
+    ``fdi/index`` go out as one message per pod and wake-up."""
     wait_for_release()
     makers = list(make_node) if isinstance(make_node, (list, tuple)) else [make_node]
     profile_dir = os.environ.get("FORMATION_PROFILE")
@@ -505,16 +527,26 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     nodes: list[FormationNode] = []
     code: Optional[int] = None  # set on every way out but an unexpected exception
     hub = None
-    if len(makers) > 1 and shared.enabled():
-        hub = shared.SharedSubscriptions(f"process_{os.getpid()}", lambda name, **kw: FormationNode(name, **kw))
+    if pod is not None and not shared.enabled():
+        print("error: the pod transport needs the shared subscriptions of a pod: unset "
+              "FORMATION_SHARED_SUBSCRIPTIONS=0, or fly without --transport pod", file=sys.stderr)
+        return 2
+    if (len(makers) > 1 or pod is not None) and shared.enabled():
+        hub = shared.SharedSubscriptions(pod[0] if pod is not None else f"process_{os.getpid()}",
+                                         lambda name, **kw: FormationNode(name, **kw))
     shared.install(hub)
     if len(makers) > 1:
         _health_batch[:] = [HealthBatch()]
     try:
+        if pod is not None:
+            link = podlink.PodLink(pod[0], pod[1], hub.ensure_node())
+            hub.node.start_health(lambda: {"pod": link.pod, **{f"{k}_sent": v for k, v in link.sent.items()}})
+            podlink.install(link)
         for make in makers:
             nodes.append(make())
             announce_up()  # after the first: the participant exists
         shared.install(None)
+        podlink.install(None)
         if hub is not None and hub.node is not None:
             nodes.append(hub.node)  # spun, flushed and destroyed with the others, last
         # what exists now (modules, nodes, the scenario) lives as long as the process: out of the cyclic

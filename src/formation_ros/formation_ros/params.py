@@ -13,6 +13,7 @@ written and parsed here, side by side.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional, Sequence
@@ -127,8 +128,9 @@ def parse_turns(text: str) -> list[Turn]:
 
 # -- scenario -> parameter file --------------------------------------------------------------------
 def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
-                   lockstep_timeout_s: float = LOCKSTEP_TIMEOUT_S) -> dict:
-    """The ROS parameter file of a flight of ``sc``: one section per node (fully qualified name)."""
+                   lockstep_timeout_s: float = LOCKSTEP_TIMEOUT_S, pods: Sequence[str] = ()) -> dict:
+    """The ROS parameter file of a flight of ``sc``: one section per node (fully qualified name); ``pods``: the
+    pods of the pod transport, whose messages the simulator reads (formation_ros.podlink)."""
     ref = sc.reference()
     v = sc.vehicle
     common = {
@@ -160,6 +162,7 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
         "wait_for_recorder": True,  # /clock and /formation/markers are volatile: the bag must have them all
         # 51 node processes (25 UAVs) took more than 60 s to start on 2 shared cores (2026-12-15)
         "start_timeout_s": max(START_TIMEOUT_S, START_TIMEOUT_PER_NODE_S * (1 + 2 * len(sc.ids))),
+        "pods": " ".join(pods),
     }}}
     for u in sc.ids:
         out[parameter_section(f"{namespace(u)}/{AGENT_NODE}")] = {"ros__parameters": {
@@ -415,6 +418,7 @@ class SimParams:
     wait_for_recorder: bool
     start_timeout_s: float
     markers_period_s: float
+    pods: tuple[str, ...] = ()          #: the pod transport's pods (formation_ros.podlink); () per-UAV topics
 
 
 def declare_wind(node: Any) -> WindConfig:
@@ -460,4 +464,17 @@ def declare_sim(node: Any) -> SimParams:
         start_timeout_s=declare(node, "start_timeout_s", START_TIMEOUT_S,
                                 "wall time to wait for every participant to be ready [s]", lo=0.1, hi=3600.0),
         markers_period_s=declare(node, "markers_period_s", 0.2, "sim-time period of /formation/markers [s]",
-                                 lo=0.0, hi=3600.0))
+                                 lo=0.0, hi=3600.0),
+        pods=parse_pods(declare(node, "pods", "", "the pod transport: the pods whose /pods/<pod>/cmd_vel and "
+                                "/pods/<pod>/fdi/index answer the steps, separated by spaces (e.g. 'pod1 pod2'); "
+                                "empty: every /uavN/cmd_vel and /uavN/fdi/index")))
+
+
+def parse_pods(text: str) -> tuple[str, ...]:
+    """The pods of parameter ``pods``: ROS names separated by spaces, none twice; raises :class:`ParameterError`."""
+    pods = tuple(text.split())
+    bad = [p for p in pods if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", p)]
+    if bad or len(set(pods)) != len(pods):
+        raise ParameterError(f"parameter 'pods': got {text!r}; allowed: ROS names (a letter, then letters, digits "
+                             f"or _) separated by spaces, none twice, e.g. 'pod1 pod2'")
+    return pods

@@ -90,12 +90,17 @@ class SharedSubscriptions:
         #: (id(msg), fn, args) -> (msg, result, error): the conversions :func:`once` made for the pod's nodes
         self.conversions: "OrderedDict[tuple, tuple]" = OrderedDict()
 
-    def subscribe(self, msg_type, topic: str, qos, callback: Callable, with_info: bool) -> SharedSubscription:
-        """A node's subscription to the absolute ``topic``: ``callback(msg, info)`` (``with_info``) or
-        ``callback(msg)`` for every sample, after the topic's history when the pod reads it already."""
+    def ensure_node(self):
+        """The hub's node, ``/pods/<name>`` (made on first use)."""
         if self.node is None:
             self.node = self._make_node(self.name, namespace=NAMESPACE)
             self._guard = self.node.create_guard_condition(self._replay_pending)
+        return self.node
+
+    def subscribe(self, msg_type, topic: str, qos, callback: Callable, with_info: bool) -> SharedSubscription:
+        """A node's subscription to the absolute ``topic``: ``callback(msg, info)`` (``with_info``) or
+        ``callback(msg)`` for every sample, after the topic's history when the pod reads it already."""
+        self.ensure_node()
         key = (topic, msg_type, _qos_key(qos))
         entry = self._topics.get(key)
         if entry is None:

@@ -170,6 +170,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     base, sc = _load_flight(args)
     cuts = tuple(netns.parse_cut(c, sc.ids) for c in args.cut_link or ())
+    if args.transport == "pod" and args.layout != "pods":
+        raise ConfigError(f"--transport pod sends one message per pod and step: it needs --layout pods (got "
+                          f"--layout {args.layout})")
     if args.hosts == "netns":
         if (why := netns.unavailable()) is not None:
             print(f"error: {why}; nothing was started", file=sys.stderr)
@@ -228,7 +231,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
         if hosts is not None:
             hosts.create()
         flight, wall = fly.fly(sc, mode, run_dir, domain_id=domain, domain_source=source, on_start=on_start,
-                               layout=args.layout, foxglove_port=args.foxglove, hosts=hosts, cut_links=cuts)
+                               layout=args.layout, foxglove_port=args.foxglove, hosts=hosts, cut_links=cuts,
+                               transport=args.transport)
     except fly.FlightError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -260,7 +264,8 @@ def _fly_results(args, sc, mode, run_dir, flight, wall, domain, hosts) -> int:
     record.interrupted, record.domain_id = flight.interrupted, domain
     record.shutdown = flight.shutdown_report()
     record.resources = {**record.resources, "cpu_s": round(flight.cpu_s, 3),
-                        "processes": len(flight.processes) + 1 + (flight.bridge is not None), "layout": args.layout}
+                        "processes": len(flight.processes) + 1 + (flight.bridge is not None), "layout": args.layout,
+                        "transport": args.transport}
     record.completed = not flight.interrupted and names.SIM_NODE not in flight.died \
         and len(record.times) == sc.n_steps + 1
     if flight.interrupted:
@@ -620,6 +625,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the nodes share processes: processes (one per node, the default), uav (a UAV's agent "
                         "and monitor together), pods (the agents and monitors in as many processes as cores); "
                         "every node keeps its own name, namespace, parameters and topics")
+    p.add_argument("--transport", choices=("topics", "pod"), default="topics",
+                   help="how the agents' commands and the monitors' index arrays travel: topics (each node's own "
+                        "/uavN/cmd_vel and /uavN/fdi/index, the default) or pod (with --layout pods: one message "
+                        "per pod and step, /pods/podN/cmd_vel and /pods/podN/fdi/index, and the agents read the "
+                        "positioning broadcast; the way to fly 100 UAVs at real time)")
     p.add_argument("--hosts", choices=("local", "netns"), default="local",
                    help="where the nodes run: local (every process on this host, the default) or netns (the "
                         "simulator and the recorder in one Linux network namespace, each UAV's nodes in one of its "

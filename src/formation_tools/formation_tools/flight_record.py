@@ -3,7 +3,8 @@
 ``scripts/formation fly`` records every topic; this module reads the ground truth, the commands,
 the index arrays, the adjacency updates, the failure reports and the fault events back (with the
 one bag reader and the message conversions the nodes use), so ``summary.json``, ``states.csv``,
-``fdi.csv`` and the figures of a distributed run come from its bag, with the same schema as ``sim``.
+``fdi.csv`` and the figures of a distributed run come from its bag, with the same schema as ``sim``.  A flight
+with the pod transport (``fly --transport pod``) is read from its pods' messages, entry by entry, the same way.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -26,8 +28,29 @@ from formation_core.links import separate_ground_truth
 from formation_core.scenario import Scenario
 from formation_ros import conversions as cv
 from formation_ros import names
-from formation_tools.bags.read import read_messages
+from formation_tools.bags.read import open_reader, read_messages
 from formation_tools.bags.record import FOREIGN_PREFIX
+
+
+def _per_uav(messages, ids) -> Iterator[tuple]:
+    """The bag's samples, each ``/pods/<pod>/cmd_vel`` and ``/pods/<pod>/fdi/index`` (the pod transport,
+    formation_ros.podlink) as the ``/uavN/cmd_vel`` and ``/uavN/fdi/index`` samples it carries, in its order; a
+    malformed one (arrays of different lengths) or an entry of a UAV not of the flight as ``(pod topic, type,
+    time, None)``."""
+    for topic, mtype, t_ns, msg in messages:
+        if names.pod_of_topic(topic) is None:
+            yield topic, mtype, t_ns, msg
+        elif topic.endswith(names.CMD_VEL):
+            uavs = [int(u) for u in msg.uav_ids]
+            if len(uavs) != len(msg.commands):
+                yield topic, mtype, t_ns, None
+                continue
+            for u, cmd in zip(uavs, msg.commands):
+                yield (names.cmd_topic(u), mtype, t_ns, cmd) if u in ids else (topic, mtype, t_ns, None)
+        else:
+            for arr in msg.arrays:
+                u = int(arr.owner_id)
+                yield (names.fdi_index_topic(u), mtype, t_ns, arr) if u in ids else (topic, mtype, t_ns, None)
 
 
 def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -> RunRecord:
@@ -61,7 +84,12 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     leaves: dict[int, Leave] = {}
     notes = []
     dropped: Counter = Counter()  # topic -> samples not taken: malformed, or a second one of a step
-    for topic, _type, _t_ns, msg in read_messages(bag_dir, topics=list(by_topic)):
+    with open_reader(bag_dir) as reader:  # the pod transport's messages (fly --transport pod), by pod
+        pod_topics = [c.topic for c in reader.connections if names.pod_of_topic(c.topic) is not None]
+    for topic, _type, _t_ns, msg in _per_uav(read_messages(bag_dir, topics=list(by_topic) + pod_topics), ids):
+        if msg is None:  # a malformed pod message, or an entry of a UAV not of the flight
+            dropped[topic] += 1
+            continue
         kind, u = by_topic[topic]
         if kind in ("truth", "cmd"):
             # the recorded samples are what the nodes received, foreign or malformed ones included:

@@ -239,6 +239,10 @@ def _children_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
+#: how a flight's nodes send their step streams: every node its own topics, or one message per pod (--layout pods)
+TRANSPORTS = ("topics", "pod")
+
+
 def pods(ids: list[int], layout: str, n_cpu: int) -> list[list[tuple[str, int]]]:
     """The agents and monitors of UAVs ``ids`` as groups of ``(node, uav)`` sharing a process:
     ``processes`` one node each, ``uav`` a UAV's agent and monitor together, ``pods`` as many
@@ -264,12 +268,14 @@ def pod_name(uavs: list[int]) -> str:
 def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id: Optional[int] = None,
         domain_source: str = "", on_start=None, layout: str = "processes",
         foxglove_port: Optional[int] = None, hosts: Optional[Hosts] = None,
-        cut_links: tuple[tuple[int, float], ...] = ()) -> tuple[Flight, float]:
+        cut_links: tuple[tuple[int, float], ...] = (), transport: str = "topics") -> tuple[Flight, float]:
     """Fly ``sc`` as separate processes on ROS domain ``domain_id`` (already in ``os.environ``);
     returns the flight and its wall time [s].  ``on_start()`` is called once the nodes are started.
     ``foxglove_port``: also serve the live topics to Foxglove on that port (formation_tools.foxglove_bridge).
     ``hosts``: the namespaces made for ``--hosts netns`` (the simulator and the recorder in ``sim``, each
     UAV's nodes in its own); ``cut_links``: ``(uav, sim time)`` at which that UAV's link is set down.
+    ``transport``: ``topics`` (every node its own topics) or, with ``layout="pods"``, ``pod`` (one message per pod
+    and step each way, formation_ros.podlink).
 
     Raises
     ------
@@ -281,6 +287,13 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         raise ConfigError(f"--fail {process_faults[0].uav}@{process_faults[0].time_s:g}:{process_faults[0].kind}: a "
                           "process fault needs the agent in a process of its own or with its own monitor; allowed "
                           "with --layout processes or uav (in pods one process holds several UAVs' nodes)")
+    if transport not in TRANSPORTS:
+        raise ConfigError(f"--transport: got {transport!r}; allowed: {', '.join(TRANSPORTS)}")
+    if transport == "pod" and layout != "pods":
+        raise ConfigError(f"--transport pod sends one message per pod and step: it needs --layout pods (got "
+                          f"--layout {layout})")
+    groups = pods(list(sc.ids), layout, os.cpu_count() or 1)
+    pod_names = [f"pod{i + 1}" for i in range(len(groups))] if transport == "pod" else []
     run_dir.mkdir(parents=True, exist_ok=True)
     log_dir = run_dir / "logs"
     log_dir.mkdir(exist_ok=True)
@@ -289,7 +302,8 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         shutil.copyfile(sc.thresholds_path, thresholds)
     if sc.path is not None:
         shutil.copyfile(sc.path, run_dir / "scenario.yaml")
-    params = write_parameter_file(run_dir / "params.yaml", parameter_file(sc, mode, thresholds.resolve()),
+    params = write_parameter_file(run_dir / "params.yaml", parameter_file(sc, mode, thresholds.resolve(),
+                                                                           pods=pod_names),
                                   "ROS parameter file of this flight, written by scripts/formation fly")
 
     def say(msg: str) -> None:
@@ -322,7 +336,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         env, release = release_env(names.SIM_NODE)
         held.append((flight.start(names.SIM_NODE, [find_executable("sim_world", "sim_world"), *args], log_dir,
                                   env=env), release))
-        for group in pods(list(sc.ids), layout, os.cpu_count() or 1):
+        for i, group in enumerate(groups):
             if len(group) == 1:
                 (kind, u), = group
                 name = f"uav{u}/{kind}"
@@ -331,6 +345,8 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
                 uavs = sorted({u for _k, u in group})
                 name = pod_name(uavs)
                 argv = [find_executable("formation_tools", "formation_pod"), "--params-file", str(params),
+                        *(["--transport", "pod", "--pod", pod_names[i], "--pods", ",".join(pod_names)]
+                          if pod_names else []),
                         *(f"{kind}@{names.namespace(u)}" for kind, u in group)]
             env, release = release_env(name)
             proc = flight.start(name, argv, log_dir, host=min(u for _k, u in group), env=env)
@@ -377,7 +393,8 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         leave_start()
         raise
     n_nodes = 1 + 2 * len(sc.ids)
-    say(f"fly: {sc.name}, {n_nodes} nodes in {len(flight.processes)} processes ({mode}, layout {layout}) on ROS "
+    say(f"fly: {sc.name}, {n_nodes} nodes in {len(flight.processes)} processes ({mode}, layout {layout}"
+        f"{', one message per pod and step' if pod_names else ''}) on ROS "
         f"domain {domain_id}{f' ({domain_source})' if domain_source else ''}, logs in {log_dir}")
     if hosts is not None:
         say(f"fly: --hosts netns: {len(sc.ids) + 1} network namespaces ({hosts.namespace(SIM_HOST)} with sim_world "

@@ -10,11 +10,16 @@ one step behind still needed (a ``KeyError`` that stopped the pod).  The simulat
 (it runs its own stepping loop)::
 
     formation_pod --params-file runs/latest/params.yaml uav_agent@/uav1 fdi_monitor@/uav1
+
+``--transport pod --pod pod1 --pods pod1,pod2`` sends the pod's commands and index arrays as one message per
+pod and wake-up (``/pods/pod1/cmd_vel``, ``/pods/pod1/fdi/index``) instead of one per UAV, and its agents read
+their neighbours from the positioning broadcast (formation_ros.podlink; docs/design.md, "Speed: the levers").
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from typing import Optional
 
@@ -26,9 +31,18 @@ from uav_agent.node import AgentNode
 KINDS = {names.AGENT_NODE: AgentNode, names.MONITOR_NODE: MonitorNode}
 
 
-def parse(argv: list[str]) -> tuple[str, list[tuple[str, str]]]:
+TRANSPORTS = ("topics", "pod")
+_POD_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+def parse(argv: list[str]) -> tuple[str, list[tuple[str, str]], Optional[tuple[str, list[str]]]]:
     parser = argparse.ArgumentParser(prog="formation_pod", description=__doc__.splitlines()[0])
     parser.add_argument("--params-file", required=True, help="the ROS parameter file of the flight")
+    parser.add_argument("--transport", choices=TRANSPORTS, default="topics",
+                        help="topics: every node its own topics (default); pod: one message per pod and step each "
+                             "way (needs --pod and --pods)")
+    parser.add_argument("--pod", help="this pod's name (--transport pod): a ROS name, e.g. pod1")
+    parser.add_argument("--pods", help="every pod of the flight, comma-separated (--transport pod), e.g. pod1,pod2")
     parser.add_argument("nodes", nargs="+", metavar="NODE@NAMESPACE",
                         help=f"a node to run: one of {sorted(KINDS)}, '@', its namespace (/uavN)")
     args = parser.parse_args(argv)
@@ -38,13 +52,25 @@ def parse(argv: list[str]) -> tuple[str, list[tuple[str, str]]]:
         if kind not in KINDS or not ns.startswith("/"):
             parser.error(f"node {item!r}: allowed: <{'|'.join(sorted(KINDS))}>@/uavN")
         nodes.append((kind, ns))
-    return args.params_file, nodes
+    pod = None
+    if args.transport == "pod":
+        pods = [p for p in (args.pods or "").split(",") if p]
+        for name, value in (("--pod", [args.pod] if args.pod else []), ("--pods", pods)):
+            if not value or any(not _POD_NAME.match(p) for p in value):
+                parser.error(f"{name} {','.join(value) or '(missing)'}: allowed with --transport pod: ROS names "
+                             f"(a letter, then letters, digits or _), e.g. --pod pod1 --pods pod1,pod2")
+        if args.pod not in pods:
+            parser.error(f"--pod {args.pod}: allowed: one of --pods {','.join(pods)}")
+        pod = (args.pod, pods)
+    elif args.pod or args.pods:
+        parser.error("--pod and --pods: allowed with --transport pod only")
+    return args.params_file, nodes, pod
 
 
 def main(argv: Optional[list[str]] = None) -> int:
-    params, nodes = parse(list(sys.argv[1:] if argv is None else argv))
+    params, nodes, pod = parse(list(sys.argv[1:] if argv is None else argv))
     makers = [lambda kind=kind, ns=ns: KINDS[kind](**node_arguments(ns, params)) for kind, ns in nodes]
-    return run_node(makers, args=["formation_pod"])
+    return run_node(makers, args=["formation_pod"], pod=pod)
 
 
 if __name__ == "__main__":

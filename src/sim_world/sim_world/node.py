@@ -6,7 +6,8 @@ position noise added here, seeded), the positioning broadcast ``/formation/state
 monitors observe) and ``/uavN/ground_truth`` (the same without noise, for
 scoring; only when there is noise), ground-truth ``formation_msgs/FaultEvent``s on
 ``/sim/fault_events`` and the live picture ``/formation/markers``
-(:mod:`formation_ros.markers`); subscribes to every ``/uavN/cmd_vel``; serves
+(:mod:`formation_ros.markers`); subscribes to every ``/uavN/cmd_vel`` (with the pod transport, parameter
+``pods``: every ``/pods/<pod>/cmd_vel`` and ``/pods/<pod>/fdi/index`` instead, formation_ros.podlink); serves
 ``/sim/inject_failure`` (``formation_msgs/srv/InjectFailure``).  The physics is
 :class:`formation_core.dynamics.World`, what the in-process run steps.
 
@@ -45,7 +46,15 @@ from formation_core.lockstep import KEPT, Barrier, StepInbox
 from formation_core.ranging import NO_RANGES, Ranger
 from formation_core.reference import step_time
 from formation_core.wind import field as wind_field
-from formation_msgs.msg import Adjacency, FaultEvent, FdiIndexArray, FormationStates, LockstepAck
+from formation_msgs.msg import (
+    Adjacency,
+    FaultEvent,
+    FdiIndexArray,
+    FormationStates,
+    LockstepAck,
+    PodCommands,
+    PodIndices,
+)
 from formation_msgs.srv import InjectFailure
 from formation_ros import conversions as cv
 from formation_ros import names, qos
@@ -112,10 +121,18 @@ class SimNode(FormationNode):
         self.failed_by: dict[int, set[int]] = {}  # monitor -> the UAVs it holds isolated
         for u in ids:
             self.sub(Adjacency, names.adjacency_topic(u), self.on_adjacency, qos.LATCHED)
-        for u in ids:
+        #: the pod transport (fly --transport pod): pod -> the participants its messages answered for, whose
+        #: process the liveliness of the pod's writer tells
+        self.pods: dict[str, set[str]] = {pod: set() for pod in s.pods}
+        for pod in s.pods:
+            self.sub(PodCommands, names.pod_cmd_topic(pod), lambda m, p=pod: self.on_pod_commands(p, m), qos.STREAM,
+                     liveliness=lambda info, p=pod: self.on_pod_liveliness(p, names.AGENT_NODE, info))
+            self.sub(PodIndices, names.pod_index_topic(pod), lambda m, p=pod: self.on_pod_indices(p, m), qos.STREAM,
+                     liveliness=lambda info, p=pod: self.on_pod_liveliness(p, names.MONITOR_NODE, info))
+        for u in ids if not s.pods else ():
             self.sub(TwistStamped, names.cmd_topic(u), lambda m, u=u: self.on_cmd(u, m), qos.STREAM,
                      liveliness=lambda info, u=u: self.on_liveliness(names.agent_name(u), info))
-        for u in self.monitors:  # a monitor's answer to step k is its index array of step k
+        for u in self.monitors if not s.pods else ():  # a monitor's answer to step k is its index array of step k
             self.sub(FdiIndexArray, names.fdi_index_topic(u), lambda m, u=u: self.on_index(u, m), qos.STREAM,
                      liveliness=lambda info, u=u: self.on_liveliness(names.monitor_name(u), info))
         self.sub(LockstepAck, names.LOCKSTEP_READY, self.on_ready, qos.EVENTS_IN)
@@ -144,24 +161,58 @@ class SimNode(FormationNode):
                                    **self.step_statistics()})
 
     # -- inputs -------------------------------------------------------------------------------------
-    def on_cmd(self, uav: int, msg: TwistStamped) -> None:
+    def on_cmd(self, uav: int, msg: TwistStamped, topic: str = "") -> None:
         try:
             u, k = cv.command_of(msg), cv.grid_step(msg.header.stamp, self.p.dt_s)
         except BadMessage as exc:
-            self.drop("cmd", exc, names.cmd_topic(uav))
+            self.drop("cmd", exc, topic or names.cmd_topic(uav))
             return
         if self.commands.add(uav, k, u, self.k) == KEPT and self.lockstep and uav in self.agents:
             self.barrier.answer(names.agent_name(uav), k)
         self.latest_cmd[uav] = self.commands.latest[uav][1]  # real time: the newest, a late one included
 
-    def on_index(self, uav: int, msg: FdiIndexArray) -> None:
+    def on_index(self, uav: int, msg: FdiIndexArray, topic: str = "") -> None:
         try:
             k = cv.grid_step(msg.header.stamp, self.p.dt_s)
         except BadMessage as exc:
-            self.drop("fdi_index", exc, names.fdi_index_topic(uav))
+            self.drop("fdi_index", exc, topic or names.fdi_index_topic(uav))
             return
         if self.lockstep:
             self.barrier.answer(names.monitor_name(uav), k)
+
+    def on_pod_commands(self, pod: str, msg: PodCommands) -> None:
+        """A pod's agent commands: each as its agent's ``cmd_vel`` (formation_ros.podlink); an entry of a UAV
+        that is not of the flight is dropped and counted, and so is the whole message when its arrays differ
+        in length."""
+        topic = names.pod_cmd_topic(pod)
+        if len(msg.uav_ids) != len(msg.commands):
+            self.drop("cmd", BadMessage(f"{len(msg.uav_ids)} uav_ids but {len(msg.commands)} commands"), topic)
+            return
+        for uav, cmd in zip(msg.uav_ids, msg.commands):
+            if uav not in self.latest_cmd:
+                self.drop("cmd", BadMessage(f"a command of UAV {uav}; allowed: UAVs {list(self.ids)}"), topic)
+                continue
+            self.pods[pod].add(names.agent_name(uav))
+            self.on_cmd(uav, cmd, topic)
+
+    def on_pod_indices(self, pod: str, msg: PodIndices) -> None:
+        """A pod's index arrays: each as its monitor's answer (formation_ros.podlink); an array of a monitor
+        that is not of the flight is dropped and counted."""
+        topic = names.pod_index_topic(pod)
+        for arr in msg.arrays:
+            uav = int(arr.owner_id)
+            if uav not in self.monitors:
+                self.drop("fdi_index", BadMessage(f"an index array of monitor {uav}; allowed: monitors "
+                                                  f"{list(self.monitors)}"), topic)
+                continue
+            self.pods[pod].add(names.monitor_name(uav))
+            self.on_index(uav, arr, topic)
+
+    def on_pod_liveliness(self, pod: str, kind: str, info) -> None:
+        """The liveliness of a pod's writer is that of every participant of that kind it answered for."""
+        for name in sorted(self.pods[pod]):
+            if name.endswith("/" + kind):
+                self.on_liveliness(name, info)
 
     def on_liveliness(self, name: str, info) -> None:
         """A participant's process is gone when the last writer of its answer topic stops being

@@ -25,6 +25,7 @@ Its ``/diagnostics`` count ``link_lost``, ``link_delivered`` and ``link_silent``
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Optional, Sequence
 
 from geometry_msgs.msg import TwistStamped
@@ -37,9 +38,9 @@ from formation_core.links import LinkReceiver
 from formation_core.lockstep import AgentSteps
 from formation_core.plausibility import Plausibility, Screen
 from formation_core.reference import step_time
-from formation_msgs.msg import Adjacency, FdiIndexArray, LockstepAck
+from formation_msgs.msg import Adjacency, FdiIndexArray, FormationStates, LockstepAck
 from formation_ros import conversions as cv
-from formation_ros import names, qos
+from formation_ros import names, qos, shared
 from formation_ros.node import FormationNode, run_node
 from formation_ros.params import declare_agent
 
@@ -64,6 +65,13 @@ class AgentNode(FormationNode):
         self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS_IN)
         self.sub(LockstepAck, names.RADIO_SILENT, self.on_radio_silent, qos.EVENTS_IN)
         self.odom_subs: dict[int, object] = {}
+        #: the pod transport (formation_ros.podlink): the states come from the positioning broadcast, which
+        #: carries the values of every /uavN/odom of its step; the last broadcasts are kept for a new neighbour
+        self.from_broadcast = self.pod_link is not None
+        self.recent: deque = deque(maxlen=qos.RESUBSCRIBE.depth)
+        if self.from_broadcast:
+            self.odom_subs[0] = self.sub(FormationStates, names.STATES, self.on_states, qos.STREAM)
+            self.heard: set[int] = set()
         self.resubscribe()
         self.announce_ready_when(lambda: list(self.odom_subs.values()), names.agent_name(self.uav),
                                  f"receive from {list(self.core.neighbours)}, mode {self.p.mode}")
@@ -87,6 +95,13 @@ class AgentNode(FormationNode):
         """Subscribe to the odometry of itself and its current neighbours, and only those (of every UAV
         with delay or loss on)."""
         need = set(self.subscribed())
+        if self.from_broadcast:  # a new one's last states, as a new subscription's history would give them
+            for u in sorted(need - self.heard):
+                for k, states in self.recent:
+                    if u in states:
+                        self.steps.add_odometry(u, k, states[u])
+            self.heard = need
+            return
         for u in list(self.odom_subs):
             if u not in need:
                 self.destroy_subscription(self.odom_subs.pop(u))
@@ -96,6 +111,20 @@ class AgentNode(FormationNode):
 
     def on_odom(self, uav: int, msg: Odometry) -> None:
         if self.take_odometry(uav, msg, self.p.dt_s, self.steps):
+            self.try_steps()
+
+    def on_states(self, msg: FormationStates) -> None:
+        """The pod transport: the positioning broadcast of one step, in place of the odometry of each UAV the
+        agent reads; a malformed one (formation_ros.conversions.states_of) is dropped and counted whole."""
+        try:
+            states = shared.once(self.shared, cv.states_of, msg, self.p.ids)  # once for the pod's nodes
+            k = cv.grid_step(msg.header.stamp, self.p.dt_s)
+        except BadMessage as exc:
+            self.drop("states", exc, names.STATES)
+            return
+        self.recent.append((k, states))
+        new = [self.steps.add_odometry(u, k, states[u]) for u in self.heard if u in states]
+        if any(new):
             self.try_steps()
 
     def on_adjacency(self, msg: Adjacency) -> None:

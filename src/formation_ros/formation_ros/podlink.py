@@ -1,0 +1,185 @@
+"""One message per pod and step each way: the pod transport (``formation_pod --transport pod``).
+
+With the per-UAV transport every agent publishes ``/uavN/cmd_vel`` and every monitor ``/uavN/fdi/index``
+at every step, and every one of those samples is a DDS delivery, a wake-up and a Python message in each
+process that reads it: at 100 UAVs in two pods about 1,660 callbacks a step, more than the 50 ms control
+period on 2 cores with nothing computed (docs/design.md, "Speed: the levers").  :class:`PodLink` keeps the
+nodes as they are, each with its name, parameters, services, logs and health, and moves only the two
+step streams:
+
+- a node's publisher of its own ``cmd_vel`` or ``fdi/index`` is a :class:`LinkPublisher`: the sample is
+  handed, as the Python object published, to the pod's nodes that read that topic, and sent out with the
+  pod's other samples of the same wake-up as one ``formation_msgs/PodCommands`` on ``/pods/<pod>/cmd_vel``
+  or one ``formation_msgs/PodIndices`` on ``/pods/<pod>/fdi/index``;
+- a node's subscription to a ``/uavN/cmd_vel`` or ``/uavN/fdi/index`` is a :class:`LinkSubscription`: it is
+  given the samples of the pod's own nodes and each array of the other pods' ``PodIndices`` whose owner it
+  names (``sim_world`` reads the pods' messages itself);
+- the agents read their neighbours' states from the positioning broadcast (``uav_agent.node``), which
+  carries the very values of the ``/uavN/odom`` of that step.
+
+Delivery inside the pod is deferred to the pod's guard condition, so a callback never runs inside another
+node's publish (a monitor's step would otherwise start inside its peer's); in lockstep the order of
+deliveries changes nothing (each rule waits for its inputs of a step), so the flight equals ``sim`` as the
+per-UAV transport does.  What a user gives up: ``ros2 topic echo /uav3/cmd_vel`` shows nothing in such a
+flight; ``/pods/<pod>/cmd_vel`` carries the same samples, and the bag's flight record reads either.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Callable, Optional, Sequence
+
+from formation_msgs.msg import PodCommands, PodIndices
+from formation_ros import names, qos
+
+#: the relative topics of a UAV that the pod transport carries in its pod's messages
+BATCHED = (names.CMD_VEL, names.FDI_INDEX)
+
+
+def batched_uav(topic: str) -> Optional[int]:
+    """The UAV of ``/uavN/cmd_vel`` or ``/uavN/fdi/index`` (absolute), or None for any other topic."""
+    head, _, rel = topic.strip("/").partition("/")
+    if rel not in BATCHED:
+        return None
+    try:
+        return names.uav_of_namespace(head)
+    except ValueError:
+        return None
+
+
+class LinkPublisher:
+    """A node's publisher of its own ``cmd_vel`` or ``fdi/index`` in a pod with the pod transport."""
+
+    def __init__(self, link: "PodLink", topic: str):
+        self.link, self.topic_name = link, topic
+
+    def publish(self, msg) -> None:
+        self.link.post(self.topic_name, msg)
+
+    def get_subscription_count(self) -> int:
+        """The pod's readers of the topic, and one for the pod's message when anything outside reads it."""
+        own = len(self.link.readers.get(self.topic_name, ()))
+        pub = self.link.cmd_pub if self.topic_name.endswith(names.CMD_VEL) else self.link.index_pub
+        return own + (1 if pub.get_subscription_count() > 0 else 0)
+
+
+class LinkSubscription:
+    """A node's subscription to a ``/uavN/cmd_vel`` or ``/uavN/fdi/index`` in a pod with the pod transport."""
+
+    def __init__(self, link: "PodLink", topic: str, callback: Callable):
+        self.link, self.topic_name, self.callback = link, topic, callback
+
+    def get_publisher_count(self) -> int:
+        """1 when a node of the pod writes the topic; else the writers of the other pods' messages
+        (the fewest of any pod: every other pod must be there)."""
+        if self.topic_name in self.link.writers:
+            return 1
+        counts = [s.get_publisher_count() for s in self.link.peer_subs]
+        return min(counts) if counts else 0
+
+
+class PodLink:
+    """The pod transport of one pod process (see the module).
+
+    Parameters
+    ----------
+    pod : this pod's name (``pod1``: its messages are ``/pods/pod1/cmd_vel`` and ``/pods/pod1/fdi/index``)
+    peers : every pod of the flight (this one may be among them); the others' ``PodIndices`` are read
+    node : the pod's own node, ``/pods/<pod>`` (a :class:`formation_ros.node.FormationNode`): it owns the
+        pod's two writers, its readers of the other pods, and the guard condition of the deliveries
+    """
+
+    def __init__(self, pod: str, peers: Sequence[str], node):
+        self.pod, self.node = pod, node
+        self.peers = tuple(p for p in peers if p != pod)
+        self.readers: dict[str, list[LinkSubscription]] = {}
+        self.writers: set[str] = set()  # the per-UAV topics a node of this pod writes
+        self.queue: deque = deque()
+        self._triggered = False
+        self.cmd_pub = node.pub(PodCommands, names.pod_cmd_topic(pod), qos.STREAM)
+        self.index_pub = node.pub(PodIndices, names.pod_index_topic(pod), qos.STREAM)
+        self.guard = node.create_guard_condition(self.flush)
+        self.peer_subs = [node.sub(PodIndices, names.pod_index_topic(p), lambda m, p=p: self.on_peer(p, m),
+                                   qos.STREAM) for p in self.peers]
+        self._cmds, self._arrays = PodCommands(), PodIndices()
+        self._cmds.pod = self._arrays.pod = pod
+        self.sent = {"commands": 0, "arrays": 0, "messages": 0}
+
+    # -- the nodes' side ------------------------------------------------------------------------------
+    def publisher(self, topic: str) -> LinkPublisher:
+        self.writers.add(topic)
+        return LinkPublisher(self, topic)
+
+    def subscribe(self, topic: str, callback: Callable) -> LinkSubscription:
+        sub = LinkSubscription(self, topic, callback)
+        self.readers.setdefault(topic, []).append(sub)
+        return sub
+
+    def unsubscribe(self, sub: LinkSubscription) -> bool:
+        readers = self.readers.get(sub.topic_name, [])
+        if sub not in readers:
+            return False
+        readers.remove(sub)
+        return True
+
+    def post(self, topic: str, msg) -> None:
+        """A node published ``msg`` on ``topic``: delivered and sent at the pod's next wake-up."""
+        self.queue.append((topic, msg))
+        if not self._triggered:
+            self._triggered = True
+            self.guard.trigger()
+
+    # -- delivery -----------------------------------------------------------------------------------------
+    def deliver(self, topic: str, msg) -> None:
+        readers = self.readers.get(topic)
+        if readers:
+            for sub in list(readers):  # a callback may unsubscribe a reader
+                if sub in readers:
+                    sub.callback(msg)
+
+    def flush(self) -> None:
+        """Deliver what the pod's nodes published to the pod's readers (what they publish meanwhile too), then
+        send it out: one ``PodCommands`` and one ``PodIndices`` at most."""
+        self._triggered = False
+        cmds, arrays = self._cmds, self._arrays
+        cmds.uav_ids, cmds.commands, arrays.arrays = [], [], []
+        while self.queue:
+            topic, msg = self.queue.popleft()
+            if topic.endswith(names.CMD_VEL):
+                cmds.uav_ids.append(batched_uav(topic))
+                cmds.commands.append(msg)
+            else:
+                arrays.arrays.append(msg)
+            self.deliver(topic, msg)
+        self._triggered = False  # what a delivery posted is in the lists above
+        for out, items, pub in ((cmds, cmds.commands, self.cmd_pub), (arrays, arrays.arrays, self.index_pub)):
+            if items:
+                out.header.stamp = max((m.header.stamp for m in items), key=lambda s: (s.sec, s.nanosec))
+                pub.publish(out)
+                self.sent["messages"] += 1
+        self.sent["commands"] += len(cmds.commands)
+        self.sent["arrays"] += len(arrays.arrays)
+
+    def on_peer(self, pod: str, msg: PodIndices) -> None:
+        """Another pod's index arrays: each to the pod's readers of its owner's ``fdi/index``; an array that
+        claims a monitor of this pod is dropped and counted (that monitor's own arrays are the ones it made)."""
+        for arr in msg.arrays:
+            topic = names.fdi_index_topic(int(arr.owner_id))
+            if topic in self.writers:
+                self.node.health.drop("pod_array", f"{names.pod_index_topic(pod)}: an array of monitor "
+                                                   f"{arr.owner_id}, which runs in this pod")
+                continue
+            self.deliver(topic, arr)
+
+
+_CURRENT: Optional[PodLink] = None
+
+
+def install(link: Optional[PodLink]) -> None:
+    """Make ``link`` the pod transport of the nodes created from now on in this process."""
+    global _CURRENT
+    _CURRENT = link
+
+
+def current() -> Optional[PodLink]:
+    return _CURRENT
