@@ -129,7 +129,7 @@ def test_every_layout_flies_the_same_numbers_as_the_in_process_run(tmp_path, lay
                                                                         for k in ("uav_agent", "fdi_monitor")}
     meta = (run_dir / "bag" / "metadata.yaml").read_text()
     per_uav = ("name: /uav3/cmd_vel\n" in meta, "name: /uav3/fdi/index\n" in meta)
-    per_pod = ("name: /pods/pod1/cmd_vel\n" in meta, "name: /pods/pod1/fdi/index\n" in meta)
+    per_pod = ("name: /pods/pod1/answers\n" in meta, "name: /pods/pod1/fdi/index\n" in meta)
     assert (per_uav, per_pod) == (((True, True), (False, False)) if transport == "topics" else
                                   ((False, False), (True, True)))
     # the broadcast says which agent command each UAV flew over the period before: in lockstep, that of the

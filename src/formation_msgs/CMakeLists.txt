@@ -16,7 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/FormationStates.msg"
   "msg/LeaveNotice.msg"
   "msg/LockstepAck.msg"
-  "msg/PodCommands.msg"
+  "msg/PodAnswers.msg"
   "msg/PodIndices.msg"
   "srv/InjectFailure.srv"
   "srv/LeaveFormation.srv"

@@ -137,6 +137,9 @@ class MonitorNode(FormationNode):
         except BadMessage as exc:
             self.drop("states", exc, names.STATES)
             return
+        # the screen's one array test of the whole broadcast, once for the pod (formation_core.plausibility)
+        failing = shared.once(self.shared, lambda _m: self.steps.screen.bounds.failing(k, states), msg,
+                              key="plausibility")
         if k >= self.steps.k and len(self.ranges) < MAX_PENDING_RANGES:
             # the step's radio ranges (formation_core.ranging) and the steps of the commands flown before it
             # (fdi/conformance.py) come with its broadcast
@@ -145,7 +148,7 @@ class MonitorNode(FormationNode):
         for u in seen:
             if u not in states:  # absent from the broadcast: its radio is lost
                 self.steps.mark_absent(u, k)
-        new = [self.steps.add_odometry(u, k, states[u]) for u in seen if u in states]
+        new = [self.steps.add_odometry(u, k, states[u], failing) for u in seen if u in states]
         if any(new):
             self.try_steps()
 
@@ -163,7 +166,7 @@ class MonitorNode(FormationNode):
             self.drop("fdi_index", exc)
             return
         if self.steps.add_shared(owner, k, (arr.epoch, arr.entries, arr.leaving, arr.receive_from, arr.removed)):
-            self.try_steps()
+            self.settle(self.try_steps)  # once a pod's batch of arrays is in (formation_ros.podlink)
 
     def on_leave_request(self, req, resp):
         """``/uavN/leave``: announce the leave at the first step at or after ``time_s`` (the next step

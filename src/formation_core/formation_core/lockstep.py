@@ -150,13 +150,14 @@ class AgentSteps:
         """UAV ``uav`` sends nothing from step ``k`` on (its radio is lost: the simulator's notice)."""
         self.silent_from[uav] = min(k, self.silent_from.get(uav, k))
 
-    def add_odometry(self, uav: int, k: int, state) -> bool:
+    def add_odometry(self, uav: int, k: int, state, failing: Optional[dict] = None) -> bool:
         """Keep UAV ``uav``'s state of step ``k``; False when it is history (older than any step a
         link still needs), a duplicate, or stamped in the future (``screen``: formation_core.plausibility;
         one out of range is kept as the UAV's last good state; the distance to the slot is checked for the
-        UAVs the agent needs now only)."""
+        UAVs the agent needs now only; ``failing``: the screen's verdict on the whole broadcast, when known)."""
         if self.screen is not None:
-            state = self.screen.take(uav, k, state, max(self.k, self.clock_step()), far=uav in self.needed())
+            state = self.screen.take(uav, k, state, max(self.k, self.clock_step()), far=uav in self.needed(),
+                                     failing=failing)
             if state is None:
                 return False
         return self.odometry.add(uav, k, state, self.floor.get(uav, self.k)) == KEPT
@@ -337,12 +338,13 @@ class MonitorSteps:
     def _sharing(self, k: int) -> list:
         return [u for u in self.monitors if not self.silent(u, k)]
 
-    def add_odometry(self, uav: int, k: int, state) -> bool:
+    def add_odometry(self, uav: int, k: int, state, failing: Optional[dict] = None) -> bool:
         """Keep UAV ``uav``'s state of step ``k``; False when it is history, a duplicate or stamped in the
         future (``screen``, as the agent's; the distance to the slot is not checked for the UAVs ``out()``
-        of the formation: isolated or gone)."""
+        of the formation: isolated or gone; ``failing`` as the agent's)."""
         if self.screen is not None:
-            state = self.screen.take(uav, k, state, max(self.k, self.clock_step()), far=uav not in self.out())
+            state = self.screen.take(uav, k, state, max(self.k, self.clock_step()), far=uav not in self.out(),
+                                     failing=failing)
             if state is None:
                 return False
         return self.odometry.add(uav, k, state, self.k) == KEPT

@@ -144,7 +144,13 @@ class Screen:
         self.bounds, self.health, self.label = bounds, health, label
         self.good: dict[int, np.ndarray] = {}
 
-    def take(self, uav: int, k: int, state, node_k: int, far: bool = True):
+    def take(self, uav: int, k: int, state, node_k: int, far: bool = True,
+             failing: Optional[Mapping[int, tuple[str, str]]] = None):
+        """``failing``: :meth:`Plausibility.failing` of the broadcast ``state`` came with, when known (one array
+        test for every UAV of it, shared by the nodes of a pod): a UAV not in it needs only the stamp checked."""
+        if failing is not None and uav not in failing and k <= node_k + self.bounds.ahead_steps:
+            self.good[uav] = state
+            return state
         why = self.bounds.check(uav, k, state, node_k, far)
         if why is None:
             self.good[uav] = state

@@ -1,7 +1,7 @@
 # The index arrays of one pod's monitors, one message per pod instead of one /uavN/fdi/index per UAV
-# (scripts/formation fly --layout pods --transport pod; docs/design.md, "One message per pod and step").
-# Published on /pods/<pod>/fdi/index; the other pods hand each array to their monitors that hear its owner,
-# and sim_world takes each as that monitor's answer to its step.
+# (scripts/formation fly --layout pods --transport pod; docs/design.md, "Speed: the levers").
+# Published on /pods/<pod>/fdi/index; the other pods hand each array to their monitors that hear its owner
+# (sim_world reads the monitors' answers from /pods/<pod>/answers, formation_msgs/PodAnswers).
 
 # stamp: the newest array's step time [s] (sim time); frame_id: empty.
 std_msgs/Header header

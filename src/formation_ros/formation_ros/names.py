@@ -91,9 +91,12 @@ def pod_node(pod: str) -> str:
     return f"{PODS_NAMESPACE}/{pod}"
 
 
-def pod_cmd_topic(pod: str) -> str:
-    """``/pods/<pod>/cmd_vel``: the pod's agent commands (formation_msgs/PodCommands)."""
-    return f"{pod_node(pod)}/{CMD_VEL}"
+POD_ANSWERS = "answers"
+
+
+def pod_answers_topic(pod: str) -> str:
+    """``/pods/<pod>/answers``: the pod's agent commands and its monitors' answers (formation_msgs/PodAnswers)."""
+    return f"{pod_node(pod)}/{POD_ANSWERS}"
 
 
 def pod_index_topic(pod: str) -> str:
@@ -102,12 +105,12 @@ def pod_index_topic(pod: str) -> str:
 
 
 def pod_of_topic(topic: str) -> "str | None":
-    """The pod of ``/pods/<pod>/cmd_vel`` or ``/pods/<pod>/fdi/index``, else None."""
+    """The pod of ``/pods/<pod>/answers`` or ``/pods/<pod>/fdi/index``, else None."""
     prefix = PODS_NAMESPACE + "/"
     if not topic.startswith(prefix):
         return None
     pod, _, rel = topic[len(prefix):].partition("/")
-    return pod if pod and rel in (CMD_VEL, FDI_INDEX) else None
+    return pod if pod and rel in (POD_ANSWERS, FDI_INDEX) else None
 
 
 def body_frame(uav: int) -> str:

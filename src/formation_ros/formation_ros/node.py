@@ -307,6 +307,14 @@ class FormationNode(Node):
         self._guarded[resolved] = (expected, sub)
         return sub
 
+    def settle(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` now, or, while the pod transport delivers a batch, once it is delivered
+        (formation_ros.podlink.PodLink.settle)."""
+        if self.pod_link is not None:
+            self.pod_link.settle(fn)
+        else:
+            fn()
+
     def check_writers(self) -> None:
         """List the publishers of the guarded topics that are not their designed writer (a second one
         of the same name counts too) in the health report; a new one is logged once.

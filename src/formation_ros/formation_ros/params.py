@@ -465,8 +465,8 @@ def declare_sim(node: Any) -> SimParams:
                                 "wall time to wait for every participant to be ready [s]", lo=0.1, hi=3600.0),
         markers_period_s=declare(node, "markers_period_s", 0.2, "sim-time period of /formation/markers [s]",
                                  lo=0.0, hi=3600.0),
-        pods=parse_pods(declare(node, "pods", "", "the pod transport: the pods whose /pods/<pod>/cmd_vel and "
-                                "/pods/<pod>/fdi/index answer the steps, separated by spaces (e.g. 'pod1 pod2'); "
+        pods=parse_pods(declare(node, "pods", "", "the pod transport: the pods whose /pods/<pod>/answers "
+                                "answer the steps, separated by spaces (e.g. 'pod1 pod2'); "
                                 "empty: every /uavN/cmd_vel and /uavN/fdi/index")))
 
 

@@ -9,8 +9,11 @@ step streams:
 
 - a node's publisher of its own ``cmd_vel`` or ``fdi/index`` is a :class:`LinkPublisher`: the sample is
   handed, as the Python object published, to the pod's nodes that read that topic, and sent out with the
-  pod's other samples of the same wake-up as one ``formation_msgs/PodCommands`` on ``/pods/<pod>/cmd_vel``
-  or one ``formation_msgs/PodIndices`` on ``/pods/<pod>/fdi/index``;
+  pod's other samples of the same wake-up: the index arrays as one ``formation_msgs/PodIndices`` on
+  ``/pods/<pod>/fdi/index``, then the commands, with the monitors and steps of those arrays, as one
+  ``formation_msgs/PodAnswers`` on ``/pods/<pod>/answers`` (what ``sim_world`` reads: it needs to know that a
+  monitor answered its step, not the array, and taking 50 arrays a step as Python objects cost it more than
+  the rest of its step);
 - a node's subscription to a ``/uavN/cmd_vel`` or ``/uavN/fdi/index`` is a :class:`LinkSubscription`: it is
   given the samples of the pod's own nodes and each array of the other pods' ``PodIndices`` whose owner it
   names (``sim_world`` reads the pods' messages itself);
@@ -21,7 +24,7 @@ Delivery inside the pod is deferred to the pod's guard condition, so a callback 
 node's publish (a monitor's step would otherwise start inside its peer's); in lockstep the order of
 deliveries changes nothing (each rule waits for its inputs of a step), so the flight equals ``sim`` as the
 per-UAV transport does.  What a user gives up: ``ros2 topic echo /uav3/cmd_vel`` shows nothing in such a
-flight; ``/pods/<pod>/cmd_vel`` carries the same samples, and the bag's flight record reads either.
+flight; ``/pods/<pod>/answers`` carries the same samples, and the bag's flight record reads either.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from __future__ import annotations
 from collections import deque
 from typing import Callable, Optional, Sequence
 
-from formation_msgs.msg import PodCommands, PodIndices
+from formation_msgs.msg import PodAnswers, PodIndices
 from formation_ros import names, qos
 
 #: the relative topics of a UAV that the pod transport carries in its pod's messages
@@ -83,7 +86,7 @@ class PodLink:
 
     Parameters
     ----------
-    pod : this pod's name (``pod1``: its messages are ``/pods/pod1/cmd_vel`` and ``/pods/pod1/fdi/index``)
+    pod : this pod's name (``pod1``: its messages are ``/pods/pod1/answers`` and ``/pods/pod1/fdi/index``)
     peers : every pod of the flight (this one may be among them); the others' ``PodIndices`` are read
     node : the pod's own node, ``/pods/<pod>`` (a :class:`formation_ros.node.FormationNode`): it owns the
         pod's two writers, its readers of the other pods, and the guard condition of the deliveries
@@ -96,12 +99,14 @@ class PodLink:
         self.writers: set[str] = set()  # the per-UAV topics a node of this pod writes
         self.queue: deque = deque()
         self._triggered = False
-        self.cmd_pub = node.pub(PodCommands, names.pod_cmd_topic(pod), qos.STREAM)
+        self.cmd_pub = node.pub(PodAnswers, names.pod_answers_topic(pod), qos.STREAM)
         self.index_pub = node.pub(PodIndices, names.pod_index_topic(pod), qos.STREAM)
         self.guard = node.create_guard_condition(self.flush)
         self.peer_subs = [node.sub(PodIndices, names.pod_index_topic(p), lambda m, p=p: self.on_peer(p, m),
                                    qos.STREAM) for p in self.peers]
-        self._cmds, self._arrays = PodCommands(), PodIndices()
+        self._depth = 0  # > 0 while the pod delivers a batch
+        self._pending: dict[Callable, None] = {}  # what the nodes asked to run once the batch is delivered
+        self._cmds, self._arrays = PodAnswers(), PodIndices()
         self._cmds.pod = self._arrays.pod = pod
         self.sent = {"commands": 0, "arrays": 0, "messages": 0}
 
@@ -129,6 +134,21 @@ class PodLink:
             self._triggered = True
             self.guard.trigger()
 
+    def settle(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` once the batch being delivered is (at once outside a batch): a monitor hears a dozen arrays
+        in one batch and tries its step once, not after each."""
+        if self._depth:
+            self._pending[fn] = None
+        else:
+            fn()
+
+    def _run_pending(self) -> None:
+        while self._pending:
+            fns = list(self._pending)
+            self._pending.clear()
+            for fn in fns:
+                fn()
+
     # -- delivery -----------------------------------------------------------------------------------------
     def deliver(self, topic: str, msg) -> None:
         readers = self.readers.get(topic)
@@ -139,37 +159,56 @@ class PodLink:
 
     def flush(self) -> None:
         """Deliver what the pod's nodes published to the pod's readers (what they publish meanwhile too), then
-        send it out: one ``PodCommands`` and one ``PodIndices`` at most."""
+        send it out: one ``PodIndices`` (when a monitor published) and one ``PodAnswers``."""
         self._triggered = False
-        cmds, arrays = self._cmds, self._arrays
-        cmds.uav_ids, cmds.commands, arrays.arrays = [], [], []
-        while self.queue:
-            topic, msg = self.queue.popleft()
-            if topic.endswith(names.CMD_VEL):
-                cmds.uav_ids.append(batched_uav(topic))
-                cmds.commands.append(msg)
-            else:
-                arrays.arrays.append(msg)
-            self.deliver(topic, msg)
+        answers, arrays = self._cmds, self._arrays
+        answers.uav_ids, answers.commands, arrays.arrays = [], [], []
+        answers.monitor_ids, answers.monitor_stamps = [], []
+        self._depth += 1
+        try:
+            while self.queue or self._pending:
+                while self.queue:
+                    topic, msg = self.queue.popleft()
+                    if topic.endswith(names.CMD_VEL):
+                        answers.uav_ids.append(batched_uav(topic))
+                        answers.commands.append(msg)
+                    else:
+                        arrays.arrays.append(msg)
+                        answers.monitor_ids.append(int(msg.owner_id))
+                        answers.monitor_stamps.append(msg.header.stamp)
+                    self.deliver(topic, msg)
+                self._run_pending()
+        finally:
+            self._depth -= 1
         self._triggered = False  # what a delivery posted is in the lists above
-        for out, items, pub in ((cmds, cmds.commands, self.cmd_pub), (arrays, arrays.arrays, self.index_pub)):
-            if items:
-                out.header.stamp = max((m.header.stamp for m in items), key=lambda s: (s.sec, s.nanosec))
-                pub.publish(out)
-                self.sent["messages"] += 1
-        self.sent["commands"] += len(cmds.commands)
+        stamps = [m.header.stamp for m in answers.commands] + list(answers.monitor_stamps)
+        if not stamps:
+            return
+        newest = max(stamps, key=lambda s: (s.sec, s.nanosec))
+        if arrays.arrays:  # the arrays first: a monitor answered once its array is out
+            arrays.header.stamp = newest
+            self.index_pub.publish(arrays)
+        answers.header.stamp = newest
+        self.cmd_pub.publish(answers)
+        self.sent["messages"] += 1 + bool(arrays.arrays)
+        self.sent["commands"] += len(answers.commands)
         self.sent["arrays"] += len(arrays.arrays)
 
     def on_peer(self, pod: str, msg: PodIndices) -> None:
         """Another pod's index arrays: each to the pod's readers of its owner's ``fdi/index``; an array that
         claims a monitor of this pod is dropped and counted (that monitor's own arrays are the ones it made)."""
-        for arr in msg.arrays:
-            topic = names.fdi_index_topic(int(arr.owner_id))
-            if topic in self.writers:
-                self.node.health.drop("pod_array", f"{names.pod_index_topic(pod)}: an array of monitor "
-                                                   f"{arr.owner_id}, which runs in this pod")
-                continue
-            self.deliver(topic, arr)
+        self._depth += 1
+        try:
+            for arr in msg.arrays:
+                topic = names.fdi_index_topic(int(arr.owner_id))
+                if topic in self.writers:
+                    self.node.health.drop("pod_array", f"{names.pod_index_topic(pod)}: an array of monitor "
+                                                       f"{arr.owner_id}, which runs in this pod")
+                    continue
+                self.deliver(topic, arr)
+            self._run_pending()
+        finally:
+            self._depth -= 1
 
 
 _CURRENT: Optional[PodLink] = None

@@ -161,17 +161,18 @@ _CURRENT: Optional[SharedSubscriptions] = None
 ONCE_KEEP = 16
 
 
-def once(hub: Optional[SharedSubscriptions], fn: Callable, msg, *args):
+def once(hub: Optional[SharedSubscriptions], fn: Callable, msg, *args, key: Optional[str] = None):
     """``fn(msg, *args)``, computed once for every node of the pod of ``hub`` (a node's ``shared``) that is handed
     the same ``msg``: a shared reader gives one message object to all its readers, and a conversion of it
     (``index_array_of``, ``states_of``) is a pure function of it.  The result is shared, so a caller must not
     change it (the nodes only read what they convert), and an error is raised again to each caller (each
     counts its own drop).  The message is held with its result, so its ``id`` cannot be reused while the
-    result is kept.  Without a hub (one node per process) it is ``fn(msg, *args)``."""
+    result is kept.  Without a hub (one node per process) it is ``fn(msg, *args)``.  ``key`` names the result
+    instead of ``fn`` and ``args`` (a closure made by each node, over what is the same for every node of the pod)."""
     if hub is None:
         return fn(msg, *args)
     memo = hub.conversions
-    key = (id(msg), fn, args)
+    key = (id(msg), fn, args) if key is None else (id(msg), key)
     held = memo.get(key)
     if held is None or held[0] is not msg:
         try:

@@ -628,7 +628,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transport", choices=("topics", "pod"), default="topics",
                    help="how the agents' commands and the monitors' index arrays travel: topics (each node's own "
                         "/uavN/cmd_vel and /uavN/fdi/index, the default) or pod (with --layout pods: one message "
-                        "per pod and step, /pods/podN/cmd_vel and /pods/podN/fdi/index, and the agents read the "
+                        "per pod and step, /pods/podN/answers and /pods/podN/fdi/index, and the agents read the "
                         "positioning broadcast; the way to fly 100 UAVs at real time)")
     p.add_argument("--hosts", choices=("local", "netns"), default="local",
                    help="where the nodes run: local (every process on this host, the default) or netns (the "

@@ -33,14 +33,14 @@ from formation_tools.bags.record import FOREIGN_PREFIX
 
 
 def _per_uav(messages, ids) -> Iterator[tuple]:
-    """The bag's samples, each ``/pods/<pod>/cmd_vel`` and ``/pods/<pod>/fdi/index`` (the pod transport,
+    """The bag's samples, each ``/pods/<pod>/answers`` and ``/pods/<pod>/fdi/index`` (the pod transport,
     formation_ros.podlink) as the ``/uavN/cmd_vel`` and ``/uavN/fdi/index`` samples it carries, in its order; a
     malformed one (arrays of different lengths) or an entry of a UAV not of the flight as ``(pod topic, type,
     time, None)``."""
     for topic, mtype, t_ns, msg in messages:
         if names.pod_of_topic(topic) is None:
             yield topic, mtype, t_ns, msg
-        elif topic.endswith(names.CMD_VEL):
+        elif topic.endswith(names.POD_ANSWERS):
             uavs = [int(u) for u in msg.uav_ids]
             if len(uavs) != len(msg.commands):
                 yield topic, mtype, t_ns, None

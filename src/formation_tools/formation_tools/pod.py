@@ -12,7 +12,7 @@ one step behind still needed (a ``KeyError`` that stopped the pod).  The simulat
     formation_pod --params-file runs/latest/params.yaml uav_agent@/uav1 fdi_monitor@/uav1
 
 ``--transport pod --pod pod1 --pods pod1,pod2`` sends the pod's commands and index arrays as one message per
-pod and wake-up (``/pods/pod1/cmd_vel``, ``/pods/pod1/fdi/index``) instead of one per UAV, and its agents read
+pod and wake-up (``/pods/pod1/answers``, ``/pods/pod1/fdi/index``) instead of one per UAV, and its agents read
 their neighbours from the positioning broadcast (formation_ros.podlink; docs/design.md, "Speed: the levers").
 """
 

@@ -7,7 +7,7 @@ monitors observe) and ``/uavN/ground_truth`` (the same without noise, for
 scoring; only when there is noise), ground-truth ``formation_msgs/FaultEvent``s on
 ``/sim/fault_events`` and the live picture ``/formation/markers``
 (:mod:`formation_ros.markers`); subscribes to every ``/uavN/cmd_vel`` (with the pod transport, parameter
-``pods``: every ``/pods/<pod>/cmd_vel`` and ``/pods/<pod>/fdi/index`` instead, formation_ros.podlink); serves
+``pods``: every ``/pods/<pod>/answers`` instead, formation_ros.podlink); serves
 ``/sim/inject_failure`` (``formation_msgs/srv/InjectFailure``).  The physics is
 :class:`formation_core.dynamics.World`, what the in-process run steps.
 
@@ -52,8 +52,7 @@ from formation_msgs.msg import (
     FdiIndexArray,
     FormationStates,
     LockstepAck,
-    PodCommands,
-    PodIndices,
+    PodAnswers,
 )
 from formation_msgs.srv import InjectFailure
 from formation_ros import conversions as cv
@@ -125,10 +124,8 @@ class SimNode(FormationNode):
         #: process the liveliness of the pod's writer tells
         self.pods: dict[str, set[str]] = {pod: set() for pod in s.pods}
         for pod in s.pods:
-            self.sub(PodCommands, names.pod_cmd_topic(pod), lambda m, p=pod: self.on_pod_commands(p, m), qos.STREAM,
-                     liveliness=lambda info, p=pod: self.on_pod_liveliness(p, names.AGENT_NODE, info))
-            self.sub(PodIndices, names.pod_index_topic(pod), lambda m, p=pod: self.on_pod_indices(p, m), qos.STREAM,
-                     liveliness=lambda info, p=pod: self.on_pod_liveliness(p, names.MONITOR_NODE, info))
+            self.sub(PodAnswers, names.pod_answers_topic(pod), lambda m, p=pod: self.on_pod_answers(p, m), qos.STREAM,
+                     liveliness=lambda info, p=pod: self.on_pod_liveliness(p, info))
         for u in ids if not s.pods else ():
             self.sub(TwistStamped, names.cmd_topic(u), lambda m, u=u: self.on_cmd(u, m), qos.STREAM,
                      liveliness=lambda info, u=u: self.on_liveliness(names.agent_name(u), info))
@@ -171,22 +168,29 @@ class SimNode(FormationNode):
             self.barrier.answer(names.agent_name(uav), k)
         self.latest_cmd[uav] = self.commands.latest[uav][1]  # real time: the newest, a late one included
 
-    def on_index(self, uav: int, msg: FdiIndexArray, topic: str = "") -> None:
+    def on_index(self, uav: int, msg: FdiIndexArray) -> None:
+        self.on_answered(uav, msg.header.stamp, names.fdi_index_topic(uav))
+
+    def on_answered(self, uav: int, stamp, topic: str) -> None:
+        """Monitor ``uav`` answered the step of ``stamp`` (its index array's)."""
         try:
-            k = cv.grid_step(msg.header.stamp, self.p.dt_s)
+            k = cv.grid_step(stamp, self.p.dt_s)
         except BadMessage as exc:
-            self.drop("fdi_index", exc, topic or names.fdi_index_topic(uav))
+            self.drop("fdi_index", exc, topic)
             return
         if self.lockstep:
             self.barrier.answer(names.monitor_name(uav), k)
 
-    def on_pod_commands(self, pod: str, msg: PodCommands) -> None:
-        """A pod's agent commands: each as its agent's ``cmd_vel`` (formation_ros.podlink); an entry of a UAV
-        that is not of the flight is dropped and counted, and so is the whole message when its arrays differ
-        in length."""
-        topic = names.pod_cmd_topic(pod)
-        if len(msg.uav_ids) != len(msg.commands):
-            self.drop("cmd", BadMessage(f"{len(msg.uav_ids)} uav_ids but {len(msg.commands)} commands"), topic)
+    def on_pod_answers(self, pod: str, msg: PodAnswers) -> None:
+        """A pod's answers (formation_ros.podlink): each command as its agent's ``cmd_vel``, each monitor as having
+        answered the step of its stamp (its array is on the pod's ``fdi/index``, which the simulator does not
+        take); an entry of a UAV not of the flight is dropped and counted, and so is the whole message when
+        its arrays differ in length."""
+        topic = names.pod_answers_topic(pod)
+        if len(msg.uav_ids) != len(msg.commands) or len(msg.monitor_ids) != len(msg.monitor_stamps):
+            self.drop("cmd", BadMessage(f"{len(msg.uav_ids)} uav_ids but {len(msg.commands)} commands, or "
+                                        f"{len(msg.monitor_ids)} monitor_ids but {len(msg.monitor_stamps)} "
+                                        f"monitor_stamps"), topic)
             return
         for uav, cmd in zip(msg.uav_ids, msg.commands):
             if uav not in self.latest_cmd:
@@ -194,25 +198,18 @@ class SimNode(FormationNode):
                 continue
             self.pods[pod].add(names.agent_name(uav))
             self.on_cmd(uav, cmd, topic)
-
-    def on_pod_indices(self, pod: str, msg: PodIndices) -> None:
-        """A pod's index arrays: each as its monitor's answer (formation_ros.podlink); an array of a monitor
-        that is not of the flight is dropped and counted."""
-        topic = names.pod_index_topic(pod)
-        for arr in msg.arrays:
-            uav = int(arr.owner_id)
+        for uav, stamp in zip(msg.monitor_ids, msg.monitor_stamps):
             if uav not in self.monitors:
-                self.drop("fdi_index", BadMessage(f"an index array of monitor {uav}; allowed: monitors "
+                self.drop("fdi_index", BadMessage(f"an answer of monitor {uav}; allowed: monitors "
                                                   f"{list(self.monitors)}"), topic)
                 continue
             self.pods[pod].add(names.monitor_name(uav))
-            self.on_index(uav, arr, topic)
+            self.on_answered(uav, stamp, topic)
 
-    def on_pod_liveliness(self, pod: str, kind: str, info) -> None:
-        """The liveliness of a pod's writer is that of every participant of that kind it answered for."""
+    def on_pod_liveliness(self, pod: str, info) -> None:
+        """The liveliness of a pod's writer is that of every participant it answered for."""
         for name in sorted(self.pods[pod]):
-            if name.endswith("/" + kind):
-                self.on_liveliness(name, info)
+            self.on_liveliness(name, info)
 
     def on_liveliness(self, name: str, info) -> None:
         """A participant's process is gone when the last writer of its answer topic stops being

@@ -122,8 +122,10 @@ class AgentNode(FormationNode):
         except BadMessage as exc:
             self.drop("states", exc, names.STATES)
             return
+        failing = shared.once(self.shared, lambda _m: self.steps.screen.bounds.failing(k, states), msg,
+                              key="plausibility")
         self.recent.append((k, states))
-        new = [self.steps.add_odometry(u, k, states[u]) for u in self.heard if u in states]
+        new = [self.steps.add_odometry(u, k, states[u], failing) for u in self.heard if u in states]
         if any(new):
             self.try_steps()
 
@@ -153,7 +155,7 @@ class AgentNode(FormationNode):
             return
         if self.lockstep:  # real time adopts each adjacency as it comes
             self.steps.add_monitor_epoch(k, int(msg.epoch), bool(msg.leaving))
-            self.try_steps()
+            self.settle(self.try_steps)
 
     def on_dead(self, msg: LockstepAck) -> None:
         participant, step = cv.ack_of(msg)

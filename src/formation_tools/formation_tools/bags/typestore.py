@@ -18,10 +18,13 @@ from rosbags.typesys.store import Typestore
 
 
 def _load_msg_dir(store: Typestore, package: str) -> list[str]:
-    """Register every ``<share>/<package>/msg/*.msg`` in ``store``; return the type names."""
+    """Register every ``<share>/<package>/msg/*.msg`` in ``store``; return the type names.  A dangling link is
+    passed over: a symlink install keeps the link of a .msg file removed or renamed since."""
     msg_dir = Path(get_package_share_directory(package)) / "msg"
     types = {}
     for path in sorted(msg_dir.glob("*.msg")):
+        if not path.exists():
+            continue
         types.update(get_types_from_msg(path.read_text(), f"{package}/msg/{path.stem}"))
     if types:
         store.register(types)
