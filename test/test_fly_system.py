@@ -269,18 +269,20 @@ def test_a_real_time_flight_with_one_failure_and_faulty_links_isolates_exactly_t
 
 
 @pytest.mark.timeout(300)
-def test_a_real_time_flight_of_12_uavs_in_pods_isolates_the_failed_one_from_local_information(tmp_path):
+@pytest.mark.parametrize("transport", ["topics", "pod"])
+def test_a_real_time_flight_of_12_uavs_in_pods_isolates_the_failed_one_from_local_information(tmp_path, transport):
     """In real time the monitors of a pod are at different steps: they once shared one prediction pool, which
     dropped the predictions of a monitor one step behind (a KeyError stopped both pods at the start of the
-    first 12-UAV real-time flight). Each keeps its own there; and with fdi.local each hears its neighbourhood."""
+    first 12-UAV real-time flight). Each keeps its own there; and with fdi.local each hears its neighbourhood.
+    With the pod transport the commands and arrays of a pod go out as they come, one message per wake-up."""
     from formation_tools.bench import scale_scenario
 
     path = scale_scenario(12, tmp_path / "scenarios")  # a generated wedge, its thresholds at the floor
     sc = S.load(str(path))
     hears = monitors_heard(sc)
     assert min(len(h) for h in hears.values()) < 6  # a monitor hears fewer than half of the 11 others
-    fly, run_dir = start_fly(tmp_path, str(path), "--realtime", "--layout", "pods", "--fail", "4@4",
-                             "--duration", "14")
+    fly, run_dir = start_fly(tmp_path, str(path), "--realtime", "--layout", "pods", "--transport", transport,
+                             "--fail", "4@4", "--duration", "14")
     assert fly.wait(timeout_s=240) == 0, fly.log_tail(40)
     for log in (run_dir / "logs").glob("*.log"):
         assert "Traceback" not in log.read_text(errors="replace"), log.name

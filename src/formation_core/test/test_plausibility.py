@@ -119,3 +119,33 @@ def test_in_real_time_the_future_is_judged_by_the_clock_so_a_starved_node_catche
     now["k"] = 495  # the node slept through 24.75 s; its clock went on
     assert steps.add_odometry(1, 500, at_slot(1, 500)) and steps.odometry.latest[1][0] == 500
     assert health.counters == {"dropped_odom_future": 1}
+
+
+@settings(max_examples=60, deadline=None)
+@given(k=st.integers(0, SC.n_steps), node_ahead=st.integers(-30, 30),
+       bad=st.dictionaries(st.sampled_from(SC.ids), st.sampled_from(["fast", "spin", "far", "ok"]), max_size=6),
+       out=st.sets(st.sampled_from(SC.ids)))
+def test_the_screen_given_the_broadcasts_verdict_takes_what_it_takes_without(k, node_ahead, bad, out):
+    # the pod transport tests a broadcast once for the pod (Plausibility.failing) and each node's screen then checks
+    # only the stamp of a UAV that passed: the states used and the drops counted are those of a check per UAV
+    kinds = {"fast": {"v": 80.0}, "spin": {"w": 12.0}, "far": {"dx": 2500.0}, "ok": {}}
+    first = {u: at_slot(u, max(0, k - 1)) for u in SC.ids}
+    states = {u: at_slot(u, k, **kinds[bad.get(u, "ok")]) for u in SC.ids}
+    failing = BOUNDS.failing(k, states)
+    node_k = k - node_ahead
+    screens = []
+    for verdict in (None, failing):
+        health = Health("node")
+        screen = Screen(BOUNDS, health)
+        for u in SC.ids:
+            screen.take(u, k - 1, first[u], node_k)
+        used = {u: screen.take(u, k, states[u], node_k, far=u not in out, failing=verdict) for u in SC.ids}
+        screens.append((used, dict(health.counters), dict(screen.good)))
+    (used_a, counted_a, good_a), (used_b, counted_b, good_b) = screens
+    assert counted_a == counted_b and set(good_a) == set(good_b)
+    for u in SC.ids:
+        assert (used_a[u] is None) == (used_b[u] is None)
+        if used_a[u] is not None:
+            assert np.array_equal(used_a[u], used_b[u])
+        if u in good_a:
+            assert np.array_equal(good_a[u], good_b[u])

@@ -41,3 +41,12 @@ def test_graph_text_round_trip_and_a_missing_row_is_named():
     assert parse_graph(format_graph(g), "graph", IDS) == g
     with pytest.raises(ParameterError, match="one row for each"):
         parse_graph("1:2 2:1", "graph", IDS)
+
+
+def test_the_simulators_pods_are_ros_names_each_once():
+    from formation_ros.params import parse_pods
+
+    assert parse_pods("pod1 pod2") == ("pod1", "pod2") and parse_pods("") == ()
+    for bad in ("pod1 pod1", "pod-1", "1pod"):
+        with pytest.raises(ParameterError, match="parameter 'pods': got"):
+            parse_pods(bad)
