@@ -33,7 +33,10 @@ def test_the_quick_bench_measures_the_round_trip_the_sim_and_every_layout(tmp_pa
     skeletons = {"skeleton --layout processes, lean executor", "skeleton --layout pods, lean executor"}
     old_graph = "skeleton --layout processes, lean executor, monitors on every /uavN/odom (no broadcast)"
     batched = "skeleton --layout pods, lean executor, one message per pod and step (pod transport)"
-    assert set(cases) == {"sim (in-process)", old_graph, batched} | flights | skeletons
+    podded = "fly --layout pods, lean executor, one message per pod and step"
+    assert set(cases) == {"sim (in-process)", old_graph, batched, podded} | flights | skeletons
+    assert cases[podded]["transport"] == "pod" and cases[podded]["processes"] == cases[
+        "fly --layout pods, lean executor"]["processes"]
     # one message per pod and step: each of the pods takes the broadcast and the other pods' index arrays, and
     # the simulator each pod's two answers, whatever the number of UAVs
     pods = cases[batched]["processes"] - 1

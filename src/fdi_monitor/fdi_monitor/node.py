@@ -78,7 +78,7 @@ class MonitorNode(FormationNode):
                                 self.p.dt_s, self.p.substeps, twins=twins, delay_steps=m.delay_steps)
         self.core.leave_s = m.leave_s
         #: step -> the radio ranges of its broadcast and the steps of the commands flown before it
-        self.ranges: dict[int, tuple[Ranges, dict[int, int]]] = {}
+        self.broadcast_extras: dict[int, tuple[Ranges, dict[int, int]]] = {}
         # fdi.local: the states of the UAVs it sees and the indices of the monitors it hears, no more
         # (formation_core.fdi.neighbourhood); otherwise every UAV and every monitor
         self.hears = self.core.hears
@@ -140,10 +140,10 @@ class MonitorNode(FormationNode):
         # the screen's one array test of the whole broadcast, once for the pod (formation_core.plausibility)
         failing = shared.once(self.shared, lambda _m: self.steps.screen.bounds.failing(k, states), msg,
                               key="plausibility")
-        if k >= self.steps.k and len(self.ranges) < MAX_PENDING_RANGES:
+        if k >= self.steps.k and len(self.broadcast_extras) < MAX_PENDING_RANGES:
             # the step's radio ranges (formation_core.ranging) and the steps of the commands flown before it
             # (fdi/conformance.py) come with its broadcast
-            self.ranges[k] = (ranges, flown)
+            self.broadcast_extras[k] = (ranges, flown)
         seen = self.steps.observed
         for u in seen:
             if u not in states:  # absent from the broadcast: its radio is lost
@@ -236,13 +236,13 @@ class MonitorNode(FormationNode):
         t = step_time(k, self.p.dt_s)
         leaving = [owner for owner, value in shared.items() if value[2]]
         shared = {owner: (value[0], value[1], value[3], value[4]) for owner, value in shared.items()}
-        ranges, flown = self.ranges.pop(k, (None, None))
+        ranges, flown = self.broadcast_extras.pop(k, (None, None))
         step = self.core.step(t, states, shared, stale, leaving, ranges=ranges, flown=flown)
         if len(self.core.sees) != len(self.steps.observed):  # an Eq. 32 link reached past what it saw
             self.steps.observed = tuple(self.core.sees)
             self.get_logger().info(f"t={t:.2f} s: now sees UAVs {', '.join(map(str, self.core.sees))}")
-        for old in [j for j in self.ranges if j < k]:
-            del self.ranges[old]
+        for old in [j for j in self.broadcast_extras if j < k]:
+            del self.broadcast_extras[old]
         if step.announces:
             self.leave_pub.publish(cv.leave_notice_msg(self.uav, t))
             self.get_logger().info(f"t={t:.2f} s: UAV {self.uav} leaves the formation")

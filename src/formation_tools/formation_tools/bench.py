@@ -125,10 +125,11 @@ def in_process(scenario: str, duration: Optional[float]) -> dict:
 
 
 def fly_case(formation: Path, scenario: str, layout: str, executor: str, duration: Optional[float], out: Path,
-             rtt_ms: float) -> dict:
-    """One lockstep flight of ``scenario`` in ``layout`` with every node on ``executor``; the figures
-    from its ``summary.json``."""
-    argv = [str(formation), "fly", scenario, "--layout", layout, "--no-figures", "--out", str(out)]
+             rtt_ms: float, transport: str = "topics") -> dict:
+    """One lockstep flight of ``scenario`` in ``layout`` with every node on ``executor`` (``transport``: ``pod``
+    for one message per pod and step, ``fly --transport pod``); the figures from its ``summary.json``."""
+    argv = [str(formation), "fly", scenario, "--layout", layout, "--transport", transport, "--no-figures",
+            "--out", str(out)]
     if duration is not None:
         argv += ["--duration", f"{duration:g}"]
     t0 = time.monotonic()
@@ -136,14 +137,16 @@ def fly_case(formation: Path, scenario: str, layout: str, executor: str, duratio
                           env={**os.environ, "FORMATION_EXECUTOR": executor})
     wall = time.monotonic() - t0
     if proc.returncode != 0:
-        raise RuntimeError(f"fly --layout {layout} ({executor} executor) exited {proc.returncode}: "
-                           f"{proc.stderr.strip()[-600:]}")
+        raise RuntimeError(f"fly --layout {layout} --transport {transport} ({executor} executor) exited "
+                           f"{proc.returncode}: {proc.stderr.strip()[-600:]}")
     s = json.loads((out / "summary.json").read_text())
     res, steps = s.get("resources", {}), round(s["duration_s"] / s["dt_s"]) + 1
     median, p95 = res.get("step_ms_median"), res.get("step_ms_p95")
     if median is None:
         raise RuntimeError(f"{out}: the simulator reported no step times")
-    return {"case": f"fly --layout {layout}, {executor} executor", "layout": layout, "executor": executor,
+    return {"case": f"fly --layout {layout}, {executor} executor"
+                    + (", one message per pod and step" if transport == "pod" else ""),
+            "layout": layout, "executor": executor, "transport": transport,
             "processes": res.get("processes"),
             "duration_s": s["duration_s"], "steps": steps,
             "ms_per_step": {"median": round(median, 3), "p95": round(p95, 3)},
@@ -228,6 +231,11 @@ def scale_case(formation: Path, n: int, duration: float, out: Path, progress=pri
     progress(f"bench: {n} UAVs: fly --layout {layout} ...")
     folder = out / (f"fly-{n}uavs" if layout == "processes" else f"fly-{n}uavs-{layout}")
     fly = fly_case(formation, str(path), layout, "lean", duration, folder, 1.0)
+    podded = None
+    if layout == "pods":  # the same flight, one message per pod and step each way (fly --transport pod)
+        progress(f"bench: {n} UAVs: fly --layout pods --transport pod ...")
+        podded = fly_case(formation, str(path), layout, "lean", duration, out / f"fly-{n}uavs-pods-pod-transport",
+                          1.0, transport="pod")
     s = json.loads((folder / "summary.json").read_text())
     rss = s.get("memory", {}).get("rss_mb", {})
     if layout == "processes":
@@ -247,6 +255,9 @@ def scale_case(formation: Path, n: int, duration: float, out: Path, progress=pri
             "skeleton_ms_per_step": frame["ms_per_step"], "skeleton_cpu_s_per_step": frame["cpu_s_per_step"],
             **({"pod_transport_skeleton_ms_per_step": batched["ms_per_step"],
                 "pod_transport_skeleton_cpu_s_per_step": batched["cpu_s_per_step"]} if batched else {}),
+            **({"pod_transport_fly_ms_per_step": podded["ms_per_step"],
+                "pod_transport_fly_real_time_factor": podded["real_time_factor"],
+                "pod_transport_fly_cpu_s_per_step": podded["cpu_s_per_step"]} if podded else {}),
             "rss_mb_per_uav": round(sum(per_uav) / len(per_uav), 1) if per_uav else None,
             "rss_mb_sim_world": rss.get("sim_world", [None])[-1], "flight_wall_s": fly["flight_wall_s"],
             "run_dir": fly["run_dir"]}
@@ -264,16 +275,20 @@ def scale_table(result: dict) -> str:
              f"{result['load_average']['before']}, after {result['load_average']['after']}", "",
              "| UAVs | processes | sim ms/step | sim x real time | skeleton ms/step median "
              "| skeleton, one message per pod, ms/step median | fly ms/step median | p95 "
-             "| fly x real time | CPU s/step (skeleton, fly) | callbacks/step | RSS MB per UAV (agent + monitor) "
+             "| fly x real time | fly, one message per pod, ms/step median | x real time "
+             "| CPU s/step (skeleton, fly) | callbacks/step | RSS MB per UAV (agent + monitor) "
              "| RSS MB sim_world |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in result["scale"]:
         frame = c.get("skeleton_ms_per_step", {}).get("median")
         batched = c.get("pod_transport_skeleton_ms_per_step", {}).get("median")
+        podded = c.get("pod_transport_fly_ms_per_step", {}).get("median")
+        podded_rt = c.get("pod_transport_fly_real_time_factor")
         lines.append(f"| {c['uavs']} | {c['processes']} | {c['sim_ms_per_step']:.2f} | {c['sim_real_time_factor']:g} | "
                      f"{'' if frame is None else f'{frame:.1f}'} | {'' if batched is None else f'{batched:.1f}'} | "
                      f"{c['fly_ms_per_step']['median']:.1f} | {c['fly_ms_per_step']['p95']:.1f} | "
-                     f"{c['fly_real_time_factor']:.2f} | {_cpu(c.get('skeleton_cpu_s_per_step'))}, "
+                     f"{c['fly_real_time_factor']:.2f} | {'' if podded is None else f'{podded:.1f}'} | "
+                     f"{'' if podded_rt is None else f'{podded_rt:.2f}'} | {_cpu(c.get('skeleton_cpu_s_per_step'))}, "
                      f"{c['fly_cpu_s_per_step']:.3f} | "
                      f"{c['callbacks_per_step']:.0f} | {c['rss_mb_per_uav']} | {c['rss_mb_sim_world']} |")
     return "\n".join(lines)
@@ -335,7 +350,7 @@ def run(scenario: str = "paper", layouts: tuple[str, ...] = ("processes", "uav",
             progress(f"bench: the lockstep skeleton, --layout {layout}{'' if broadcast else ', no broadcast'} ...")
             cases.append(skel.run(sc, layout, steps, out / f"skeleton-{layout}{'' if broadcast else '-odometry'}",
                                   broadcast=broadcast, rtt_ms=rtt["median_ms"]))
-        if "pods" in layouts:  # a transport fly does not have: one message per pod and step each way
+        if "pods" in layouts:  # one message per pod and step each way, as fly --transport pod sends them
             progress("bench: the lockstep skeleton, --layout pods, one message per pod and step ...")
             cases.append(skel.run(sc, "pods", steps, out / "skeleton-pod-transport", rtt_ms=rtt["median_ms"],
                                   transport="pod"))
@@ -344,6 +359,10 @@ def run(scenario: str = "paper", layouts: tuple[str, ...] = ("processes", "uav",
             progress(f"bench: fly --layout {layout}, {executor} executor ...")
             cases.append(fly_case(formation, scenario, layout, executor, duration, out / f"fly-{layout}-{executor}",
                                   rtt["median_ms"]))
+    if "pods" in layouts:  # and with one message per pod and step each way (fly --transport pod)
+        progress("bench: fly --layout pods --transport pod, lean executor ...")
+        cases.append(fly_case(formation, scenario, "pods", "lean", duration, out / "fly-pods-lean-pod-transport",
+                              rtt["median_ms"], transport="pod"))
     result = {"date": datetime.date.today().isoformat(), "nproc": os.cpu_count(), "machine": platform.machine(),
               "python": platform.python_version(), "scenario": scenario, "duration_s": duration, "quick": quick,
               "ping_pong_rtt_ms": rtt, "cases": cases,

@@ -406,7 +406,8 @@ def scale_curve(result: dict, out: Path) -> Path:
 
     Left, ms a step against the number of UAVs, log-log: the lockstep ``fly`` (median, with its p95 as a
     bar), the lockstep skeleton (the framework's part, where the cases have it; and with one message per pod and
-    step, a transport ``fly`` does not have, where they have it) and the in-process ``sim``,
+    step, where they have it), the lockstep ``fly`` with one message per pod and step (``--transport pod``,
+    where they have it) and the in-process ``sim``,
     with the real-time line (one control period) and a line of slope 2
     through the smallest ``fly`` case (deliveries growing as ``N^2``).  Right, the resident memory per
     UAV (its agent's and monitor's processes, or its share of its pod) and of ``sim_world``; the labels
@@ -428,9 +429,12 @@ def scale_curve(result: dict, out: Path) -> Path:
     frame = [c.get("skeleton_ms_per_step", {}).get("median") for c in cases]
     if all(f is not None for f in frame):
         left.plot(n, frame, "^-", color="tab:purple", label="skeleton: the same topics, no computation")
+    podded = [c.get("pod_transport_fly_ms_per_step", {}).get("median") for c in cases]
+    if all(f is not None for f in podded):
+        left.plot(n, podded, "D--", color="tab:blue", label="fly, one message per pod and step (--transport pod)")
     batched = [c.get("pod_transport_skeleton_ms_per_step", {}).get("median") for c in cases]
     if all(f is not None for f in batched):
-        left.plot(n, batched, "v--", color="tab:purple", label="skeleton, one message per pod and step (not flown)")
+        left.plot(n, batched, "v--", color="tab:purple", label="skeleton, one message per pod and step")
     left.plot(n, sim, "s-", color="tab:green", label="sim, in-process")
     left.axhline(period_ms, color="tab:red", ls="--", lw=1, label=f"real time ({period_ms:g} ms a step)")
     left.plot(n, fly[0] * (n / n[0]) ** 2, ":", color="grey", label="slope 2 (N²) from the smallest fly")

@@ -14,7 +14,9 @@ def _case(n: int, fly_ms: float, sim_ms: float) -> dict:
             "rss_mb_per_uav": 160.0 + n, "rss_mb_sim_world": 90.0 + 2 * n,
             "skeleton_ms_per_step": {"median": fly_ms / 3, "p95": fly_ms / 2}, "skeleton_cpu_s_per_step": 0.01,
             "pod_transport_skeleton_ms_per_step": {"median": fly_ms / 10, "p95": fly_ms / 8},
-            "pod_transport_skeleton_cpu_s_per_step": 0.002}
+            "pod_transport_skeleton_cpu_s_per_step": 0.002,
+            "pod_transport_fly_ms_per_step": {"median": fly_ms / 3, "p95": fly_ms / 2},
+            "pod_transport_fly_real_time_factor": round(150.0 / fly_ms, 2), "pod_transport_fly_cpu_s_per_step": 0.05}
 
 
 def test_the_scale_curve_is_drawn_from_the_cases_in_any_order(tmp_path):
@@ -31,6 +33,7 @@ def test_the_scale_table_has_the_skeleton_beside_the_flight_and_a_case_without_i
 
     old = _case(12, 90.0, 3.7)
     del old["skeleton_ms_per_step"], old["skeleton_cpu_s_per_step"], old["pod_transport_skeleton_ms_per_step"]
+    del old["pod_transport_fly_ms_per_step"], old["pod_transport_fly_real_time_factor"]
     cases = [{**c, "processes": 3, "sim_real_time_factor": 10, "fly_cpu_s_per_step": 0.1, "callbacks_per_step": 9}
              for c in (_case(6, 30.0, 2.1), old)]
     table = scale_table({"date": "2026-12-18", "machine": "x86_64", "nproc": 2, "duration_s": 10.0, "scale": cases,
@@ -42,6 +45,8 @@ def test_the_scale_table_has_the_skeleton_beside_the_flight_and_a_case_without_i
     assert rows[0][frame] == "10.0" and rows[1][frame] == ""
     batched = header.index("skeleton, one message per pod, ms/step median")
     assert rows[0][batched] == "3.0" and rows[1][batched] == ""
+    podded = header.index("fly, one message per pod, ms/step median")
+    assert rows[0][podded] == "10.0" and rows[0][podded + 1] == "5.00" and rows[1][podded] == rows[1][podded + 1] == ""
 
 
 def test_no_cases_is_refused_with_the_reason(tmp_path):
