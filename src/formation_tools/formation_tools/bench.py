@@ -224,7 +224,7 @@ def scale_case(formation: Path, n: int, duration: float, out: Path, progress=pri
     progress(f"bench: {n} UAVs: the lockstep skeleton, --layout {layout} ...")
     frame = skel.run(sc, layout, round(duration / dt_s), out / f"skeleton-{n}uavs-{layout}")
     batched = None
-    if layout == "pods":  # what the framework would cost with one message per pod and step (not flown by fly)
+    if layout == "pods":  # the framework's part with one message per pod and step (fly --transport pod's)
         progress(f"bench: {n} UAVs: the lockstep skeleton, --layout pods, one message per pod and step ...")
         batched = skel.run(sc, layout, round(duration / dt_s), out / f"skeleton-{n}uavs-pod-transport",
                            transport="pod")
