@@ -83,3 +83,50 @@ def test_a_process_fault_isolates_its_uav_and_the_flight_goes_on(tmp_path, kind)
     assert "uav3/uav_agent" not in s["shutdown"]["killed"]
     sim_log = (run_dir / "logs" / "sim_world.log").read_text()
     assert "uav3/uav_agent" in sim_log and "held at zero command" in sim_log
+
+
+def _pod_process(params: str, pod: str) -> int:
+    """The pid of the ``formation_pod`` of ``pod`` flying with the parameter file ``params``."""
+    import os
+
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            argv = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+        except OSError:
+            continue
+        words = [a.decode(errors="replace") for a in argv]
+        if any(w.endswith("formation_pod") for w in words) and params in words and pod in words:
+            return int(pid)
+    raise AssertionError(f"no formation_pod of {pod} with {params} is running")
+
+
+@pytest.mark.timeout(300)
+def test_a_pod_killed_with_the_pod_transport_loses_its_uavs_and_the_others_isolate_them(tmp_path):
+    # one message per pod and step: the simulator follows the liveliness of each pod's writer for every UAV that pod
+    # answered for, so a pod killed is all its agents and monitors lost at once, as processes killed one by one are
+    import os
+    import signal
+    import time
+
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("one core: one pod holds every UAV, and killing it leaves no monitor to isolate them")
+    fly, run_dir = start_fly(tmp_path, "--layout", "pods", "--transport", "pod", "--fail", "none", "--duration", "40")
+    sim_log = run_dir / "logs" / "sim_world.log"
+    deadline = time.monotonic() + 120
+    while not (sim_log.exists() and "participants ready" in sim_log.read_text(errors="replace")):
+        assert time.monotonic() < deadline and fly.running, fly.log_tail(40)
+        time.sleep(0.2)
+    time.sleep(1.0)
+    os.kill(_pod_process(str(run_dir / "params.yaml"), "pod1"), signal.SIGKILL)
+    assert fly.wait(timeout_s=240) == 1, fly.log_tail(40)  # a node died: said so, after the results
+    assert "error: node(s) died during the flight: pod_uav1_uav3_uav5 (exit -9)" in fly.log_text()
+    s = json.loads((run_dir / "summary.json").read_text())
+    lost = {1, 3, 5}  # pod1 of two: UAVs dealt round
+    assert s["completed"] and {f["uav"] for f in s["failures"]} == lost
+    assert {d["uav"] for d in s["detections"]} == lost and s["false_alarms"] == []
+    final = {int(u): row for u, row in s["topology"][-1]["neighbors"].items()}
+    assert set(final) == {2, 4, 6} and all(not lost & set(row) for row in final.values())
+    text = sim_log.read_text(errors="replace")
+    for u in sorted(lost):
+        for node in (f"uav{u}/uav_agent", f"uav{u}/fdi_monitor"):
+            assert f"{node} is gone (the liveliness of its writer lapsed" in text, node
