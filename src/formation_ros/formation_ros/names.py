@@ -9,6 +9,8 @@ ENU, each UAV's body frame is ``uavN/base_link``.
 
 from __future__ import annotations
 
+import re
+
 WORLD_FRAME = "world"
 
 # -- system-wide topics (absolute) -------------------------------------------------------------
@@ -84,6 +86,14 @@ def failure_topic(uav: int) -> str:
 
 # -- a pod's topics (formation_ros.podlink: fly --layout pods --transport pod) -----------------------
 PODS_NAMESPACE = "/pods"  #: the namespace of a pod process's own node (/pods/pod1)
+#: how a flight's nodes send their step streams: each node its own topics, or one message per pod (--layout pods)
+TRANSPORTS = ("topics", "pod")
+_POD_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+
+
+def is_pod_name(name: str) -> bool:
+    """A pod's name is a ROS name of one token: a letter, then letters, digits or ``_`` (``pod1``)."""
+    return _POD_NAME.fullmatch(name) is not None
 
 
 def pod_node(pod: str) -> str:

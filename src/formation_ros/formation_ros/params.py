@@ -13,7 +13,6 @@ written and parsed here, side by side.
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional, Sequence
@@ -36,7 +35,15 @@ from formation_core.scenario import Scenario, format_fail_option, parse_fail_opt
 from formation_core.wind import RULES as WIND_RULES
 from formation_core.wind import STILL, WindConfig
 from formation_core.wind import check as check_wind
-from formation_ros.names import AGENT_NODE, MONITOR_NODE, SIM_NODE, namespace, parameter_section, uav_of_namespace
+from formation_ros.names import (
+    AGENT_NODE,
+    MONITOR_NODE,
+    SIM_NODE,
+    is_pod_name,
+    namespace,
+    parameter_section,
+    uav_of_namespace,
+)
 
 #: wall seconds a lockstep participant may stay silent before the simulator gives up on it
 LOCKSTEP_TIMEOUT_S = 20.0
@@ -473,7 +480,7 @@ def declare_sim(node: Any) -> SimParams:
 def parse_pods(text: str) -> tuple[str, ...]:
     """The pods of parameter ``pods``: ROS names separated by spaces, none twice; raises :class:`ParameterError`."""
     pods = tuple(text.split())
-    bad = [p for p in pods if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", p)]
+    bad = [p for p in pods if not is_pod_name(p)]
     if bad or len(set(pods)) != len(pods):
         raise ParameterError(f"parameter 'pods': got {text!r}; allowed: ROS names (a letter, then letters, digits "
                              f"or _) separated by spaces, none twice, e.g. 'pod1 pod2'")

@@ -170,9 +170,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     base, sc = _load_flight(args)
     cuts = tuple(netns.parse_cut(c, sc.ids) for c in args.cut_link or ())
-    if args.transport == "pod" and args.layout != "pods":
-        raise ConfigError(f"--transport pod sends one message per pod and step: it needs --layout pods (got "
-                          f"--layout {args.layout})")
+    fly.check_transport(args.layout, args.transport)  # before a domain is claimed
     if args.hosts == "netns":
         if (why := netns.unavailable()) is not None:
             print(f"error: {why}; nothing was started", file=sys.stderr)
@@ -625,7 +623,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the nodes share processes: processes (one per node, the default), uav (a UAV's agent "
                         "and monitor together), pods (the agents and monitors in as many processes as cores); "
                         "every node keeps its own name, namespace, parameters and topics")
-    p.add_argument("--transport", choices=("topics", "pod"), default="topics",
+    p.add_argument("--transport", choices=names.TRANSPORTS, default="topics",
                    help="how the agents' commands and the monitors' index arrays travel: topics (each node's own "
                         "/uavN/cmd_vel and /uavN/fdi/index, the default) or pod (with --layout pods: one message "
                         "per pod and step, /pods/podN/answers and /pods/podN/fdi/index, and the agents read the "

@@ -239,8 +239,14 @@ def _children_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-#: how a flight's nodes send their step streams: every node its own topics, or one message per pod (--layout pods)
-TRANSPORTS = ("topics", "pod")
+def check_transport(layout: str, transport: str) -> None:
+    """Raise :class:`ConfigError` unless ``transport`` is one of :data:`formation_ros.names.TRANSPORTS` and, for
+    ``pod``, the layout is ``pods``."""
+    if transport not in names.TRANSPORTS:
+        raise ConfigError(f"--transport: got {transport!r}; allowed: {', '.join(names.TRANSPORTS)}")
+    if transport == "pod" and layout != "pods":
+        raise ConfigError(f"--transport pod sends one message per pod and step: it needs --layout pods (got "
+                          f"--layout {layout})")
 
 
 def pods(ids: list[int], layout: str, n_cpu: int) -> list[list[tuple[str, int]]]:
@@ -287,11 +293,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         raise ConfigError(f"--fail {process_faults[0].uav}@{process_faults[0].time_s:g}:{process_faults[0].kind}: a "
                           "process fault needs the agent in a process of its own or with its own monitor; allowed "
                           "with --layout processes or uav (in pods one process holds several UAVs' nodes)")
-    if transport not in TRANSPORTS:
-        raise ConfigError(f"--transport: got {transport!r}; allowed: {', '.join(TRANSPORTS)}")
-    if transport == "pod" and layout != "pods":
-        raise ConfigError(f"--transport pod sends one message per pod and step: it needs --layout pods (got "
-                          f"--layout {layout})")
+    check_transport(layout, transport)
     groups = pods(list(sc.ids), layout, os.cpu_count() or 1)
     pod_names = [f"pod{i + 1}" for i in range(len(groups))] if transport == "pod" else []
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -19,7 +19,6 @@ their neighbours from the positioning broadcast (formation_ros.podlink; docs/des
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 from typing import Optional
 
@@ -31,14 +30,10 @@ from uav_agent.node import AgentNode
 KINDS = {names.AGENT_NODE: AgentNode, names.MONITOR_NODE: MonitorNode}
 
 
-TRANSPORTS = ("topics", "pod")
-_POD_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
-
-
 def parse(argv: list[str]) -> tuple[str, list[tuple[str, str]], Optional[tuple[str, list[str]]]]:
     parser = argparse.ArgumentParser(prog="formation_pod", description=__doc__.splitlines()[0])
     parser.add_argument("--params-file", required=True, help="the ROS parameter file of the flight")
-    parser.add_argument("--transport", choices=TRANSPORTS, default="topics",
+    parser.add_argument("--transport", choices=names.TRANSPORTS, default="topics",
                         help="topics: every node its own topics (default); pod: one message per pod and step each "
                              "way (needs --pod and --pods)")
     parser.add_argument("--pod", help="this pod's name (--transport pod): a ROS name, e.g. pod1")
@@ -56,7 +51,7 @@ def parse(argv: list[str]) -> tuple[str, list[tuple[str, str]], Optional[tuple[s
     if args.transport == "pod":
         pods = [p for p in (args.pods or "").split(",") if p]
         for name, value in (("--pod", [args.pod] if args.pod else []), ("--pods", pods)):
-            if not value or any(not _POD_NAME.match(p) for p in value):
+            if not value or any(not names.is_pod_name(p) for p in value):
                 parser.error(f"{name} {','.join(value) or '(missing)'}: allowed with --transport pod: ROS names "
                              f"(a letter, then letters, digits or _), e.g. --pod pod1 --pods pod1,pod2")
         if args.pod not in pods:
