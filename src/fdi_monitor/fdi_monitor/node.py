@@ -129,17 +129,14 @@ class MonitorNode(FormationNode):
         """The positioning broadcast of one step; a malformed one (NaN, a repeated or unknown id,
         arrays of different lengths, a stamp off the grid) is dropped and counted whole."""
         try:
-            # converted once for all the monitors of a pod (formation_ros.shared.once)
-            states = shared.once(self.shared, cv.states_of, msg, self.p.ids)
-            k = cv.grid_step(msg.header.stamp, self.p.dt_s)
+            # converted once for all the monitors of a pod (formation_ros.shared.once), with the screen's one
+            # array test of the whole broadcast (formation_core.plausibility)
+            k, states, failing = self.take_broadcast(msg, self.p.ids, self.p.dt_s, self.steps.screen.bounds)
             ranges = shared.once(self.shared, cv.ranges_of, msg, self.p.ids)
             flown = shared.once(self.shared, cv.command_steps_of, msg, self.p.dt_s)
         except BadMessage as exc:
             self.drop("states", exc, names.STATES)
             return
-        # the screen's one array test of the whole broadcast, once for the pod (formation_core.plausibility)
-        failing = shared.once(self.shared, lambda _m: self.steps.screen.bounds.failing(k, states), msg,
-                              key="plausibility")
         if k >= self.steps.k and len(self.broadcast_extras) < MAX_PENDING_RANGES:
             # the step's radio ranges (formation_core.ranging) and the steps of the commands flown before it
             # (fdi/conformance.py) come with its broadcast

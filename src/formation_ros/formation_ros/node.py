@@ -435,6 +435,14 @@ class FormationNode(Node):
         """A malformed message: dropped and counted, never a crash."""
         self.health.drop(reason, f"{topic}: {exc}" if topic else str(exc))
 
+    def take_broadcast(self, msg, ids, dt_s: float, bounds) -> tuple[int, dict, dict]:
+        """The step of a positioning broadcast, its states (UAV -> state) and the screen's verdict on them
+        (``bounds.failing``: formation_core.plausibility), each computed once for the nodes of a pod
+        (formation_ros.shared.once); raises :class:`BadMessage` for a malformed broadcast (``cv.states_of``)."""
+        states = shared.once(self.shared, cv.states_of, msg, ids)
+        k = cv.grid_step(msg.header.stamp, dt_s)
+        return k, states, shared.once(self.shared, lambda _m: bounds.failing(k, states), msg, key="plausibility")
+
     def take_odometry(self, uav: int, msg, dt_s: float, steps) -> bool:
         """Hand UAV ``uav``'s odometry to a lockstep rule (``steps.add_odometry``); a malformed message
         (NaN, another UAV's frame, a stamp off the grid of ``dt_s``) is dropped and counted.  True

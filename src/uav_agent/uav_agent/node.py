@@ -40,7 +40,7 @@ from formation_core.plausibility import Plausibility, Screen
 from formation_core.reference import step_time
 from formation_msgs.msg import Adjacency, FdiIndexArray, FormationStates, LockstepAck
 from formation_ros import conversions as cv
-from formation_ros import names, qos, shared
+from formation_ros import names, qos
 from formation_ros.node import FormationNode, run_node
 from formation_ros.params import declare_agent
 
@@ -117,13 +117,10 @@ class AgentNode(FormationNode):
         """The pod transport: the positioning broadcast of one step, in place of the odometry of each UAV the
         agent reads; a malformed one (formation_ros.conversions.states_of) is dropped and counted whole."""
         try:
-            states = shared.once(self.shared, cv.states_of, msg, self.p.ids)  # once for the pod's nodes
-            k = cv.grid_step(msg.header.stamp, self.p.dt_s)
+            k, states, failing = self.take_broadcast(msg, self.p.ids, self.p.dt_s, self.steps.screen.bounds)
         except BadMessage as exc:
             self.drop("states", exc, names.STATES)
             return
-        failing = shared.once(self.shared, lambda _m: self.steps.screen.bounds.failing(k, states), msg,
-                              key="plausibility")
         self.recent.append((k, states))
         new = [self.steps.add_odometry(u, k, states[u], failing) for u in self.heard if u in states]
         if any(new):
