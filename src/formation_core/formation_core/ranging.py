@@ -115,10 +115,9 @@ def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
     disagreement of ``ranges`` with the broadcast ``positions`` (UAV -> (x, y) or a state); only the pairs
     of two ``members`` (default: every UAV of ``positions``) count.  UAVs without a range are left out.
 
-    The least-norm solution comes from LAPACK's ``gelsy`` (a complete orthogonal factorisation with
-    column pivoting), with numpy's rank rule (singular values under ``eps * max(rows, columns)`` of the
-    largest are zero); it agrees with the SVD solver ``gelsd`` to about 1e-15 m and costs a third of it
-    (0.21 against 0.72 ms for the 37 UAVs a monitor of a 100-UAV wedge solves)."""
+    The least-norm solution comes from the normal equations with the null space of the ranges fixed
+    (:func:`least_norm_rigid`) where the ranges hold the UAVs rigid, else from LAPACK's ``gelsy``
+    (:func:`least_norm`); the two agree to about 1e-15 m."""
     members = list(positions) if members is None else [u for u in members if u in positions]
     if not members:
         return {}
@@ -133,9 +132,9 @@ def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
     if not inside.any():
         return {}
     ia, ib, r = ia[inside], ib[inside], r[inside]
-    xy = np.array([np.asarray(positions[u][:2], dtype=float) for u in members])
+    xy = np.array([positions[u][:2] for u in members], dtype=float)
     diff = xy[ia] - xy[ib]
-    dist = np.array([math.hypot(dx, dy) for dx, dy in diff.tolist()])
+    dist = np.hypot(diff[:, 0], diff[:, 1])
     keep = dist >= 1e-9
     if not keep.any():
         return {}
@@ -143,15 +142,102 @@ def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
     ranged[ia] = ranged[ib] = True
     ia, ib, diff, dist = ia[keep], ib[keep], diff[keep], dist[keep]
     unit = diff / dist[:, None]
-    rows = np.zeros((len(dist), 2 * len(members)))
-    at = np.arange(len(dist))
-    rows[at, 2 * ia], rows[at, 2 * ia + 1] = -unit[:, 0], -unit[:, 1]
-    rows[at, 2 * ib], rows[at, 2 * ib + 1] = unit[:, 0], unit[:, 1]
-    cond = np.finfo(float).eps * max(rows.shape)
-    sol = solver()(rows, r[keep] - dist, cond=cond, lapack_driver="gelsy",
-                             check_finite=False)[0].reshape(-1, 2)
+    rhs = r[keep] - dist
+    # the columns of the UAVs of a kept pair: the least-norm solution is 0 at every other (a zero column)
+    used = np.zeros(len(members), dtype=bool)
+    used[ia] = used[ib] = True
+    col = np.cumsum(used) - 1
+    ja, jb = col[ia], col[ib]
+    sol = np.zeros((len(members), 2))
+    found = least_norm_rigid(ja, jb, unit, rhs, xy[used])
+    if found is None:
+        found = least_norm(ja, jb, unit, rhs, int(used.sum()))
+    sol[used] = found.reshape(-1, 2)
     norms = np.hypot(sol[:, 0], sol[:, 1]).tolist()
     return {u: norms[k] for k, u in enumerate(members) if ranged[k]}
+
+
+def ranging_rows(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, n: int) -> np.ndarray:
+    """The linearised ranges as a dense ``m x 2n`` matrix: row ``k`` is ``-unit_k`` at UAV ``ja[k]``'s two
+    columns and ``+unit_k`` at ``jb[k]``'s (``rho_k = -u_k . (b_a - b_b)``)."""
+    rows = np.zeros((len(ja), 2 * n))
+    at = np.arange(len(ja))
+    rows[at, 2 * ja], rows[at, 2 * ja + 1] = -unit[:, 0], -unit[:, 1]
+    rows[at, 2 * jb], rows[at, 2 * jb + 1] = unit[:, 0], unit[:, 1]
+    return rows
+
+
+def least_norm(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.ndarray, n: int) -> np.ndarray:
+    """The least-norm least-squares solution of the linearised ranges (:func:`ranging_rows`) for any rank:
+    LAPACK's ``gelsy`` (a complete orthogonal factorisation with column pivoting), with numpy's rank rule
+    (singular values under ``eps * max(rows, columns)`` of the largest are zero).  It agrees with the SVD
+    solver ``gelsd`` to about 1e-15 m and costs a third of it."""
+    rows = ranging_rows(ja, jb, unit, n)
+    cond = np.finfo(float).eps * max(rows.shape)
+    return solver()(rows, rhs, cond=cond, lapack_driver="gelsy", check_finite=False)[0]
+
+
+#: :func:`least_norm_rigid` declines a system whose smallest Cholesky pivot is under this share of the largest
+#: diagonal entry (ranges that leave the formation free to move beyond a common shift and turn), or whose
+#: normal equations its solution misses by more than this relative residual
+RIGID_TOLERANCE = 1e-10
+
+
+def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.ndarray,
+                     xy: np.ndarray) -> Optional[np.ndarray]:
+    """:func:`least_norm` for the UAVs at ``xy`` when their ranges hold them rigid; None when they do not.
+
+    A common translation of every fix and a small common turn about the centroid change no range, to first
+    order: they span the null space ``N`` of the linearised ranges ``A`` (a row is ``u . (b_b - b_a)`` with
+    ``u`` along ``p_a - p_b``, and a turn moves ``b_b - b_a`` at right angles to it).  When that is the whole
+    null space (the ranges hold the formation rigid), the least-norm solution is the solution of the normal
+    equations orthogonal to ``N``: the unique solution of ``(A^T A + s N N^T) x = A^T rhs``, one Cholesky
+    factorisation of ``2n x 2n``.  ``A^T A`` is assembled pair by pair (each pair adds ``u u^T`` to four
+    2 x 2 blocks), never as the dense ``A``: at the 37 UAVs a monitor of a 100-UAV wedge solves, the whole
+    costs about a fifth of ``gelsy`` (``docs/design.md``, "Speed: the levers").  Ranges that leave a UAV free
+    beyond ``N`` (one range only, or collinear ones) make the matrix singular: its smallest pivot or the
+    residual of the normal equations shows it, and the caller solves with :func:`least_norm`."""
+    import scipy.linalg
+
+    n = len(xy)
+    if n < 2:
+        return None
+    centred = xy - xy.mean(axis=0)
+    null = np.zeros((2 * n, 3))
+    null[0::2, 0] = null[1::2, 1] = 1.0 / math.sqrt(n)
+    null[0::2, 2], null[1::2, 2] = -centred[:, 1], centred[:, 0]
+    spread = math.sqrt(float((centred * centred).sum()))
+    if spread < 1e-9:
+        return None
+    null[:, 2] /= spread
+    # A^T A: the block (a, a) and (b, b) gain u u^T, the blocks (a, b) and (b, a) lose it
+    uu = (unit[:, :, None] * unit[:, None, :]).reshape(-1, 4)        # per pair: uxx, uxy, uyx, uyy
+    ra, rb = 2 * ja, 2 * jb
+    dr = np.array([0, 0, 1, 1])
+    dc = np.array([0, 1, 0, 1])
+    size = 2 * n
+    flat = np.concatenate([(ra[:, None] + dr) * size + ra[:, None] + dc, (rb[:, None] + dr) * size + rb[:, None] + dc,
+                           (ra[:, None] + dr) * size + rb[:, None] + dc, (rb[:, None] + dr) * size + ra[:, None] + dc])
+    normal = np.bincount(flat.ravel(), weights=np.concatenate([uu, uu, -uu, -uu]).ravel(),
+                         minlength=size * size).reshape(size, size)
+    # A^T rhs: UAV a's columns gain -u rhs, b's +u rhs
+    push = unit * rhs[:, None]
+    rhs_n = np.bincount(np.concatenate([ra, ra + 1, rb, rb + 1]),
+                        weights=np.concatenate([-push[:, 0], -push[:, 1], push[:, 0], push[:, 1]]), minlength=size)
+    scale = float(normal.diagonal().max())
+    if not scale > 0:
+        return None
+    try:
+        factor = scipy.linalg.cho_factor(normal + scale * (null @ null.T), lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        return None
+    if float(factor[0].diagonal().min()) ** 2 < RIGID_TOLERANCE * scale:
+        return None
+    x = scipy.linalg.cho_solve(factor, rhs_n, check_finite=False)
+    miss = float(np.linalg.norm(normal @ x - rhs_n))
+    if not miss <= RIGID_TOLERANCE * (scale * float(np.linalg.norm(x)) + float(np.linalg.norm(rhs_n))):
+        return None
+    return x
 
 
 class OffsetPool:

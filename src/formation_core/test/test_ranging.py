@@ -14,7 +14,7 @@ from formation_core import scenario as S
 from formation_core.dynamics import FAILURES, World
 from formation_core.errors import ConfigError
 from formation_core.linearisation import output_point
-from formation_core.ranging import Ranger, Ranges, RangingConfig, fix_offsets
+from formation_core.ranging import Ranger, Ranges, RangingConfig, fix_offsets, least_norm_rigid, ranging_rows
 
 SC = S.load("paper")
 
@@ -67,6 +67,52 @@ def test_one_offset_fix_gets_the_largest_estimate(n, seed, bias, angle, which):
     assert max(est, key=est.get) == j
     assert est[j] >= 0.45 * bias  # less than the offset: a common shift and turn of all fixes are not seen
     assert all(est[u] < 0.8 * est[j] for u in ids if u != j)
+
+
+def linearised(xy: np.ndarray, pairs: list, rng) -> tuple:
+    """The inputs of least_norm_rigid for UAVs at ``xy`` (rows) and their ``pairs`` of rows, ranges noisy."""
+    ja, jb = np.array([a for a, _ in pairs]), np.array([b for _, b in pairs])
+    diff = xy[ja] - xy[jb]
+    dist = np.hypot(diff[:, 0], diff[:, 1])
+    return ja, jb, diff / dist[:, None], rng.normal(0.0, 0.3, size=len(pairs))
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(4, 40), seed=st.integers(0, 10_000))
+def test_on_rigid_ranges_the_fast_solve_is_taken_and_is_the_least_norm_solution(n, seed):
+    """A jittered 12 m grid ranging within 20 m (its sides and diagonals) is rigid: the Cholesky solve with the
+    shift and the turn fixed is taken, and equals the pseudo-inverse's solution."""
+    rng = np.random.default_rng(seed)
+    side = int(np.ceil(np.sqrt(n)))
+    xy = 12.0 * np.array([(k % side, k // side) for k in range(n)], dtype=float) + rng.uniform(-1.5, 1.5, (n, 2))
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n) if np.hypot(*(xy[a] - xy[b])) <= 20.0]
+    ja, jb, unit, rhs = linearised(xy, pairs, rng)
+    if any(np.sum((ja == u) | (jb == u)) < 2 for u in range(n)):
+        return  # a corner of a ragged last row with one range: not rigid (the next test)
+    got = least_norm_rigid(ja, jb, unit, rhs, xy)
+    assert got is not None
+    want = np.linalg.pinv(ranging_rows(ja, jb, unit, n)) @ rhs
+    assert np.abs(got - want).max() < 1e-9
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(4, 30), seed=st.integers(0, 10_000))
+def test_ranges_that_leave_a_uav_free_are_declined_by_the_fast_solve(n, seed):
+    """One UAV with a single range can move at right angles to it unseen: the fast solve declines (its answer would
+    not be the least-norm one), and fix_offsets' answer is still the pseudo-inverse's."""
+    rng = np.random.default_rng(seed)
+    side = int(np.ceil(np.sqrt(n)))
+    xy = 12.0 * np.array([(k % side, k // side) for k in range(n)], dtype=float) + rng.uniform(-1.5, 1.5, (n, 2))
+    xy = np.vstack([xy, xy[0] + [-15.0, -3.0]])  # UAV n, ranged by UAV 0 alone
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n) if np.hypot(*(xy[a] - xy[b])) <= 20.0] + [(0, n)]
+    ja, jb, unit, rhs = linearised(xy, pairs, rng)
+    assert least_norm_rigid(ja, jb, unit, rhs, xy) is None
+    ids = list(range(1, n + 2))
+    ranges = Ranges(a=tuple(int(a) + 1 for a in ja), b=tuple(int(b) + 1 for b in jb),
+                    r_m=tuple(float(r) for r in rhs + np.hypot(*(xy[ja] - xy[jb]).T)))
+    got = fix_offsets(ranges, {u: xy[u - 1] for u in ids})
+    want = (np.linalg.pinv(ranging_rows(ja, jb, unit, n + 1)) @ rhs).reshape(-1, 2)
+    assert all(got[u] == pytest.approx(float(np.hypot(*want[u - 1])), abs=1e-9) for u in ids)
 
 
 @settings(max_examples=60, deadline=None)

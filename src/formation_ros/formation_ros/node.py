@@ -69,7 +69,7 @@ _release: list[str] = []  #: the release file this process waited for (announce_
 
 class HealthBatch:
     """The health reports of the nodes of one process (a pod), sent as one ``DiagnosticArray`` once every
-    node has reported (each still reports every :data:`HEALTH_PERIOD_S`): a 100-node pod sent 100 arrays
+    node has reported (all of them every :data:`HEALTH_PERIOD_S`, on one timer): a 100-node pod sent 100 arrays
     a second, 6.7 % of its CPU in those publishes alone (py-spy, 2026-12-17; docs/design.md, "Speed").
     The array holds one status per node, as ``diagnostic_aggregator`` output does; every reader of
     ``/diagnostics`` here takes every status of an array (``conversions.diagnostic_values``).  A node's
@@ -78,9 +78,20 @@ class HealthBatch:
     def __init__(self) -> None:
         self.members: set[str] = set()
         self.held: dict[str, Any] = {}
+        self.reports: list[Callable[[], None]] = []
+        self.timer = None
 
-    def join(self, node: "FormationNode") -> None:
+    def join(self, node: "FormationNode", report: Callable[[], None]) -> None:
+        """``node`` reports with the others: one timer of the process calls every member's ``report`` in turn
+        (a timer per node put 100 timers in every wait of a 100-node pod's executor, about 5 % of its CPU)."""
         self.members.add(node.get_fully_qualified_name())
+        self.reports.append(report)
+        if self.timer is None:
+            self.timer = node.create_timer(HEALTH_PERIOD_S, self.tick, clock=node.wall)
+
+    def tick(self) -> None:
+        for report in list(self.reports):
+            report()
 
     def add(self, node: "FormationNode", msg: DiagnosticArray) -> None:
         self.held[node.get_fully_qualified_name()] = msg
@@ -117,13 +128,22 @@ def announce_up() -> None:
         open(_release.pop() + ".up", "w").close()
 
 
+_resident: list[float] = [-1.0, float("nan")]  #: when resident_mb last read /proc, and what it read
+
+
 def resident_mb() -> float:
-    """This process's resident memory [MB] (Linux ``/proc/self/statm``; NaN elsewhere)."""
+    """This process's resident memory [MB] (Linux ``/proc/self/statm``; NaN elsewhere), read at most every
+    0.1 s: the hundred nodes of a pod report it in the same tick."""
+    now = time.monotonic()
+    if now - _resident[0] < 0.1:
+        return _resident[1]
     try:
         with open("/proc/self/statm") as fh:
-            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+            value = int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
     except (OSError, ValueError, IndexError):
-        return float("nan")
+        value = float("nan")
+    _resident[:] = [now, value]
+    return value
 
 
 class Stopped(Exception):
@@ -409,9 +429,10 @@ class FormationNode(Node):
             else:
                 self._diag_pub.publish(msg)
 
-        self.create_timer(HEALTH_PERIOD_S, report, clock=self.wall)
         if _health_batch:
-            _health_batch[0].join(self)
+            _health_batch[0].join(self, report)
+        else:
+            self.create_timer(HEALTH_PERIOD_S, report, clock=self.wall)
         self._report = report
 
     def final_report(self) -> None:

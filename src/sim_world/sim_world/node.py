@@ -283,15 +283,17 @@ class SimNode(FormationNode):
                 self.silent_pub.publish(cv.ack_msg(str(f.uav), k))
                 self.barrier.excuse(names.agent_name(f.uav))
                 self.barrier.excuse(names.monitor_name(f.uav))
+        # the stream the step waits on goes first: with the pod transport every agent and monitor reads the
+        # broadcast, and a hundred odometry messages before it held up every pod by 6 ms a step at 100 UAVs
+        if self.pods:
+            self.publish_states(t, obs)
         for r, u in enumerate(self.ids):
             if self.truth_pubs:
                 self.truth_pubs[u].publish(cv.odometry_msg(u, self.world.states[r], t, self.truth_msgs[u]))
             if u not in self.silent:
                 self.odom_pubs[u].publish(cv.odometry_msg(u, obs[r], t, self.odom_msgs[u]))
-        rows = [r for r, u in enumerate(self.ids) if u not in self.silent]
-        ranges = self.ranger.measure(self.world.states, tuple(self.silent)) if self.ranger is not None else NO_RANGES
-        self.states_pub.publish(cv.states_msg([self.ids[r] for r in rows], obs[rows], t, self.states_msg, ranges,
-                                              self.flown_stamps[rows]))
+        if not self.pods:
+            self.publish_states(t, obs)
         for f in failed + [f for f in self.process_faults.values() if f.time_s <= t]:
             if f.uav not in self.announced:
                 self.announced.add(f.uav)
@@ -299,6 +301,13 @@ class SimNode(FormationNode):
                 self.get_logger().info(f"t={t:.2f} s: UAV {f.uav} failed ({f.kind})")
         if k % self.markers_every == 0:
             self.publish_markers(t)
+
+    def publish_states(self, t: float, obs) -> None:
+        """The positioning broadcast of time ``t``: the observed states of the UAVs not silent, and the ranges."""
+        rows = [r for r, u in enumerate(self.ids) if u not in self.silent]
+        ranges = self.ranger.measure(self.world.states, tuple(self.silent)) if self.ranger is not None else NO_RANGES
+        self.states_pub.publish(cv.states_msg([self.ids[r] for r in rows], obs[rows], t, self.states_msg, ranges,
+                                              self.flown_stamps[rows]))
 
     def declare_lost(self, name: str, k: int, why: str) -> None:
         self.barrier.lose(name)

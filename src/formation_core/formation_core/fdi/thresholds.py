@@ -104,6 +104,22 @@ def wrap_angle(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+_PARSED: dict[tuple, object] = {}  #: (file, mtime, size) -> its YAML, parsed once per process
+
+
+def _parsed(path: Path) -> object:
+    """The YAML of a thresholds file, parsed once per process while the file does not change (read only here):
+    each of the 50 monitors of a pod loads the table, and the pure-Python parser took 0.3 s a monitor on the
+    100-UAV table; libyaml's parser is used where PyYAML has it."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _PARSED:
+        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+        _PARSED.clear()
+        _PARSED[key] = yaml.load(path.read_text(), Loader=loader)
+    return _PARSED[key]
+
+
 def load_table(path: Path, method: str, model: str, ids: Sequence[int], settle_s: float,
                scenario: object = "SCENARIO") -> ThresholdTable:
     """The ``method`` / ``model`` part of a thresholds file written by ``scripts/formation calibrate``.
@@ -117,7 +133,7 @@ def load_table(path: Path, method: str, model: str, ids: Sequence[int], settle_s
         raise ConfigError(f"fdi.thresholds_file: {path} does not exist; write it with "
                           f"`scripts/formation calibrate {scenario} --out {path}`")
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = _parsed(path)
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from None
     key = path.name
