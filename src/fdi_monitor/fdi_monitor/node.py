@@ -108,7 +108,8 @@ class MonitorNode(FormationNode):
         self.get_logger().info(
             f"waiting for the positioning broadcast of UAVs {', '.join(map(str, self.core.sees))} and the indices "
             f"of monitors {', '.join(map(str, self.hears))} "
-            f"({', '.join(s.topic_name for s in inputs)}); 'ready' is logged when every one has a publisher"
+            f"({', '.join(dict.fromkeys([names.STATES, *(self.input_topic('fdi_index', u) for u in self.hears)]))}); "
+            f"'ready' is logged when every one has a publisher"
             + ("; in lockstep the first step also needs sim_world's first broadcast" if self.lockstep else ""))
         self.publish_adjacency(0.0, None)
         self.announce_ready_when(lambda: inputs, names.monitor_name(self.uav),

@@ -225,6 +225,11 @@ class AgentSteps:
             self.odometry.prune_sources(self.floor, self.k)
             self.monitor_epochs.pop(k - 1, None)
 
+    def missing(self) -> list[int]:
+        """Real time: the UAVs needed of which no sample has arrived yet (:meth:`realtime_snapshot` waits for them)."""
+        latest = self.odometry.latest
+        return [u for u in self.needed() if u not in latest]
+
     def realtime_snapshot(self, keep_steps: int) -> Optional[tuple[int, dict]]:
         """Real time without link faults: ``(k, states)`` for the newest step ``k`` whose odometry of every UAV
         needed has arrived, so that the command is the law on one broadcast and a monitor recomputes it from the
@@ -233,10 +238,10 @@ class AgentSteps:
         newer step is on its way: the simulator holds the last command).  When no step of the last
         ``keep_steps`` is complete (a UAV needed sends no more), the newest state of each, at the newest step
         (zero-order hold).  Each UAV's samples of the last ``keep_steps`` are kept, a late one included."""
+        if self.missing():
+            return None
         needed = self.needed()
         latest = self.odometry.latest
-        if any(u not in latest for u in needed):
-            return None
         newest = max(latest[u][0] for u in needed)
         by_step = self.odometry.by_step
         floor = newest - keep_steps + 1

@@ -35,7 +35,7 @@ from formation_core.reference import step_index
 from formation_msgs.msg import LockstepAck
 from formation_ros import conversions as cv
 from formation_ros import podlink, qos, shared
-from formation_ros.names import DIAGNOSTICS, LOCKSTEP_READY, input_topic, odom_topic, stream_writer
+from formation_ros.names import DIAGNOSTICS, LOCKSTEP_READY, STATES, input_topic, odom_topic, stream_writer
 
 #: wall-clock period of the /diagnostics report [s]
 HEALTH_PERIOD_S = 1.0
@@ -408,6 +408,17 @@ class FormationNode(Node):
                 self._runtime[p.name][1](p.value)
                 self.get_logger().info(f"parameter {p.name} set to {p.value!r} at run time")
 
+    def input_topic(self, kind: str, uav: int) -> str:
+        """The topic a lockstep input (``(kind, uav)`` of :mod:`formation_core.lockstep`) comes on, as a user
+        would echo it: with the pod transport a UAV's state comes with the positioning broadcast and an index
+        array with its pod's ``PodIndices`` (formation_ros.podlink)."""
+        if self.pod_link is not None:
+            if kind == "odom":
+                return STATES
+            if kind == "fdi_index":
+                return self.pod_link.carrier(uav)
+        return input_topic(kind, uav)
+
     # -- health -------------------------------------------------------------------------------
     def start_health(self, values: Callable[[], dict], waiting_for: Optional[Callable[[], Sequence]] = None,
                      step: Optional[Callable[[], int]] = None) -> None:
@@ -417,7 +428,7 @@ class FormationNode(Node):
 
         def report(last: bool = False) -> None:
             if waiting_for is not None and step is not None and self._ready_timer is None:
-                self.health.note_progress(step(), lambda: [input_topic(kind, u) for kind, u in waiting_for()])
+                self.health.note_progress(step(), lambda: [self.input_topic(kind, u) for kind, u in waiting_for()])
             self.health.values.update({k: str(v) for k, v in values().items()})
             self.health.values["rss_mb"] = f"{resident_mb():.1f}"
             self.health.values["cpu_s"] = f"{time.process_time():.3f}"  # this process's, all threads

@@ -109,6 +109,7 @@ class PodLink:
         self._cmds, self._arrays = PodAnswers(), PodIndices()
         self._cmds.pod = self._arrays.pod = pod
         self.sent = {"commands": 0, "arrays": 0, "messages": 0}
+        self.owner_pod: dict[int, str] = {}  # a monitor of another pod -> the pod its arrays came from
 
     # -- the nodes' side ------------------------------------------------------------------------------
     def publisher(self, topic: str) -> LinkPublisher:
@@ -149,6 +150,14 @@ class PodLink:
             for fn in fns:
                 fn()
 
+    def carrier(self, uav: int) -> str:
+        """The topic that carries monitor ``uav``'s index arrays in this flight: its pod's ``PodIndices`` (this
+        pod's for its own monitors; for another's, the pod it was last heard from, else every pod's)."""
+        if names.fdi_index_topic(uav) in self.writers:
+            return names.pod_index_topic(self.pod)
+        pod = self.owner_pod.get(uav)
+        return names.pod_index_topic(pod) if pod is not None else names.pod_index_topic("*")
+
     # -- delivery -----------------------------------------------------------------------------------------
     def deliver(self, topic: str, msg) -> None:
         readers = self.readers.get(topic)
@@ -160,7 +169,6 @@ class PodLink:
     def flush(self) -> None:
         """Deliver what the pod's nodes published to the pod's readers (what they publish meanwhile too), then
         send it out: one ``PodIndices`` (when a monitor published) and one ``PodAnswers``."""
-        self._triggered = False
         answers, arrays = self._cmds, self._arrays
         answers.uav_ids, answers.commands, arrays.arrays = [], [], []
         answers.monitor_ids, answers.monitor_stamps = [], []
@@ -205,6 +213,7 @@ class PodLink:
                     self.node.health.drop("pod_array", f"{names.pod_index_topic(pod)}: an array of monitor "
                                                        f"{arr.owner_id}, which runs in this pod")
                     continue
+                self.owner_pod[int(arr.owner_id)] = pod
                 self.deliver(topic, arr)
             self._run_pending()
         finally:

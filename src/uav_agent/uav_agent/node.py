@@ -205,10 +205,9 @@ class AgentNode(FormationNode):
             self.publish_command(step_time(k, self.p.dt_s), states,
                                  {u: step_time(m, self.p.dt_s) for u, m in steps.items()})
             return
-        latest = self.steps.odometry.latest
-        if not latest:
+        if not self.steps.odometry.latest:
             return
-        if any(u not in latest for u in self.core.needed()):
+        if self.steps.missing():
             self.health.count("waiting_for_odometry")
             return
         # the newest step whose odometry is all in (no newer one since the last command: the simulator holds it)
