@@ -67,6 +67,16 @@ class Ranges:
         return held
 
 
+    def pairs(self) -> bytes:
+        """The pairs ranged, as bytes (what :class:`RangingLayout` is made for), made once."""
+        held = self.__dict__.get("_pairs")
+        if held is None:
+            a, b, _ = self.arrays()
+            held = a.tobytes() + b"|" + b.tobytes()
+            object.__setattr__(self, "_pairs", held)
+        return held
+
+
 NO_RANGES = Ranges()
 
 
@@ -110,40 +120,51 @@ def solver():
 
 
 def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
-                members: Optional[Sequence[int]] = None) -> dict[int, float]:
+                members: Optional[Sequence[int]] = None, layout: Optional["RangingLayout"] = None) -> dict[int, float]:
     """The least-norm estimate of how far each UAV's broadcast position is off its true one [m], from the
     disagreement of ``ranges`` with the broadcast ``positions`` (UAV -> (x, y) or a state); only the pairs
     of two ``members`` (default: every UAV of ``positions``) count.  UAVs without a range are left out.
 
     The least-norm solution comes from the normal equations with the null space of the ranges fixed
     (:func:`least_norm_rigid`) where the ranges hold the UAVs rigid, else from LAPACK's ``gelsy``
-    (:func:`least_norm`); the two agree to about 1e-15 m."""
+    (:func:`least_norm`); the two agree to about 1e-15 m.  ``layout``: which pairs and columns these members
+    and pairs make, kept from the last step (:class:`RangingLayout`); the numbers are the same without it."""
     members = list(positions) if members is None else [u for u in members if u in positions]
     if not members:
         return {}
     a, b, r = ranges.arrays()
     if not len(r):
         return {}
-    top = max(max(members), int(a.max()), int(b.max())) + 1
-    col = np.full(top, -1)
-    col[members] = np.arange(len(members))
-    ia, ib = col[a], col[b]
-    inside = (ia >= 0) & (ib >= 0)
-    if not inside.any():
+    if layout is None or not layout.fits(ranges, members):
+        layout = RangingLayout(ranges, members)
+    if not len(layout.pairs):
         return {}
-    ia, ib, r = ia[inside], ib[inside], r[inside]
+    r = r[layout.pairs]
     xy = np.array([positions[u][:2] for u in members], dtype=float)
-    diff = xy[ia] - xy[ib]
+    diff = xy[layout.ia] - xy[layout.ib]
     dist = np.hypot(diff[:, 0], diff[:, 1])
     keep = dist >= 1e-9
+    if not keep.all():  # two fixes at one point: that pair says nothing of their offsets
+        return _fix_offsets_kept(members, layout, xy, diff, dist, keep, r)
+    unit = diff / dist[:, None]
+    rhs = r - dist
+    sol = np.zeros((len(members), 2))
+    found = least_norm_rigid(layout.ja, layout.jb, unit, rhs, xy[layout.used], layout.indices)
+    if found is None:
+        found = least_norm(layout.ja, layout.jb, unit, rhs, layout.n)
+    sol[layout.used] = found.reshape(-1, 2)
+    norms = np.hypot(sol[:, 0], sol[:, 1]).tolist()
+    return {u: norms[k] for k, u in layout.ranged}
+
+
+def _fix_offsets_kept(members: list, layout: "RangingLayout", xy: np.ndarray, diff: np.ndarray, dist: np.ndarray,
+                      keep: np.ndarray, r: np.ndarray) -> dict[int, float]:
+    """:func:`fix_offsets` when some pairs are of two fixes at one point: only the others count."""
     if not keep.any():
         return {}
-    ranged = np.zeros(len(members), dtype=bool)
-    ranged[ia] = ranged[ib] = True
-    ia, ib, diff, dist = ia[keep], ib[keep], diff[keep], dist[keep]
+    ia, ib, diff, dist = layout.ia[keep], layout.ib[keep], diff[keep], dist[keep]
     unit = diff / dist[:, None]
     rhs = r[keep] - dist
-    # the columns of the UAVs of a kept pair: the least-norm solution is 0 at every other (a zero column)
     used = np.zeros(len(members), dtype=bool)
     used[ia] = used[ib] = True
     col = np.cumsum(used) - 1
@@ -154,7 +175,34 @@ def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
         found = least_norm(ja, jb, unit, rhs, int(used.sum()))
     sol[used] = found.reshape(-1, 2)
     norms = np.hypot(sol[:, 0], sol[:, 1]).tolist()
-    return {u: norms[k] for k, u in enumerate(members) if ranged[k]}
+    return {u: norms[k] for k, u in layout.ranged}
+
+
+class RangingLayout:
+    """Which of a step's ranges two ``members`` made and the columns of the linearised system: integers only,
+    the same from step to step while the pairs within the radio range and the members stay (the formation
+    keeps its shape), so a monitor makes it once and :func:`fix_offsets` computes only the step's numbers."""
+
+    def __init__(self, ranges: Ranges, members: Sequence[int]):
+        self.key, self.members = ranges.pairs(), tuple(members)
+        a, b, _ = ranges.arrays()
+        top = max(max(self.members), int(a.max()), int(b.max())) + 1
+        col = np.full(top, -1)
+        col[list(self.members)] = np.arange(len(self.members))
+        ia, ib = col[a], col[b]
+        inside = (ia >= 0) & (ib >= 0)
+        self.pairs = np.flatnonzero(inside)
+        self.ia, self.ib = ia[inside], ib[inside]
+        self.used = np.zeros(len(self.members), dtype=bool)
+        self.used[self.ia] = self.used[self.ib] = True
+        self.ranged = [(k, u) for k, u in enumerate(self.members) if self.used[k]]
+        cols = np.cumsum(self.used) - 1
+        self.ja, self.jb = cols[self.ia], cols[self.ib]
+        self.n = int(self.used.sum())
+        self.indices = normal_indices(self.ja, self.jb, self.n)
+
+    def fits(self, ranges: Ranges, members: Sequence[int]) -> bool:
+        return self.members == tuple(members) and self.key == ranges.pairs()
 
 
 def ranging_rows(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, n: int) -> np.ndarray:
@@ -183,8 +231,20 @@ def least_norm(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.ndarray
 RIGID_TOLERANCE = 1e-10
 
 
-def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.ndarray,
-                     xy: np.ndarray) -> Optional[np.ndarray]:
+def normal_indices(ja: np.ndarray, jb: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where each pair's terms go in :func:`least_norm_rigid`'s ``A^T A`` (flattened ``2n x 2n``: the blocks
+    (a, a), (b, b), (a, b), (b, a), each 2 x 2) and ``A^T rhs`` (a's two columns, then b's)."""
+    ra, rb = 2 * ja, 2 * jb
+    dr = np.array([0, 0, 1, 1])
+    dc = np.array([0, 1, 0, 1])
+    size = 2 * n
+    flat = np.concatenate([(ra[:, None] + dr) * size + ra[:, None] + dc, (rb[:, None] + dr) * size + rb[:, None] + dc,
+                           (ra[:, None] + dr) * size + rb[:, None] + dc, (rb[:, None] + dr) * size + ra[:, None] + dc])
+    return flat.ravel(), np.concatenate([ra, ra + 1, rb, rb + 1])
+
+
+def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.ndarray, xy: np.ndarray,
+                     indices: Optional[tuple[np.ndarray, np.ndarray]] = None) -> Optional[np.ndarray]:
     """:func:`least_norm` for the UAVs at ``xy`` when their ranges hold them rigid; None when they do not.
 
     A common translation of every fix and a small common turn about the centroid change no range, to first
@@ -211,19 +271,15 @@ def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.n
         return None
     null[:, 2] /= spread
     # A^T A: the block (a, a) and (b, b) gain u u^T, the blocks (a, b) and (b, a) lose it
-    uu = (unit[:, :, None] * unit[:, None, :]).reshape(-1, 4)        # per pair: uxx, uxy, uyx, uyy
-    ra, rb = 2 * ja, 2 * jb
-    dr = np.array([0, 0, 1, 1])
-    dc = np.array([0, 1, 0, 1])
     size = 2 * n
-    flat = np.concatenate([(ra[:, None] + dr) * size + ra[:, None] + dc, (rb[:, None] + dr) * size + rb[:, None] + dc,
-                           (ra[:, None] + dr) * size + rb[:, None] + dc, (rb[:, None] + dr) * size + ra[:, None] + dc])
-    normal = np.bincount(flat.ravel(), weights=np.concatenate([uu, uu, -uu, -uu]).ravel(),
+    flat, cols = normal_indices(ja, jb, n) if indices is None else indices
+    uu = (unit[:, :, None] * unit[:, None, :]).reshape(-1, 4)        # per pair: uxx, uxy, uyx, uyy
+    normal = np.bincount(flat, weights=np.concatenate([uu, uu, -uu, -uu]).ravel(),
                          minlength=size * size).reshape(size, size)
     # A^T rhs: UAV a's columns gain -u rhs, b's +u rhs
     push = unit * rhs[:, None]
-    rhs_n = np.bincount(np.concatenate([ra, ra + 1, rb, rb + 1]),
-                        weights=np.concatenate([-push[:, 0], -push[:, 1], push[:, 0], push[:, 1]]), minlength=size)
+    rhs_n = np.bincount(cols, weights=np.concatenate([-push[:, 0], -push[:, 1], push[:, 0], push[:, 1]]),
+                        minlength=size)
     scale = float(normal.diagonal().max())
     if not scale > 0:
         return None
@@ -248,10 +304,18 @@ class OffsetPool:
         self._key: Optional[tuple] = None
         self._held: tuple = ()
         self._value: dict[int, float] = {}
+        self._layouts: dict[tuple, RangingLayout] = {}  #: members asked for -> the layout of their last ranges
 
     def get(self, ranges: Ranges, positions: Mapping[int, np.ndarray], members: Sequence[int]) -> dict[int, float]:
-        key = (id(ranges), id(positions), tuple(members))
+        members = tuple(members)
+        key = (id(ranges), id(positions), members)
         if key != self._key:
             self._key, self._held = key, (ranges, positions)  # held: their ids stay theirs
-            self._value = fix_offsets(ranges, positions, members)
+            present = [u for u in members if u in positions]
+            layout = self._layouts.get(members)
+            # one layout per member set asked for: a monitor's changes only when it removes a UAV
+            if present and len(ranges) and (layout is None or not layout.fits(ranges, present)):
+                layout = self._layouts[members] = RangingLayout(ranges, present)
+            self._value = fix_offsets(ranges, positions, present, layout)
         return self._value
+

@@ -14,7 +14,8 @@ from formation_core import scenario as S
 from formation_core.dynamics import FAILURES, World
 from formation_core.errors import ConfigError
 from formation_core.linearisation import output_point
-from formation_core.ranging import Ranger, Ranges, RangingConfig, fix_offsets, least_norm_rigid, ranging_rows
+from formation_core.ranging import (OffsetPool, Ranger, Ranges, RangingConfig, RangingLayout, fix_offsets,
+                                   least_norm_rigid, ranging_rows)
 
 SC = S.load("paper")
 
@@ -67,6 +68,36 @@ def test_one_offset_fix_gets_the_largest_estimate(n, seed, bias, angle, which):
     assert max(est, key=est.get) == j
     assert est[j] >= 0.45 * bias  # less than the offset: a common shift and turn of all fixes are not seen
     assert all(est[u] < 0.8 * est[j] for u in ids if u != j)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(4, 30), seed=st.integers(0, 10_000), steps=st.integers(2, 6))
+def test_a_layout_kept_from_step_to_step_changes_no_number(n, seed, steps):
+    """A monitor keeps the pairs and columns of its members (RangingLayout) while the pairs in range stay: each
+    step's estimate is exactly the one made without it, also when two fixes coincide, and a layout of other
+    pairs or members is not used."""
+    rng = np.random.default_rng(seed)
+    ids = tuple(range(1, n + 1))
+    side = int(np.ceil(np.sqrt(n)))
+    grid = np.zeros((n, 5))
+    grid[:, :2] = 12.0 * np.array([(k % side, k // side) for k in range(n)]) + rng.uniform(-1.5, 1.5, (n, 2))
+    ranger = Ranger(ids, 20.0, RangingConfig(sigma_m=0.1), seed)
+    members = sorted(rng.choice(ids, size=max(2, n - 2), replace=False).tolist())
+    pool, layout = OffsetPool(), None
+    for step in range(steps):
+        true = grid.copy()
+        true[:, :2] += 0.2 * step  # the formation flies on; the pairs in range stay
+        fixes = {u: true[u - 1] + np.r_[rng.normal(0, 0.1, 2), 0, 0, 0] for u in ids}
+        if step == steps - 1:
+            fixes[members[1]] = fixes[members[0]].copy()  # two fixes at one point: that pair is left out
+        ranges = ranger.measure(true)
+        layout = layout if layout is not None and layout.fits(ranges, members) else RangingLayout(ranges, members)
+        want = fix_offsets(ranges, fixes, members)
+        assert fix_offsets(ranges, fixes, members, layout) == want
+        assert pool.get(ranges, fixes, members) == want
+    other = Ranges(a=ranges.a[1:], b=ranges.b[1:], r_m=ranges.r_m[1:])
+    assert not layout.fits(other, members) and not layout.fits(ranges, members[1:])
+    assert fix_offsets(other, fixes, members, layout) == fix_offsets(other, fixes, members)
 
 
 def linearised(xy: np.ndarray, pairs: list, rng) -> tuple:
