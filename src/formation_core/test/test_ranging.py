@@ -14,8 +14,16 @@ from formation_core import scenario as S
 from formation_core.dynamics import FAILURES, World
 from formation_core.errors import ConfigError
 from formation_core.linearisation import output_point
-from formation_core.ranging import (OffsetPool, Ranger, Ranges, RangingConfig, RangingLayout, fix_offsets,
-                                   least_norm_rigid, ranging_rows)
+from formation_core.ranging import (
+    OffsetPool,
+    Ranger,
+    Ranges,
+    RangingConfig,
+    RangingLayout,
+    fix_offsets,
+    least_norm_rigid,
+    ranging_rows,
+)
 
 SC = S.load("paper")
 
