@@ -189,7 +189,7 @@ class Conformance:
                 ring = self._recent.setdefault(j, deque(maxlen=self.smooth))
                 if ring and ring[-1][0] != k - 1:
                     ring.clear()
-                ring.append((k, vec))
+                ring.append((k, float(vec[0]), float(vec[1])))
         # the next predictions are a function of the last ones and of this broadcast: a pool shares them,
         # and flies all it was asked for at once when the next step first needs them
         keys, valid, asks = {}, {}, {}
@@ -212,7 +212,8 @@ class Conformance:
         """The mean of ``j``'s last residual vectors (up to ``smooth``) and how many were averaged."""
         ring = self._recent[j]
         n = len(ring)
-        return (sum(float(v[0]) for _, v in ring) / n, sum(float(v[1]) for _, v in ring) / n), n
+        _, xs, ys = zip(*ring)  # summed in order, as floats: the same sums as of the vectors' components
+        return (sum(xs) / n, sum(ys) / n), n
 
     def _restarted(self, j: int, fix: np.ndarray) -> np.ndarray:
         """``j``'s predictions, the oldest dropped once ``W`` old, and a new one from its ``fix``."""
