@@ -443,9 +443,16 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
     t0 = time.monotonic()
     last = 0.0
     tty = sys.stderr.isatty()
+    # Ctrl-C only sets a flag, and the loop raises KeyboardInterrupt itself: Python's default handler raises it
+    # wherever the launcher is, and inside rclpy's take of a message pybind11 turned it into a RuntimeError
+    # ("Unable to convert call argument"), which ended the launcher with a traceback (CI, 2026-12-18)
+    ctrl_c: list[bool] = []
+    default_sigint = signal.signal(signal.SIGINT, lambda _signum, _frame: ctrl_c.append(True))
     try:
         sim = flight.processes[names.SIM_NODE]
         while sim.running:
+            if ctrl_c:
+                raise KeyboardInterrupt
             executor.spin_once(timeout_sec=0.1)
             while pending_cuts and seen["t"] >= pending_cuts[0][1] and hosts is not None:
                 u, at = pending_cuts.pop(0)
@@ -484,7 +491,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         say(f"\nfly: interrupted at t = {seen['t']:.2f} s, stopping every node (the bag keeps the part flown)")
         wall = time.monotonic() - t0
     finally:
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not lose the results
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not lose the results
         try:
             flight.t_reached_s = seen["t"]
             flight.check(say)
@@ -499,7 +506,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
                 rclpy.try_shutdown()
             flight.close_ros = close_ros  # after the results are written (close_launcher)
         finally:
-            signal.signal(signal.SIGINT, previous)
+            signal.signal(signal.SIGINT, default_sigint if default_sigint is not None else signal.SIG_DFL)
     for name, code in codes.items():
         if name not in flight.processes:  # the recorder and the bridge: below
             continue
