@@ -110,13 +110,23 @@ class Ranger:
                       r_m=tuple(float(r) for r in (d + noise)[keep]))
 
 
-def solver():
-    """SciPy's ``linalg.lstsq``, imported on first use: it costs 0.37 s of CPU and about 20 MB, and every
-    node process imports this module, where only a monitor solves (:class:`MonitorCore` asks for it when
-    it is made, so that a node's first step and its memory growth do not carry the import)."""
-    import scipy.linalg
+_LINALG: list = []  #: scipy.linalg, once imported
 
-    return scipy.linalg.lstsq
+
+def linalg():
+    """``scipy.linalg``, imported on first use: it costs 0.37 s of CPU and about 20 MB, and every node process
+    imports this module, where only a monitor solves (:class:`MonitorCore` asks for it when it is made, so that
+    a node's first step and its memory growth do not carry the import)."""
+    if not _LINALG:
+        import scipy.linalg
+
+        _LINALG.append(scipy.linalg)
+    return _LINALG[0]
+
+
+def solver():
+    """SciPy's ``linalg.lstsq`` (:func:`linalg`)."""
+    return linalg().lstsq
 
 
 def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
@@ -145,34 +155,42 @@ def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
     dist = np.hypot(diff[:, 0], diff[:, 1])
     keep = dist >= 1e-9
     if not keep.all():  # two fixes at one point: that pair says nothing of their offsets
-        return _fix_offsets_kept(members, layout, xy, diff, dist, keep, r)
-    unit = diff / dist[:, None]
-    rhs = r - dist
-    sol = np.zeros((len(members), 2))
-    found = least_norm_rigid(layout.ja, layout.jb, unit, rhs, xy[layout.used], layout.indices)
-    if found is None:
-        found = least_norm(layout.ja, layout.jb, unit, rhs, layout.n)
-    sol[layout.used] = found.reshape(-1, 2)
-    norms = np.hypot(sol[:, 0], sol[:, 1]).tolist()
-    return {u: norms[k] for k, u in layout.ranged}
+        return _fix_offsets_kept(layout, xy, diff, dist, keep, r)
+    return _estimates(layout, layout.used, layout.ja, layout.jb, diff / dist[:, None], r - dist, xy, layout.indices)
 
 
-def _fix_offsets_kept(members: list, layout: "RangingLayout", xy: np.ndarray, diff: np.ndarray, dist: np.ndarray,
+def _fix_offsets_kept(layout: "RangingLayout", xy: np.ndarray, diff: np.ndarray, dist: np.ndarray,
                       keep: np.ndarray, r: np.ndarray) -> dict[int, float]:
     """:func:`fix_offsets` when some pairs are of two fixes at one point: only the others count."""
     if not keep.any():
         return {}
     ia, ib, diff, dist = layout.ia[keep], layout.ib[keep], diff[keep], dist[keep]
-    unit = diff / dist[:, None]
-    rhs = r[keep] - dist
-    used = np.zeros(len(members), dtype=bool)
+    used = _used(len(layout.members), ia, ib)
+    ja, jb = _columns(used, ia, ib)
+    return _estimates(layout, used, ja, jb, diff / dist[:, None], r[keep] - dist, xy)
+
+
+def _used(n: int, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
+    """Which of ``n`` members a pair names: the columns of the system (every other one's solution is 0)."""
+    used = np.zeros(n, dtype=bool)
     used[ia] = used[ib] = True
-    col = np.cumsum(used) - 1
-    ja, jb = col[ia], col[ib]
-    sol = np.zeros((len(members), 2))
-    found = least_norm_rigid(ja, jb, unit, rhs, xy[used])
+    return used
+
+
+def _columns(used: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs' members ``ia``, ``ib`` as columns of the system of the ``used`` members."""
+    cols = np.cumsum(used) - 1
+    return cols[ia], cols[ib]
+
+
+def _estimates(layout: "RangingLayout", used: np.ndarray, ja: np.ndarray, jb: np.ndarray, unit: np.ndarray,
+               rhs: np.ndarray, xy: np.ndarray, indices: Optional[tuple] = None) -> dict[int, float]:
+    """Each ranged member's offset estimate [m]: the least-norm solution by Cholesky where the ranges are rigid,
+    by ``gelsy`` where they are not."""
+    found = least_norm_rigid(ja, jb, unit, rhs, xy[used], indices)
     if found is None:
         found = least_norm(ja, jb, unit, rhs, int(used.sum()))
+    sol = np.zeros((len(layout.members), 2))
     sol[used] = found.reshape(-1, 2)
     norms = np.hypot(sol[:, 0], sol[:, 1]).tolist()
     return {u: norms[k] for k, u in layout.ranged}
@@ -193,11 +211,9 @@ class RangingLayout:
         inside = (ia >= 0) & (ib >= 0)
         self.pairs = np.flatnonzero(inside)
         self.ia, self.ib = ia[inside], ib[inside]
-        self.used = np.zeros(len(self.members), dtype=bool)
-        self.used[self.ia] = self.used[self.ib] = True
+        self.used = _used(len(self.members), self.ia, self.ib)
         self.ranged = [(k, u) for k, u in enumerate(self.members) if self.used[k]]
-        cols = np.cumsum(self.used) - 1
-        self.ja, self.jb = cols[self.ia], cols[self.ib]
+        self.ja, self.jb = _columns(self.used, self.ia, self.ib)
         self.n = int(self.used.sum())
         self.indices = normal_indices(self.ja, self.jb, self.n)
 
@@ -257,8 +273,6 @@ def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.n
     costs about a fifth of ``gelsy`` (``docs/design.md``, "Speed: the levers").  Ranges that leave a UAV free
     beyond ``N`` (one range only, or collinear ones) make the matrix singular: its smallest pivot or the
     residual of the normal equations shows it, and the caller solves with :func:`least_norm`."""
-    import scipy.linalg
-
     n = len(xy)
     if n < 2:
         return None
@@ -284,12 +298,12 @@ def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.n
     if not scale > 0:
         return None
     try:
-        factor = scipy.linalg.cho_factor(normal + scale * (null @ null.T), lower=True, check_finite=False)
+        factor = linalg().cho_factor(normal + scale * (null @ null.T), lower=True, check_finite=False)
     except np.linalg.LinAlgError:
         return None
     if float(factor[0].diagonal().min()) ** 2 < RIGID_TOLERANCE * scale:
         return None
-    x = scipy.linalg.cho_solve(factor, rhs_n, check_finite=False)
+    x = linalg().cho_solve(factor, rhs_n, check_finite=False)
     miss = float(np.linalg.norm(normal @ x - rhs_n))
     if not miss <= RIGID_TOLERANCE * (scale * float(np.linalg.norm(x)) + float(np.linalg.norm(rhs_n))):
         return None
