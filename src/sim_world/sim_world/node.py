@@ -284,7 +284,8 @@ class SimNode(FormationNode):
                 self.barrier.excuse(names.agent_name(f.uav))
                 self.barrier.excuse(names.monitor_name(f.uav))
         # the stream the step waits on goes first: with the pod transport every agent and monitor reads the
-        # broadcast, and a hundred odometry messages before it held up every pod by 6 ms a step at 100 UAVs
+        # broadcast, and at 100 UAVs the odometry ahead of it was about 6 ms of this node's CPU a step (no change
+        # in the step time could be measured at 50 UAVs: docs/design.md, "Speed: the levers")
         if self.pods:
             self.publish_states(t, obs)
         for r, u in enumerate(self.ids):
