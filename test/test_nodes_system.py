@@ -77,6 +77,43 @@ def test_an_agent_drops_and_counts_malformed_odometry_and_keeps_running(ros_proc
     assert "Traceback" not in proc.log_text()
 
 
+def test_a_monitor_drops_a_broadcast_s_bad_ranges_alone_and_still_answers_its_step(ros_process, ros_node,
+                                                                                      params_file):
+    """A negative radio range (or a stamp of a command flown off the grid) is dropped and counted, and the
+    monitor still steps on the broadcast's states: dropped whole, it left every lockstep monitor of a 100-UAV
+    flight waiting for a step that could not come, until the simulator declared all of them lost."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from formation_core.ranging import Ranges
+    from formation_msgs.msg import FdiIndexArray, FormationStates
+    from formation_ros import names, qos
+    from formation_ros.conversions import grid_step, states_msg
+
+    sc = S.load("paper")
+    proc = ros_process(node_argv("fdi_monitor", params_file, "/uav2"))
+    pub = ros_node.node.create_publisher(FormationStates, names.STATES, qos.STREAM)
+    answers, status = [], {}
+    ros_node.node.create_subscription(FdiIndexArray, names.fdi_index_topic(2),
+                                      lambda m: answers.append(grid_step(m.header.stamp, sc.dt_s)), qos.STREAM)
+
+    def on_diag(arr):
+        for st in arr.status:
+            if st.name == "uav2/fdi_monitor":
+                status.update({kv.key: kv.value for kv in st.values})
+
+    ros_node.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, 10)
+    ros_node.spin_until(lambda: pub.get_subscription_count() > 0, 30, "the monitor subscribing the broadcast", [proc])
+    bad = Ranges(a=(1, 2), b=(2, 3), r_m=(-0.04, 5.0))  # two UAVs within the noise of each other
+    pub.publish(states_msg(sc.ids, sc.initial_states(), 0.0, ranges=bad,
+                           command_stamps=[0.0123] * len(sc.ids)))  # and stamps off the grid
+    ros_node.spin_until(lambda: 0 in answers, 30, "the monitor's index array of step 0", [proc])
+    ros_node.spin_until(lambda: status.get("dropped_ranges") == "1" and status.get("dropped_command_stamps") == "1",
+                        30, "the ranges and the command stamps counted apart on /diagnostics", [proc])
+    assert "dropped_states" not in status, status
+    assert proc.running and proc.stop() == 0
+    assert "Traceback" not in proc.log_text()
+
+
 def test_an_agent_holds_an_implausible_neighbour_state_drops_a_future_one_and_counts_both(
         ros_process, ros_node, params_file):
     """formation_core.plausibility through a real agent process: UAV 1 receives from 2 and 3 (the paper's

@@ -78,7 +78,7 @@ class MonitorNode(FormationNode):
                                 self.p.dt_s, self.p.substeps, twins=twins, delay_steps=m.delay_steps)
         self.core.leave_s = m.leave_s
         #: step -> the radio ranges of its broadcast and the steps of the commands flown before it
-        self.broadcast_extras: dict[int, tuple[Ranges, dict[int, int]]] = {}
+        self.broadcast_extras: dict[int, tuple[Optional[Ranges], Optional[dict[int, int]]]] = {}
         # fdi.local: the states of the UAVs it sees and the indices of the monitors it hears, no more
         # (formation_core.fdi.neighbourhood); otherwise every UAV and every monitor
         self.hears = self.core.hears
@@ -127,17 +127,21 @@ class MonitorNode(FormationNode):
 
     # -- inputs -----------------------------------------------------------------------------------
     def on_states(self, msg: FormationStates) -> None:
-        """The positioning broadcast of one step; a malformed one (NaN, a repeated or unknown id,
-        arrays of different lengths, a stamp off the grid) is dropped and counted whole."""
+        """The positioning broadcast of one step; one with malformed states (NaN, a repeated or unknown id,
+        arrays of different lengths, a stamp off the grid) is dropped and counted whole.  Its radio ranges and
+        the steps of the commands flown are measurements of their own: malformed (a negative range, a stamp
+        off the grid), they alone are dropped and counted (``dropped_ranges``, ``dropped_command_stamps``), and
+        the step goes on without them.  Dropped with the states, a bad range left every lockstep monitor
+        waiting for a step that could not come."""
         try:
             # converted once for all the monitors of a pod (formation_ros.shared.once), with the screen's one
             # array test of the whole broadcast (formation_core.plausibility)
             k, states, failing = self.take_broadcast(msg, self.p.ids, self.p.dt_s, self.steps.screen.bounds)
-            ranges = shared.once(self.shared, cv.ranges_of, msg, self.p.ids)
-            flown = shared.once(self.shared, cv.command_steps_of, msg, self.p.dt_s)
         except BadMessage as exc:
             self.drop("states", exc, names.STATES)
             return
+        ranges = self._part("ranges", cv.ranges_of, msg, self.p.ids)
+        flown = self._part("command_stamps", cv.command_steps_of, msg, self.p.dt_s)
         if k >= self.steps.k and len(self.broadcast_extras) < MAX_PENDING_RANGES:
             # the step's radio ranges (formation_core.ranging) and the steps of the commands flown before it
             # (fdi/conformance.py) come with its broadcast
@@ -149,6 +153,14 @@ class MonitorNode(FormationNode):
         new = [self.steps.add_odometry(u, k, states[u], failing) for u in seen if u in states]
         if any(new):
             self.try_steps()
+
+    def _part(self, reason: str, convert, msg, *args):
+        """``convert(msg, *args)`` (once for the pod), or None, dropped and counted, when it is malformed."""
+        try:
+            return shared.once(self.shared, convert, msg, *args)
+        except BadMessage as exc:
+            self.drop(reason, exc, names.STATES)
+            return None
 
     def waiting_for(self) -> list[tuple[str, int]]:
         """The inputs the current step lacks; a UAV's state comes with the positioning broadcast."""

@@ -97,7 +97,10 @@ class Ranger:
 
     def measure(self, states: np.ndarray, silent: Sequence[int] = ()) -> Ranges:
         """The ranges between the true positions ``states[:, :2]`` (rows in ``ids`` order), leaving out
-        the pairs further apart than the range and those with a ``silent`` UAV."""
+        the pairs further apart than the range and those with a ``silent`` UAV.  A range is a distance: one
+        that the noise takes under 0 (two UAVs passing within the noise of each other, as the formation
+        flies over a stopped UAV) is measured as 0, what every monitor accepts (a negative range in the
+        broadcast is dropped as malformed)."""
         xy = np.asarray(states, dtype=float)[:, :2]
         d = np.hypot(*(xy[self.ia] - xy[self.ib]).T)
         noise = self.rng.normal(0.0, self.sigma, size=len(d)) if self.sigma > 0 else np.zeros(len(d))
@@ -107,7 +110,7 @@ class Ranger:
             keep &= ~gone[self.ia] & ~gone[self.ib]
         ids = self._ids
         return Ranges(a=tuple(int(u) for u in ids[self.ia[keep]]), b=tuple(int(u) for u in ids[self.ib[keep]]),
-                      r_m=tuple(float(r) for r in (d + noise)[keep]))
+                      r_m=tuple(float(r) for r in np.maximum(d + noise, 0.0)[keep]))
 
 
 _LINALG: list = []  #: scipy.linalg, once imported

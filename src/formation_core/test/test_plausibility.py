@@ -14,6 +14,8 @@ from formation_core.lockstep import AgentSteps, MonitorSteps
 from formation_core.plausibility import FAR_M, FUTURE, OUT_OF_RANGE, SPEED_FACTOR, Plausibility, Screen, screen_step
 from formation_core.reference import step_time
 
+pytestmark = pytest.mark.unit
+
 SC = S.load("paper")
 REF = SC.reference()
 BOUNDS = Plausibility(SC.vehicle, REF, SC.dt_s)

@@ -25,6 +25,8 @@ from formation_core.ranging import (
     ranging_rows,
 )
 
+pytestmark = pytest.mark.unit
+
 SC = S.load("paper")
 
 
@@ -55,6 +57,21 @@ def test_the_noise_is_seeded_and_does_not_depend_on_which_pairs_are_in_range():
     assert kept and all(6 not in p for p in kept)
     assert all(kept[(x, y)] == r for x, y, r in zip(a.a, a.b, a.r_m) if (x, y) in kept)
     assert Ranger(SC.ids, 20.0, RangingConfig(), seed=8).measure(st0).r_m != a.r_m
+
+
+@pytest.mark.parametrize("sigma", [0.1, 2.0])
+def test_a_range_is_never_negative_even_between_uavs_within_its_noise(sigma):
+    """Two UAVs passing within the noise of each other (the formation flying over a stopped UAV): a range is a
+    distance, measured as 0 where the noise takes it under 0 (the monitors drop a negative range as malformed);
+    the other pairs keep their noisy draws."""
+    close = SC.initial_states().copy()
+    close[SC.ids.index(2), :2] = close[SC.ids.index(1), :2]
+    ranger = Ranger(SC.ids, 20.0, RangingConfig(sigma_m=sigma), seed=5)
+    steps = [ranger.measure(close) for _ in range(200)]
+    pair = [dict(zip(zip(rg.a, rg.b), rg.r_m))[(1, 2)] for rg in steps]
+    assert min(min(rg.r_m) for rg in steps) >= 0.0
+    assert 60 < sum(r == 0.0 for r in pair) < 140  # the half of the draws under 0 (binomial, 200 draws)
+    assert len({r for rg in steps for r in rg.r_m}) > 200  # the others are noisy draws, not clipped
 
 
 @settings(max_examples=60, deadline=None)
