@@ -351,6 +351,23 @@ def test_topic_pub_reaches_the_flights_subscribers_with_their_qos(flight, capsys
     assert rc == 2 and "no such message type" in err, err
 
 
+@pytest.mark.parametrize("command", [["topic", "echo", "/formation/states"], ["topic", "hz", "/formation/states"]])
+def test_ctrl_c_ends_a_topic_command_cleanly_while_it_takes_messages(flight, tmp_path, command):
+    """Ctrl-C while the command takes the broadcast, 20 a second: exit 0, no traceback (Ctrl-C only sets a flag,
+    and the command stops between spins: topic.py, ``_Session``)."""
+    proc = RosProcess([sys.executable, "-m", "formation_tools.cli", *command], tmp_path / "topic.log").start()
+    try:
+        deadline = time.monotonic() + 60
+        while ("uav_ids" if command[1] == "echo" else "average rate") not in proc.log_text():
+            assert proc.running and time.monotonic() < deadline, proc.log_text()[-2000:]
+            time.sleep(0.1)
+        proc.popen.send_signal(signal.SIGINT)
+        assert proc.wait(timeout_s=30) == 0, proc.log_text()[-2000:]
+    finally:
+        proc.stop()
+    assert "Traceback" not in proc.log_text()
+
+
 def test_the_flight_recorded_what_the_commands_did(flight):
     assert flight.stop() == 130, flight.proc.log_tail(40)  # Ctrl-C
     s = json.loads((flight.run_dir / "summary.json").read_text())

@@ -239,7 +239,7 @@ def _spin_until(session, condition: Callable[[], bool], timeout_s: float) -> boo
     while not condition():
         if time.monotonic() >= deadline:
             return False
-        session.executor.spin_once(timeout_sec=0.05)
+        session.spin_once(0.05)
     return True
 
 
@@ -679,7 +679,7 @@ def publish(topic: str, msg_type: str, values: str = "{}", once: bool = False, r
                         pub = g.create_publisher(msg_cls, topic, offered)
                     if pub.get_subscription_count() >= len(subs):
                         break
-                    session.executor.spin_once(timeout_sec=0.1)
+                    session.spin_once(0.1)
                 matched = pub.get_subscription_count()
                 if not matched:
                     print(f"topic {topic}: none of its {len(subs)} subscription(s) matched the QoS offered within "
@@ -693,7 +693,7 @@ def publish(topic: str, msg_type: str, values: str = "{}", once: bool = False, r
             while times == 0 or count < times:
                 now = time.monotonic()
                 if now < next_at:
-                    session.executor.spin_once(timeout_sec=min(0.05, next_at - now))
+                    session.spin_once(min(0.05, next_at - now))
                     continue
                 stamp = g.get_clock().now().to_msg()
                 for set_stamp in stamp_now:

@@ -14,7 +14,9 @@ from __future__ import annotations
 import array
 import math
 import os
+import signal
 import sys
+import threading
 import time
 from collections import deque
 from typing import Any, Optional
@@ -152,7 +154,12 @@ TOOL_TRANSPORTS = "UDPv4"
 
 
 class _Session:
-    """A Context, a hidden node and an executor, shut down on close()."""
+    """A Context, a hidden node and an executor, shut down on close().
+
+    While it is open, Ctrl-C only sets a flag, and :meth:`spin_once` raises ``KeyboardInterrupt`` itself
+    between spins.  Python's default handler raises it wherever the tool is, and inside rclpy's take of a
+    message pybind11 turns it into a ``RuntimeError`` ("Unable to convert call argument"): a traceback where
+    the command should end cleanly (the race ``fly`` met in CI, 2026-12-18)."""
 
     def __init__(self, purpose: str) -> None:
         global _node_counter
@@ -160,6 +167,8 @@ class _Session:
         self.context = Context()
         self.node = None
         self.executor = None
+        self._ctrl_c: list[bool] = []
+        self._sigint = None
         # only while the participant is made: a tool called inside a longer process (a test) leaves the
         # transports of the processes it starts later as they were
         user = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS")
@@ -171,6 +180,8 @@ class _Session:
                              enable_rosout=False)
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
+            if threading.current_thread() is threading.main_thread():  # only the main thread may set handlers
+                self._sigint = signal.signal(signal.SIGINT, lambda _signum, _frame: self._ctrl_c.append(True))
         except BaseException:
             self.close()
             raise
@@ -178,15 +189,26 @@ class _Session:
             if user is None:
                 del os.environ["FASTDDS_BUILTIN_TRANSPORTS"]
 
+    def spin_once(self, timeout_sec: float) -> None:
+        """One spin of the executor; ``KeyboardInterrupt`` once Ctrl-C was pressed (see the class)."""
+        if self._ctrl_c:
+            raise KeyboardInterrupt
+        self.executor.spin_once(timeout_sec=timeout_sec)
+        if self._ctrl_c:
+            raise KeyboardInterrupt
+
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
         while True:
             left = end - time.monotonic()
             if left <= 0:
                 return
-            self.executor.spin_once(timeout_sec=min(left, 0.1))
+            self.spin_once(min(left, 0.1))
 
     def close(self) -> None:
+        if self._sigint is not None:
+            signal.signal(signal.SIGINT, self._sigint)
+            self._sigint = None
         try:
             if self.executor is not None:
                 self.executor.shutdown()
@@ -302,7 +324,7 @@ def echo(topic: str, once: bool = False, field: Optional[str] = None, csv: bool 
                 print(f"topic {topic}: no message within {_fmt_s(timeout_s)} s",
                       file=sys.stderr, flush=True)
                 return 1
-            session.executor.spin_once(timeout_sec=0.1)
+            session.spin_once(0.1)
         return 0
     except INTERRUPTED:
         return 0
@@ -380,7 +402,7 @@ def hz(topic: str, window: int = 100, timeout_s: Optional[float] = None,
                 if stats is not None and state["count"] != state["printed_at"]:
                     state["printed_at"] = state["count"]
                     print(format_hz(stats), flush=True)
-            session.executor.spin_once(timeout_sec=0.05)
+            session.spin_once(0.05)
     except INTERRUPTED:
         return 0
     except BrokenPipeError:
