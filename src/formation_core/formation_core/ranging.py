@@ -132,6 +132,16 @@ def solver():
     return linalg().lstsq
 
 
+_POTRF: list = []  #: LAPACK's dpotrf and dpotrs, once looked up
+
+
+def cholesky_lapack():
+    """LAPACK's ``dpotrf`` and ``dpotrs`` for float64 (what ``scipy.linalg.cho_factor``/``cho_solve`` call)."""
+    if not _POTRF:
+        _POTRF.extend(linalg().get_lapack_funcs(("potrf", "potrs"), (np.zeros((1, 1)),)))
+    return _POTRF[0], _POTRF[1]
+
+
 def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
                 members: Optional[Sequence[int]] = None, layout: Optional["RangingLayout"] = None) -> dict[int, float]:
     """The least-norm estimate of how far each UAV's broadcast position is off its true one [m], from the
@@ -279,7 +289,7 @@ def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.n
     n = len(xy)
     if n < 2:
         return None
-    centred = xy - xy.mean(axis=0)
+    centred = xy - xy.sum(axis=0) / n  # xy.mean(axis=0), without its checks (the same sum and division)
     null = np.zeros((2 * n, 3))
     null[0::2, 0] = null[1::2, 1] = 1.0 / math.sqrt(n)
     null[0::2, 2], null[1::2, 2] = -centred[:, 1], centred[:, 0]
@@ -300,15 +310,20 @@ def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.n
     scale = float(normal.diagonal().max())
     if not scale > 0:
         return None
-    try:
-        factor = linalg().cho_factor(normal + scale * (null @ null.T), lower=True, check_finite=False)
-    except np.linalg.LinAlgError:
+    # LAPACK's potrf and potrs with the arguments scipy's cho_factor and cho_solve give them (the same numbers),
+    # without those wrappers' checks, a quarter of the solve at this size; the norms as numpy's (sqrt of x . x)
+    potrf, potrs = cholesky_lapack()
+    factor, info = potrf(normal + scale * (null @ null.T), lower=1, overwrite_a=0, clean=0)
+    if info != 0:  # > 0: not positive definite (cho_factor's LinAlgError)
         return None
-    if float(factor[0].diagonal().min()) ** 2 < RIGID_TOLERANCE * scale:
+    if float(factor.diagonal().min()) ** 2 < RIGID_TOLERANCE * scale:
         return None
-    x = linalg().cho_solve(factor, rhs_n, check_finite=False)
-    miss = float(np.linalg.norm(normal @ x - rhs_n))
-    if not miss <= RIGID_TOLERANCE * (scale * float(np.linalg.norm(x)) + float(np.linalg.norm(rhs_n))):
+    x, info = potrs(factor, rhs_n, lower=1, overwrite_b=0)
+    if info != 0:
+        return None
+    res = normal @ x - rhs_n
+    miss = math.sqrt(float(res.dot(res)))
+    if not miss <= RIGID_TOLERANCE * (scale * math.sqrt(float(x.dot(x))) + math.sqrt(float(rhs_n.dot(rhs_n)))):
         return None
     return x
 
