@@ -61,6 +61,7 @@ class LeanExecutor:
         self._slow_due = 0.0
         self._entities: tuple = ((), (), (), (), (), ())
         self._versions: Optional[tuple] = None
+        self._counter: Optional[list] = None
         self._handles: tuple = ((), (), (), (), ())
         self._at: tuple = ({}, {}, {}, {}, {})
 
@@ -69,13 +70,19 @@ class LeanExecutor:
         if node in self._nodes:
             return False
         self._nodes.append(node)
-        self._key = self._versions = None
+        self._nodes_changed()
         return True
 
     def remove_node(self, node) -> None:
         if node in self._nodes:
             self._nodes.remove(node)
-            self._key = self._versions = None
+            self._nodes_changed()
+
+    def _nodes_changed(self) -> None:
+        self._key = self._versions = None
+        # formation_ros.node.FormationNode.entity_changes, when every node counts in it
+        counters = {id(getattr(n, "entity_changes", None)): getattr(n, "entity_changes", None) for n in self._nodes}
+        self._counter = next(iter(counters.values())) if len(counters) == 1 else None
 
     def get_nodes(self) -> list:
         return list(self._nodes)
@@ -89,8 +96,13 @@ class LeanExecutor:
     def _gather(self) -> tuple:
         """The entities to wait on; the wait set is rebuilt only when they changed.  A node that counts
         its entity changes (``entities_version``, as :class:`formation_ros.node.FormationNode` does) is
-        not walked at every wake-up: an unchanged count means unchanged entities."""
-        versions = tuple(getattr(n, "entities_version", None) for n in self._nodes)
+        not walked at every wake-up: an unchanged count means unchanged entities; when every node counts them in
+        one process-wide counter too (``entity_changes``), only that one is read."""
+        counter = self._counter
+        if counter is not None:  # every node counts its changes in one process-wide counter: one number to read
+            versions = (len(self._nodes), counter[0])
+        else:
+            versions = tuple(getattr(n, "entities_version", None) for n in self._nodes)
         if versions == self._versions and None not in versions:
             return self._entities
         self._versions = versions

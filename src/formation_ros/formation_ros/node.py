@@ -176,6 +176,10 @@ def make_executor(context=None):
     raise ParameterError(f"FORMATION_EXECUTOR: got {kind!r}; allowed: single, lean, events")
 
 
+#: every FormationNode's entity changes in this process (FormationNode.entity_changes)
+ENTITY_CHANGES = [0]
+
+
 class FormationNode(Node):
     """A Node whose publishers and subscriptions carry no QoS-event handlers, with its health.
 
@@ -213,9 +217,13 @@ class FormationNode(Node):
     #: incremented whenever the node creates or destroys a subscription, timer, service, client, guard
     #: condition or waitable, so the lean executor rebuilds its wait set only then (formation_ros.executor)
     entities_version = 0
+    #: the same changes counted for every FormationNode of the process at once: an executor of a pod's 100 nodes
+    #: reads one number at a wake-up instead of 100 (formation_ros.executor.LeanExecutor._gather)
+    entity_changes = ENTITY_CHANGES
 
     def _entities_changed(self, result):
         self.entities_version += 1
+        ENTITY_CHANGES[0] += 1
         return result
 
     def create_subscription(self, *args, **kwargs):
@@ -332,6 +340,15 @@ class FormationNode(Node):
         (formation_ros.podlink.PodLink.settle)."""
         if self.pod_link is not None:
             self.pod_link.settle(fn)
+        else:
+            fn()
+
+    def after_answer(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` once what this node published is out: with the pod transport once the pod has sent its
+        batch (formation_ros.podlink.PodLink.after_flush), else now (a publish goes out at once).  For work a
+        lockstep answer does not need, done while the simulator integrates the next step."""
+        if self.pod_link is not None:
+            self.pod_link.after_flush(fn)
         else:
             fn()
 

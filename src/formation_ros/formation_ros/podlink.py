@@ -106,6 +106,7 @@ class PodLink:
                                    qos.STREAM) for p in self.peers]
         self._depth = 0  # > 0 while the pod delivers a batch
         self._pending: dict[Callable, None] = {}  # what the nodes asked to run once the batch is delivered
+        self._after: dict[Callable, None] = {}  # ... and once it is sent (after_flush)
         self._cmds, self._arrays = PodAnswers(), PodIndices()
         self._cmds.pod = self._arrays.pod = pod
         self.sent = {"commands": 0, "arrays": 0, "messages": 0}
@@ -143,6 +144,15 @@ class PodLink:
         else:
             fn()
 
+    def after_flush(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` once the pod has sent what its nodes published (the end of the next :meth:`flush`): work
+        the lockstep answers do not wait for, such as a monitor's ranging solve
+        (formation_core.fdi.monitor.MonitorCore.settle_ranging), done while the simulator integrates."""
+        self._after[fn] = None
+        if not self._triggered:
+            self._triggered = True
+            self.guard.trigger()
+
     def _run_pending(self) -> None:
         while self._pending:
             fns = list(self._pending)
@@ -168,7 +178,15 @@ class PodLink:
 
     def flush(self) -> None:
         """Deliver what the pod's nodes published to the pod's readers (what they publish meanwhile too), then
-        send it out: one ``PodIndices`` (when a monitor published) and one ``PodAnswers``."""
+        send it out: one ``PodIndices`` (when a monitor published) and one ``PodAnswers``; then run what the
+        nodes asked to run after it (:meth:`after_flush`)."""
+        self._send()
+        while self._after:
+            after, self._after = self._after, {}
+            for fn in after:
+                fn()
+
+    def _send(self) -> None:
         answers, arrays = self._cmds, self._arrays
         answers.uav_ids, answers.commands, arrays.arrays = [], [], []
         answers.monitor_ids, answers.monitor_stamps = [], []

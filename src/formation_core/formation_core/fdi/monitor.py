@@ -243,6 +243,7 @@ class MonitorCore:
         self._carry: dict[int, float] = {}  #: suspects carried over the last isolation -> since when over [s]
         #: the ranging evidence of the last step (formation_core.ranging): UAV -> (fix offset [m], seconds over)
         self.ranging: dict[int, tuple[float, float]] = {}
+        self._ranging_due: Optional[tuple] = None  #: the inputs of the last step's, until settle_ranging()
         #: conformance method: each judged UAV's obedience to its law (fdi/conformance.py) and this step's vectors
         self.conformance = (Conformance(reference, gains, vehicle, dt_s, substeps, config.window_s,
                                         config.smooth_s, wind=config.wind_compensation, pool=self.twins.predictions,
@@ -284,6 +285,7 @@ class MonitorCore:
                states: Mapping[int, np.ndarray], stale: Sequence[int] = ()) -> Optional[Isolation]:
         """Isolate from the entries all monitors shared (owner -> (epoch, entries)) and reconnect;
         ``stale``: the peers left out of ``shared`` as stale or missing (real time)."""
+        self.settle_ranging()
         if not self.config.enabled:
             return None
         cause = "indices"
@@ -342,12 +344,27 @@ class MonitorCore:
 
     def update_ranging(self, now_s: float, states: Mapping[int, np.ndarray], ranges: Optional[Ranges]) -> None:
         """This step's ranging evidence: each UAV's fix offset estimated from ``ranges`` against the broadcast
-        ``states``, over the UAVs of the graph (formation_core.ranging), and how long it has been over."""
+        ``states``, over the UAVs of the graph (formation_core.ranging), and how long it has been over.
+
+        Only its inputs are taken now; the solve waits for :meth:`settle_ranging`.  The evidence of step ``k``
+        counts first in the decision of step ``k + 1``, so a node solves it after its answer of step ``k`` is
+        out, while the simulator integrates the next step (fdi_monitor), instead of ahead of the answer.
+        Whatever needs it settles it first (the next step, :meth:`decide`, :meth:`hear`), in the order it had
+        before, so the numbers do not change."""
+        self.settle_ranging()
         if ranges is None or not len(ranges) or not self.config.enabled or self.uav in self.removed:
             self.ranging = {}
             return
-        offsets = self.offsets.get(ranges, states, [u for u in sorted(self.rows) if u not in self.removed
-                                                    and u in states])
+        self._ranging_due = (now_s, ranges, states, [u for u in sorted(self.rows) if u not in self.removed
+                                                     and u in states])
+
+    def settle_ranging(self) -> None:
+        """Solve the ranging evidence :meth:`update_ranging` took the inputs of, if it has not been."""
+        due, self._ranging_due = self._ranging_due, None
+        if due is None:
+            return
+        now_s, ranges, states, members = due
+        offsets = self.offsets.get(ranges, states, members)
         thr = self.config.ranging_threshold_m
         self.ranging = {u: (off, self.persistence.update(("ranging", u), off >= thr, now_s))
                         for u, off in offsets.items()}
@@ -453,6 +470,7 @@ class MonitorCore:
     def hear(self, notices: Sequence[FailureNotice]) -> bool:
         """Real time: the peers' announced isolations (formation_core.fdi.agreement); True when the
         history this monitor follows changed (its graph, timers and prediction then restart)."""
+        self.settle_ranging()
         if self.agreement.offer(n.decision for n in notices) is None:
             return False
         self._follow()
@@ -544,6 +562,7 @@ class MonitorCore:
         ``flown``: UAV -> the step of the agent command it flew over the last period, as the broadcast reports it
         (real time, where a late command leaves the one before it in force: fdi/conformance.py); None or a
         UAV left out: the step before, as in lockstep."""
+        self.settle_ranging()  # the last step's evidence, if its node has not solved it since (update_ranging)
         k = step_index(now_s, self.dt_s)
         heard: tuple[int, ...] = ()
         if self.local:
