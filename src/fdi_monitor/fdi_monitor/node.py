@@ -259,8 +259,9 @@ class MonitorNode(FormationNode):
         self.index_pub.publish(cv.index_array_msg(IndexArray(self.uav, step.epoch, self.core.config.method, t,
                                                              step.entries, step.leaving, step.row, step.removed)))
         self.steps.add_shared(self.uav, k, (step.epoch, step.entries, step.leaving, step.row, step.removed))
-        # the step's ranging evidence counts first at the next step: solved once the answer is out
-        self.after_answer(self.core.settle_ranging)
+        # the step's ranging evidence and the next predictions count first at the next step: made once the
+        # answer is out, while the simulator integrates (MonitorCore.settle)
+        self.after_answer(self.core.settle)
         if step.left:
             self.get_logger().info(f"t={t:.2f} s: UAV(s) {list(step.left)} left the formation; now receive from "
                                    f"{self.core.neighbours}")

@@ -255,6 +255,35 @@ def test_the_ranges_timer_goes_on_over_an_isolation_on_other_evidence():
     assert sc.fdi.buffer_s <= got.isolations[1].time_s - 2.0 <= sc.fdi.buffer_s + 2.0
 
 
+def test_solving_the_ranges_and_predictions_once_the_answer_is_out_changes_no_number(monkeypatch):
+    """A node solves a step's ranging evidence and flies the conformance index's next predictions after its
+    answer is out (MonitorCore.settle right after the step); ``sim`` leaves both to the next step, which settles
+    them first: the same isolations, entries and states.  A sensor_bias (isolated by the ranges) and a silent UAV
+    (whose isolation resets the timers)."""
+    from formation_core.fdi.monitor import MonitorCore
+
+    sc = SC.with_overrides(noise_sigma_m=0.1, duration_s=10.0,
+                           failures=[S.Failure(2, 2.0, "sensor_bias"), S.Failure(3, 4.0, "radio_loss")])
+    lazy = batch.run(sc)
+    step = MonitorCore.step
+    solved_late = []
+
+    def eager(self, *args, **kwargs):
+        out = step(self, *args, **kwargs)
+        solved_late.append(self._ranging_due is not None and bool(self.conformance.pool._asked))
+        self.settle()
+        assert self._ranging_due is None and not self.conformance.pool._asked
+        return out
+
+    monkeypatch.setattr(MonitorCore, "step", eager)
+    now = batch.run(sc)
+    assert any(solved_late)  # the step left its solve to later
+    assert [(i.failed, i.cause) for i in lazy.isolations] == [(3, "silence"), (2, "ranging")]
+    assert [(i.failed, i.time_s, i.cause) for i in now.isolations] == \
+        [(i.failed, i.time_s, i.cause) for i in lazy.isolations]
+    assert now.fdi == lazy.fdi and np.array_equal(now.states, lazy.states)
+
+
 def test_without_ranges_a_sensor_bias_is_never_seen():
     sc = SC.with_overrides(noise_sigma_m=0.1, failures=[S.Failure(2, 2.0, "sensor_bias")], duration_s=20.0)
     blind = batch.run(dataclasses.replace(sc, ranging=RangingConfig(enabled=False)))

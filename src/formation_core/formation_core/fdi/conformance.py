@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from functools import partial
 from typing import Mapping, Optional, Sequence
 
 import numpy as np
@@ -204,7 +205,9 @@ class Conformance:
             key = keys[j] = (id(self._tracks.get(j)), k, self.window, row, seen, m, needed.tobytes())
             if not self.pool.has(key):
                 times = {u: step_time(m, self.dt_s) for u in row} if m != k else None
-                self.pool.ask(k, key, self._restarted(j, states[j]), self._command(t_s, j, row, needed, times))
+                # made when the pool flies them, which a node does once its answer is out (settle)
+                self.pool.ask(k, key, partial(restarted, self._tracks.get(j), states[j], self.window),
+                              partial(self._command, t_s, j, row, needed, times))
         self._keys, self._valid, self._asks = keys, valid, asks
         return out
 
@@ -217,12 +220,12 @@ class Conformance:
 
     def _restarted(self, j: int, fix: np.ndarray) -> np.ndarray:
         """``j``'s predictions, the oldest dropped once ``W`` old, and a new one from its ``fix``."""
-        track = self._tracks.get(j)
-        start = np.asarray(fix, dtype=float)[None, :]
-        if track is None:
-            return start
-        keep = track[-(self.window - 1):] if self.window > 1 else track[:0]
-        return np.concatenate([keep, start])
+        return restarted(self._tracks.get(j), fix, self.window)
+
+    def settle(self) -> None:
+        """Fly the predictions asked of the pool this step, if no monitor of the pool has (the next step flies
+        them otherwise): a node calls it once its answer is out (formation_core.fdi.monitor.MonitorCore.settle)."""
+        self.pool.fly_asked(self)
 
     def _command(self, t_s: float, j: int, row: tuple, needed: np.ndarray,
                  sample_times: Optional[Mapping[int, float]] = None) -> np.ndarray:
@@ -273,6 +276,16 @@ class Conformance:
         return since
 
 
+def restarted(track: Optional[np.ndarray], fix: np.ndarray, window: int) -> np.ndarray:
+    """The predictions ``track`` (None: none yet), the oldest dropped once ``window`` old, and a new one from
+    ``fix``."""
+    start = np.asarray(fix, dtype=float)[None, :]
+    if track is None:
+        return start
+    keep = track[-(window - 1):] if window > 1 else track[:0]
+    return np.concatenate([keep, start])
+
+
 def interpolate(a: Mapping[int, np.ndarray], b: Mapping[int, np.ndarray], w: float) -> dict[int, np.ndarray]:
     """The states ``w`` of the way from ``a`` to ``b`` (the heading the short way round), UAVs in both."""
     out = {}
@@ -303,8 +316,9 @@ class PredictionPool:
     def has(self, key: tuple) -> bool:
         return key in self.tracks or key in self._asked
 
-    def ask(self, k: int, key: tuple, track: np.ndarray, command: np.ndarray) -> None:
-        """Fly ``track`` one period under ``command`` (at step ``k``) before it is next asked for."""
+    def ask(self, k: int, key: tuple, track, command) -> None:
+        """Fly ``track`` one period under ``command`` (at step ``k``) before it is next asked for; either may be
+        a function of nothing that gives it, called when the pool flies (after the lockstep answer, in a node)."""
         self._asked[key] = (track, command)
         self._steps.setdefault(k, []).append(key)
         for old in [s for s in self._steps if s < k - 1]:
@@ -315,8 +329,20 @@ class PredictionPool:
     def get(self, key: tuple, flyer: Conformance) -> np.ndarray:
         """The predictions of ``key``, flown (with everything else asked) by ``flyer`` if not yet."""
         if key not in self.tracks:
-            keys = list(self._asked)
-            flown = flyer.fly([self._asked[q][0] for q in keys], [self._asked[q][1] for q in keys])
-            self.tracks.update(zip(keys, flown))
-            self._asked.clear()
+            self.fly_asked(flyer)
         return self.tracks[key]
+
+    def fly_asked(self, flyer: Conformance) -> None:
+        """Fly everything asked and not yet flown, in one call of ``flyer.fly``."""
+        if not self._asked:
+            return
+        keys = list(self._asked)
+        asked = [self._asked[q] for q in keys]
+        flown = flyer.fly([_made(track) for track, _ in asked], [_made(command) for _, command in asked])
+        self.tracks.update(zip(keys, flown))
+        self._asked.clear()
+
+
+def _made(value):
+    """``value``, or what it gives when it is a function (PredictionPool.ask)."""
+    return value() if callable(value) else value

@@ -358,6 +358,15 @@ class MonitorCore:
         self._ranging_due = (now_s, ranges, states, [u for u in sorted(self.rows) if u not in self.removed
                                                      and u in states])
 
+    def settle(self) -> None:
+        """The work of the last step that its answer (its entries and decision) did not need: the ranging
+        evidence (:meth:`settle_ranging`) and, with the conformance index, the next predictions of the pool
+        (fdi/conformance.py).  A node calls it once its answer is out; otherwise the next step does it, with
+        the same numbers."""
+        self.settle_ranging()
+        if self.conformance is not None:
+            self.conformance.settle()
+
     def settle_ranging(self) -> None:
         """Solve the ranging evidence :meth:`update_ranging` took the inputs of, if it has not been."""
         due, self._ranging_due = self._ranging_due, None
