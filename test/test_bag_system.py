@@ -250,6 +250,31 @@ def test_use_sim_time_stamps_with_clock(ros_node, ros_process, recorder_exe, tmp
     assert sum(t >= 1000 * 10**9 for t in stamps) >= 5
 
 
+def test_exclude_regex_leaves_out_the_topics_it_matches_whole(ros_node, ros_process, recorder_exe, tmp_path):
+    """``-a --exclude-regex``, as ``ros2 bag record``: what ``fly --transport pod`` records without the per-UAV
+    odometry; the match is of the whole name (``/chatter_more`` is recorded)."""
+    node = ros_node.node
+    pubs = {t: node.create_publisher(String, t, QoSProfile(depth=10)) for t in (CHATTER, CHATTER + "_more", LATCHED)}
+    bag_dir = tmp_path / "bag"
+    rec = ros_process([recorder_exe, "-a", "--exclude-regex", f"{CHATTER}|{LATCHED}", "-o", bag_dir],
+                      log_name="bag_recorder")
+    ros_node.spin_until(lambda: node.count_subscribers(CHATTER + "_more") > 0, 15.0,
+                        "the recorder to subscribe to the topic not excluded", [rec])
+    for _ in range(5):
+        for pub in pubs.values():
+            pub.publish(String(data="x"))
+        spin_for(ros_node, 0.1)
+    spin_for(ros_node, 0.5)
+    assert node.count_subscribers(CHATTER) == 0 and node.count_subscribers(LATCHED) == 0
+    assert rec.stop() == 0
+    assert {t["name"] for t in info(bag_dir)["topics"]} == {CHATTER + "_more"}
+
+    bad = ros_process([recorder_exe, "-a", "--exclude-regex", "(", "-o", tmp_path / "bag2"], log_name="bad")
+    assert bad.wait(timeout_s=20.0) == 2
+    assert "--exclude-regex" in bad.log_text() and "'('" in bad.log_text(), bad.log_text()
+    assert not (tmp_path / "bag2").exists()
+
+
 def test_recorder_refuses_existing_output_dir(ros_process, recorder_exe, tmp_path):
     bag_dir = tmp_path / "existing"
     bag_dir.mkdir()

@@ -132,6 +132,9 @@ def test_every_layout_flies_the_same_numbers_as_the_in_process_run(tmp_path, lay
     per_pod = ("name: /pods/pod1/answers\n" in meta, "name: /pods/pod1/fdi/index\n" in meta)
     assert (per_uav, per_pod) == (((True, True), (False, False)) if transport == "topics" else
                                   ((False, False), (True, True)))
+    # with the pod transport nobody subscribed to a UAV's odometry: neither sent nor recorded (the states above
+    # came from the broadcast, which carries the same values)
+    assert ("name: /uav3/odom\n" in meta) == (transport == "topics")
     # the broadcast says which agent command each UAV flew over the period before: in lockstep, that of the
     # step before (none before the first; a stopped vehicle's agent still commands)
     from formation_tools.bags.read import read_messages
@@ -140,6 +143,27 @@ def test_every_layout_flies_the_same_numbers_as_the_in_process_run(tmp_path, lay
              for _t, _ty, _ns, m in read_messages(run_dir / "bag", topics=[names.STATES])}
     assert len(flown) == sc.n_steps + 1 and flown[0] == {}
     assert all(flown[k] == dict.fromkeys(range(1, 7), k - 1) for k in range(1, sc.n_steps + 1))
+
+
+@pytest.mark.timeout(300)
+def test_with_the_pod_transport_a_uav_s_odometry_goes_to_whoever_subscribes(tmp_path):
+    """No node of a pod-transport flight reads ``/uavN/odom``, so the simulator sends it only to a subscriber:
+    ``topic echo /uav3/odom`` during the flight still gets UAV 3's odometry."""
+    fly, run_dir = start_fly(tmp_path, "--layout", "pods", "--transport", "pod", "--fail", "none",
+                             "--duration", "600")
+    try:
+        deadline = time.monotonic() + 180
+        while "t = " not in fly.log_text():  # the flight's first progress line: it flies
+            assert fly.running and time.monotonic() < deadline, fly.log_tail(40)
+            time.sleep(0.2)
+        echo = subprocess.run([sys.executable, "-m", "formation_tools.cli", "topic", "echo", "/uav3/odom", "--once",
+                               "--timeout", "60"], capture_output=True, text=True, timeout=120)
+        assert echo.returncode == 0, echo.stderr
+        assert "child_frame_id: uav3/base_link" in echo.stdout, echo.stdout
+    finally:
+        if fly.running:
+            fly.popen.send_signal(signal.SIGINT)
+        fly.wait(timeout_s=120)
 
 
 def fly_under_load(tmp_path: Path, busy_loops: int, timeout_s: float, *args: str) -> Path:

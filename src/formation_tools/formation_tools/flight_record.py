@@ -86,12 +86,30 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     dropped: Counter = Counter()  # topic -> samples not taken: malformed, or a second one of a step
     with open_reader(bag_dir) as reader:  # the pod transport's messages (fly --transport pod), by pod
         pod_topics = [c.topic for c in reader.connections if names.pod_of_topic(c.topic) is not None]
+        recorded = {c.topic for c in reader.connections}
+    if truth_topic is names.odom_topic and names.STATES in recorded \
+            and not any(names.odom_topic(u) in recorded for u in ids):
+        # a flight with the pod transport records no odometry (fly.ODOMETRY_REGEX): the broadcast carries its values
+        for u in ids:
+            del by_topic[names.odom_topic(u)]
+        by_topic[names.STATES] = ("states", 0)
     for topic, _type, _t_ns, msg in _per_uav(read_messages(bag_dir, topics=list(by_topic) + pod_topics), ids):
         if msg is None:  # a malformed pod message, or an entry of a UAV not of the flight
             dropped[topic] += 1
             continue
         kind, u = by_topic[topic]
-        if kind in ("truth", "cmd"):
+        if kind == "states":
+            try:
+                k = cv.grid_step(msg.header.stamp, sc.dt_s)
+                states = cv.states_of(msg, ids)
+            except BadMessage:
+                dropped[topic] += 1
+                continue
+            if k in truth:  # a second broadcast of the step: the first is the simulator's
+                dropped[topic] += 1
+            else:
+                truth[k] = states
+        elif kind in ("truth", "cmd"):
             # the recorded samples are what the nodes received, foreign or malformed ones included:
             # a step's first well-formed sample is the simulator's (or the agent's), the rest are counted
             try:

@@ -239,6 +239,10 @@ def _children_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
+#: the per-UAV odometry topics, which the recorder leaves out of a flight with the pod transport
+ODOMETRY_REGEX = r"/uav[0-9]+/odom"
+
+
 def check_transport(layout: str, transport: str) -> None:
     """Raise :class:`ConfigError` unless ``transport`` is one of :data:`formation_ros.names.TRANSPORTS` and, for
     ``pod``, the layout is ``pods``."""
@@ -330,8 +334,11 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
 
     def start_held() -> None:
         env, release = release_env("bag_recorder")
+        # with the pod transport nobody in the flight reads a UAV's odometry (the broadcast carries its values), so
+        # the simulator publishes it only to a subscriber (a user's echo): the bag keeps the broadcast instead
+        lean = ["--exclude-regex", ODOMETRY_REGEX] if transport == "pod" else []
         flight.recorder = RosProcess(flight.on_host(SIM_HOST, [find_executable("formation_tools", "bag_recorder"), "-a",
-                                                               "-o", str(run_dir / "bag")]),
+                                                               *lean, "-o", str(run_dir / "bag")]),
                                      log_dir / "bag_recorder.log", env=env, stack_dump_on_kill=True).start()
         held.append((flight.recorder, release))
         args = ["--ros-args", "--params-file", str(params)]

@@ -291,7 +291,9 @@ class SimNode(FormationNode):
         for r, u in enumerate(self.ids):
             if self.truth_pubs:
                 self.truth_pubs[u].publish(cv.odometry_msg(u, self.world.states[r], t, self.truth_msgs[u]))
-            if u not in self.silent:
+            # with the pod transport no node reads a UAV's odometry (the broadcast carries the same values): it is
+            # sent only while something subscribes to it (a user's topic echo), and the recorder leaves it out
+            if u not in self.silent and (not self.pods or self.odom_pubs[u].get_subscription_count()):
                 self.odom_pubs[u].publish(cv.odometry_msg(u, obs[r], t, self.odom_msgs[u]))
         if not self.pods:
             self.publish_states(t, obs)

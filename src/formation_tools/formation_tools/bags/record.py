@@ -96,6 +96,9 @@ class BagRecorder(Node):
         left out unless named in ``topics``.
     use_sim_time
         Timestamps from /clock instead of the wall clock (``ros2 bag record --use-sim-time``).
+    exclude_regex
+        With ``all_topics``: the topics whose whole name matches are not recorded unless named in ``topics``
+        (``ros2 bag record --exclude-regex``).
 
     The receive time of the node's clock, in ns, is each message's log time. Messages are
     written from the subscription callbacks. Call :meth:`close` (in a ``finally``) to write
@@ -106,12 +109,13 @@ class BagRecorder(Node):
                  use_sim_time: bool = False, node_name: str = "bag_recorder",
                  context: Optional[Context] = None,
                  discovery_period_s: float = DISCOVERY_PERIOD_S,
-                 store: Optional[Typestore] = None) -> None:
+                 store: Optional[Typestore] = None, exclude_regex: Optional[str] = None) -> None:
         overrides = [Parameter("use_sim_time", value=True)] if use_sim_time else None
         super().__init__(node_name, context=context, parameter_overrides=overrides)
         self.output = Path(output)
         self.all_topics = all_topics
         self.requested = {self.resolve_topic_name(t) for t in topics}
+        self.exclude = re.compile(exclude_regex) if exclude_regex else None
         self.store = store if store is not None else typestore()
         self.recordings: dict[str, _Recording] = {}
         self._skipped: set[str] = set()  # topics warned about once (unknown type, ...)
@@ -142,6 +146,8 @@ class BagRecorder(Node):
         if topic in self.requested:
             return True
         if not self.all_topics or topic in DEFAULT_EXCLUDED_TOPICS:
+            return False
+        if self.exclude is not None and self.exclude.fullmatch(topic):
             return False
         return not any(part.startswith("_") for part in topic.split("/"))
 
@@ -333,9 +339,20 @@ def _parser(prog: str = "bag_recorder") -> argparse.ArgumentParser:
                         "/parameter_events and hidden topics unless named)")
     p.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",
                    help="bag directory to create (must not exist)")
+    p.add_argument("--exclude-regex", metavar="REGEX", type=_regex,
+                   help="with -a: leave out the topics whose whole name matches REGEX (as ros2 bag record)")
     p.add_argument("--use-sim-time", action="store_true",
                    help="timestamp messages with /clock time instead of the wall clock")
     return p
+
+
+def _regex(text: str) -> str:
+    """An ``--exclude-regex`` value, checked: a bad one names itself and why."""
+    try:
+        re.compile(text)
+    except re.error as exc:
+        raise argparse.ArgumentTypeError(f"got {text!r}: not a regular expression ({exc})") from None
+    return text
 
 
 def _drain(executor, recorder: BagRecorder, max_s: float = 0.25) -> None:
@@ -378,7 +395,7 @@ def record_main(argv: Optional[Sequence[str]] = None, prog: str = "bag_recorder"
     started = time.monotonic()
     try:
         recorder = BagRecorder(args.output, args.topics, args.all,
-                               use_sim_time=args.use_sim_time, context=context)
+                               use_sim_time=args.use_sim_time, context=context, exclude_regex=args.exclude_regex)
         announce_up()
         executor.add_node(recorder)
         # One discovery period, so that -a has seen the topics already up.
