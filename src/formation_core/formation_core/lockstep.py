@@ -337,10 +337,14 @@ class MonitorSteps:
         """Is ``uav`` silent at step ``k`` (absent from the broadcast of step ``k`` or before)?"""
         return uav in self.silent_from and self.silent_from[uav] <= k
 
-    def _present(self, k: int) -> list:
+    def _present(self, k: int) -> Sequence[int]:
+        if not self.silent_from:  # the common case, several times a step for every monitor of a pod
+            return self.observed
         return [u for u in self.observed if not self.silent(u, k)]
 
-    def _sharing(self, k: int) -> list:
+    def _sharing(self, k: int) -> Sequence[int]:
+        if not self.silent_from:
+            return self.monitors
         return [u for u in self.monitors if not self.silent(u, k)]
 
     def add_odometry(self, uav: int, k: int, state, failing: Optional[dict] = None) -> bool:

@@ -440,17 +440,32 @@ def clock_s(msg: Any) -> float:
     return stamp_s(msg.clock)
 
 
-def diagnostics_msg(health: Health, stamp: Any) -> DiagnosticArray:
+def diagnostics_msg(health: Health, stamp: Any, held: Optional[dict] = None) -> DiagnosticArray:
     """A node's :class:`Health` as one ``diagnostic_msgs/DiagnosticStatus`` (WARN once it dropped messages
-    or while it has a warning)."""
-    arr = DiagnosticArray()
+    or while it has a warning).  ``held``: a dict the caller keeps between its reports, in which the message and
+    its ``KeyValue``s are kept and filled again (a pod's 100 nodes report every second, and making 1,500
+    ``KeyValue``s was most of it); the caller must have published the last one first."""
+    if held is None:
+        held = {}
+    arr = held.get("arr")
+    if arr is None:
+        arr = held["arr"] = DiagnosticArray()
+        arr.status = [DiagnosticStatus()]
+    pairs = held.setdefault("pairs", {})
     arr.header.stamp = stamp
-    st = DiagnosticStatus()
+    st = arr.status[0]
     st.name = st.hardware_id = health.name
     st.level = DiagnosticStatus.WARN if health.dropped() or health.warning else DiagnosticStatus.OK
     st.message = health.summary()
-    st.values = [KeyValue(key=k, value=v) for k, v in health.items()]
-    arr.status = [st]
+    values = []
+    for k, v in health.items():
+        kv = pairs.get(k)
+        if kv is None:
+            kv = pairs[k] = KeyValue(key=k, value=v)
+        elif kv.value != v:
+            kv.value = v
+        values.append(kv)
+    st.values = values
     return arr
 
 

@@ -204,6 +204,7 @@ class FormationNode(Node):
         self.health = Health(health_name or self.get_fully_qualified_name().lstrip("/"))
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_pub = self.pub(DiagnosticArray, DIAGNOSTICS, qos.STATUS)
+        self._diag_held: dict = {}  # the health report's message, filled again at each report (diagnostics_msg)
         self._ready_timer = None
         self._report: Optional[Callable[[], None]] = None
         self._guarded: dict[str, tuple[str, Any]] = {}  # topic -> (its designed writer, the subscription)
@@ -451,7 +452,7 @@ class FormationNode(Node):
             self.health.values["cpu_s"] = f"{time.process_time():.3f}"  # this process's, all threads
             self.health.values["pid"] = str(os.getpid())
             self.check_writers()
-            msg = cv.diagnostics_msg(self.health, self.get_clock().now().to_msg())
+            msg = cv.diagnostics_msg(self.health, self.get_clock().now().to_msg(), self._diag_held)
             if _health_batch and not last:
                 _health_batch[0].add(self, msg)
             else:

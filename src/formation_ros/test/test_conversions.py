@@ -251,6 +251,22 @@ def test_diagnostics_carry_every_counter_and_value_and_warn_on_drops():
     assert cv.diagnostic_values(msg)["uav1/uav_agent"]["dropped_odom"] == "1"
 
 
+def test_a_health_report_filled_again_in_the_held_message_says_what_a_new_one_says():
+    h = Health("uav2/fdi_monitor")
+    held: dict = {}
+    for step in range(3):
+        h.count("steps")
+        h.values["epoch"] = str(step // 2)
+        if step == 2:
+            h.drop("states", "/formation/states: NaN")
+            h.values["isolated"] = "5"
+        again = cv.diagnostics_msg(h, cv.time_msg(float(step)), held)
+        fresh = cv.diagnostics_msg(h, cv.time_msg(float(step)))
+        assert again is held["arr"] and again == fresh  # the same message, and the same content as a new one
+        assert cv.diagnostic_values(again)["uav2/fdi_monitor"]["steps"] == str(step + 1)
+    assert set(held["pairs"]) == {"steps", "epoch", "dropped_states", "isolated"}
+
+
 @pytest.mark.parametrize("name", ["nav_msgs/msg/Odometry", "nav_msgs/Odometry"])
 def test_a_message_type_name_gives_its_class(name):
     from nav_msgs.msg import Odometry
