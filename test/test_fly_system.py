@@ -152,12 +152,10 @@ def test_with_the_pod_transport_a_uav_s_odometry_goes_to_whoever_subscribes(tmp_
     fly, run_dir = start_fly(tmp_path, "--layout", "pods", "--transport", "pod", "--fail", "none",
                              "--duration", "600")
     try:
-        deadline = time.monotonic() + 180
-        while "t = " not in fly.log_text():  # the flight's first progress line: it flies
-            assert fly.running and time.monotonic() < deadline, fly.log_tail(40)
-            time.sleep(0.2)
+        # at once: the echo waits for the simulator's publisher, then for the first step flown after it subscribed
         echo = subprocess.run([sys.executable, "-m", "formation_tools.cli", "topic", "echo", "/uav3/odom", "--once",
-                               "--timeout", "60"], capture_output=True, text=True, timeout=120)
+                               "--timeout", "150"], capture_output=True, text=True, timeout=200)
+        assert fly.running, fly.log_tail(40)
         assert echo.returncode == 0, echo.stderr
         assert "child_frame_id: uav3/base_link" in echo.stdout, echo.stdout
     finally:
