@@ -189,6 +189,40 @@ def test_a_missing_parameter_is_named(ros_process, tmp_path):
     assert "parameter 'slots_m' is required" in proc.log_text()
 
 
+def test_a_simulator_whose_participants_are_another_flight_s_refuses_when_it_finds_that_flight_late(
+        ros_process, ros_node, params_file):
+    """A simulator started on a taken domain saw every participant ready (the other flight's transient-local
+    announcements) but not, in its look before flying, the other simulator's /clock: under the suite's load that
+    discovery once took longer than the look, and the intruder flew its 80 s beside the flight. In lockstep it goes on
+    looking while step 0 waits for answers that never come, and refuses (exit 3) once it sees the other /clock."""
+    import time
+
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    from formation_msgs.msg import LockstepAck
+    from formation_ros import conversions as cv
+    from formation_ros import names, qos
+
+    sc = S.load("paper")
+    ready = [ros_node.node.create_publisher(LockstepAck, names.LOCKSTEP_READY, qos.EVENTS)
+             for _ in range(2 * len(sc.ids))]
+    for pub, name in zip(ready, [names.agent_name(u) for u in sc.ids] + [names.monitor_name(u) for u in sc.ids]):
+        pub.publish(cv.ack_msg(name, 0))  # "another flight's" participants, all ready, none answering
+    proc = ros_process(node_argv("sim_world", params_file, None, "-p", "wait_for_recorder:=false"))
+    deadline = time.monotonic() + 60
+    while "participants ready; flying" not in proc.log_text():  # its look found no other /clock: there is none yet
+        proc.check_alive()
+        assert time.monotonic() < deadline, proc.log_tail(20)
+        ros_node.executor.spin_once(timeout_sec=0.1)
+    ros_node.node.create_publisher(ClockMsg, names.CLOCK, qos.CLOCK)  # the other simulator, discovered late
+    while proc.running and time.monotonic() < deadline:
+        ros_node.executor.spin_once(timeout_sec=0.1)
+    code = proc.wait(timeout_s=5)
+    log = proc.log_text()
+    assert code == 3 and "found while step 0 waited for its answers" in log, log
+    assert "t=0.05 s" not in log and "Traceback" not in log  # it never flew past step 0
+
+
 def test_topic_echo_of_odometry_parses_back_to_its_fields(ros_process, ros_node):
     import sys
 

@@ -33,6 +33,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProf
 
 LIVELINESS_LEASE_S = 2.0  #: the stream writers' liveliness lease [s] (asserted by DDS, not by Python)
 STREAM_DEPTH = 100        #: the stream writers' history (5 s of a 20 Hz stream)
+#: how long a look for another flight on a domain lasts [s]: Fast DDS repeats a participant's
+#: announcement every 3 s after its first burst, so a shorter look can miss a flight (2 s did, in
+#: ``fly`` once and in ``sim_world`` once, on a loaded machine)
+DISCOVERY_S = 4.0
 
 
 def _stream(depth: int) -> QoSProfile:

@@ -215,10 +215,10 @@ class FlightError(RuntimeError):
     """A flight that cannot start (another simulator on its domain); nothing was started."""
 
 
-def other_simulator(node: Node, wait_s: float = 4.0) -> list[str]:
+def other_simulator(node: Node, wait_s: float = qos.DISCOVERY_S) -> list[str]:
     """What of another flight ``node`` sees on its domain after ``wait_s`` of discovery: a ``/clock``
-    publisher, the ``/sim/inject_failure`` service.  Fast DDS repeats a participant's announcement
-    every 3 s after its first burst, so a look shorter than that can miss a flight (2 s did, once)."""
+    publisher, the ``/sim/inject_failure`` service (:data:`formation_ros.qos.DISCOVERY_S` says why
+    that long)."""
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     deadline = time.monotonic() + wait_s

@@ -65,8 +65,11 @@ from formation_ros.params import declare_sim
 WARM_UP_STEPS = 10
 #: how long the simulator looks for another simulator's /clock before it flies, counted from its
 #: start [s]: an existing flight's transient-local ready messages can arrive before its /clock
-#: writer is discovered, so "every participant is ready" alone does not mean discovery has settled
-DISCOVERY_S = 2.0
+#: writer is discovered, so "every participant is ready" alone does not mean discovery has settled.
+#: In lockstep it goes on looking until its step 0 is answered: a flight's participants never
+#: answer another simulator's step 0, so one that started on a taken domain still refuses even
+#: where discovery took longer than this (it did once, under the suite's load, with 2 s)
+DISCOVERY_S = qos.DISCOVERY_S
 #: the longest wait of one spin [s]: any answer wakes the simulator at once, so this only bounds how
 #: late a lost participant, a stop or a deadline is seen (a spin costs CPU: a 2 ms wait spun some 30
 #: times a step)
@@ -350,9 +353,7 @@ class SimNode(FormationNode):
         self.spin_until(executor, lambda: self.other_simulator() or time.monotonic() - self.started_at >= DISCOVERY_S,
                         DISCOVERY_S)
         if self.other_simulator():
-            self.get_logger().fatal(f"another simulator publishes {names.CLOCK} on this ROS domain: not flying "
-                                    "(give each flight a domain of its own)")
-            raise SystemExit(3)
+            self.refuse_to_fly()
         if self.wait_for_recorder and not self.spin_until(
                 executor, lambda: self.marker_pub.get_subscription_count() > 0, self.start_timeout):
             self.get_logger().error("no recorder subscribed to /formation/markers; flying anyway")
@@ -372,6 +373,12 @@ class SimNode(FormationNode):
     def other_simulator(self) -> bool:
         """Another simulator publishes /clock on this domain (this one is the first publisher)."""
         return self.count_publishers(names.CLOCK) > 1
+
+    def refuse_to_fly(self, when: str = "") -> None:
+        """Stop with exit code 3: another simulator flies on this domain (``when``: what this one had done)."""
+        self.get_logger().fatal(f"another simulator publishes {names.CLOCK} on this ROS domain{when}: not flying "
+                                "(give each flight a domain of its own)")
+        raise SystemExit(3)
 
     def step_statistics(self) -> dict:
         """Lockstep: the median and 95th percentile of the step's wall time after the first
@@ -393,6 +400,8 @@ class SimNode(FormationNode):
                                        f"for {', '.join(slow)}")
             if stop_requested():
                 raise Stopped
+            if k == 0 and self.other_simulator():  # its participants are another flight's (DISCOVERY_S)
+                self.refuse_to_fly(" (found while step 0 waited for its answers)")
             executor.spin_once(timeout_sec=WAIT_S)
 
     def run_lockstep(self, executor) -> None:
