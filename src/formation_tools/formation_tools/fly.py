@@ -46,7 +46,7 @@ from formation_ros.params import parameter_file, write_parameter_file
 from formation_tools.bags.record import BAG_CLOSED
 from formation_tools.foxglove_bridge import start_bridge
 from formation_tools.netns import SIM_HOST, Hosts
-from formation_tools.processes import RosProcess, find_executable
+from formation_tools.processes import CtrlC, RosProcess, find_executable
 
 
 @dataclass
@@ -450,16 +450,11 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
     t0 = time.monotonic()
     last = 0.0
     tty = sys.stderr.isatty()
-    # Ctrl-C only sets a flag, and the loop raises KeyboardInterrupt itself: Python's default handler raises it
-    # wherever the launcher is, and inside rclpy's take of a message pybind11 turned it into a RuntimeError
-    # ("Unable to convert call argument"), which ended the launcher with a traceback (CI, 2026-12-18)
-    ctrl_c: list[bool] = []
-    default_sigint = signal.signal(signal.SIGINT, lambda _signum, _frame: ctrl_c.append(True))
+    ctrl_c = CtrlC().install()  # Ctrl-C only sets a flag; the loop raises KeyboardInterrupt itself (CtrlC says why)
     try:
         sim = flight.processes[names.SIM_NODE]
         while sim.running:
-            if ctrl_c:
-                raise KeyboardInterrupt
+            ctrl_c.check()
             executor.spin_once(timeout_sec=0.1)
             while pending_cuts and seen["t"] >= pending_cuts[0][1] and hosts is not None:
                 u, at = pending_cuts.pop(0)
@@ -513,7 +508,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
                 rclpy.try_shutdown()
             flight.close_ros = close_ros  # after the results are written (close_launcher)
         finally:
-            signal.signal(signal.SIGINT, default_sigint if default_sigint is not None else signal.SIG_DFL)
+            ctrl_c.restore()
     for name, code in codes.items():
         if name not in flight.processes:  # the recorder and the bridge: below
             continue

@@ -15,9 +15,44 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Sequence
+
+
+class CtrlC:
+    """While installed, Ctrl-C (SIGINT) only sets a flag, and :meth:`check` raises ``KeyboardInterrupt``
+    where the program calls it, between spins.  Python's default handler raises it wherever the program
+    is, and inside rclpy's take of a message pybind11 turned it into a ``RuntimeError`` ("Unable to convert
+    call argument"), which ended ``fly`` with a traceback and without its results (CI, 2026-12-18).
+
+    Installed only from the main thread (the only one that may set handlers); :meth:`restore` puts the
+    handler before it back, or the default one where that was not Python's."""
+
+    def __init__(self) -> None:
+        self.pressed = False
+        self._installed = False
+        self._previous = None
+
+    def install(self) -> "CtrlC":
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._press)
+            self._installed = True
+        return self
+
+    def _press(self, _signum, _frame) -> None:
+        self.pressed = True
+
+    def check(self) -> None:
+        """``KeyboardInterrupt`` once Ctrl-C was pressed."""
+        if self.pressed:
+            raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        if self._installed:
+            signal.signal(signal.SIGINT, self._previous if self._previous is not None else signal.SIG_DFL)
+            self._installed = False
 
 
 class RosProcessError(RuntimeError):

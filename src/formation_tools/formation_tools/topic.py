@@ -14,9 +14,7 @@ from __future__ import annotations
 import array
 import math
 import os
-import signal
 import sys
-import threading
 import time
 from collections import deque
 from typing import Any, Optional
@@ -30,6 +28,7 @@ from rclpy.node import Node
 
 from formation_ros.conversions import message_class
 from formation_ros.qos import compatible
+from formation_tools.processes import CtrlC
 
 #: subscription history of echo and hz (what ros2 topic echo uses)
 ECHO_DEPTH = 10
@@ -157,9 +156,8 @@ class _Session:
     """A Context, a hidden node and an executor, shut down on close().
 
     While it is open, Ctrl-C only sets a flag, and :meth:`spin_once` raises ``KeyboardInterrupt`` itself
-    between spins.  Python's default handler raises it wherever the tool is, and inside rclpy's take of a
-    message pybind11 turns it into a ``RuntimeError`` ("Unable to convert call argument"): a traceback where
-    the command should end cleanly (the race ``fly`` met in CI, 2026-12-18)."""
+    between spins (:class:`formation_tools.processes.CtrlC` says why): the command ends cleanly, with no
+    traceback."""
 
     def __init__(self, purpose: str) -> None:
         global _node_counter
@@ -167,8 +165,7 @@ class _Session:
         self.context = Context()
         self.node = None
         self.executor = None
-        self._ctrl_c: list[bool] = []
-        self._sigint = None
+        self._ctrl_c = CtrlC()
         # only while the participant is made: a tool called inside a longer process (a test) leaves the
         # transports of the processes it starts later as they were
         user = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS")
@@ -180,8 +177,7 @@ class _Session:
                              enable_rosout=False)
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
-            if threading.current_thread() is threading.main_thread():  # only the main thread may set handlers
-                self._sigint = signal.signal(signal.SIGINT, lambda _signum, _frame: self._ctrl_c.append(True))
+            self._ctrl_c.install()
         except BaseException:
             self.close()
             raise
@@ -191,11 +187,9 @@ class _Session:
 
     def spin_once(self, timeout_sec: float) -> None:
         """One spin of the executor; ``KeyboardInterrupt`` once Ctrl-C was pressed (see the class)."""
-        if self._ctrl_c:
-            raise KeyboardInterrupt
+        self._ctrl_c.check()
         self.executor.spin_once(timeout_sec=timeout_sec)
-        if self._ctrl_c:
-            raise KeyboardInterrupt
+        self._ctrl_c.check()
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -206,9 +200,7 @@ class _Session:
             self.spin_once(min(left, 0.1))
 
     def close(self) -> None:
-        if self._sigint is not None:
-            signal.signal(signal.SIGINT, self._sigint)
-            self._sigint = None
+        self._ctrl_c.restore()
         try:
             if self.executor is not None:
                 self.executor.shutdown()

@@ -43,3 +43,29 @@ def test_without_stack_dumps_the_process_is_killed_all_the_same(tmp_path):
     wait_for_ready(proc)
     assert proc.stop(sigint_timeout_s=0.5, sigterm_timeout_s=0.5, sigkill_timeout_s=5.0) == -9
     assert "stuck_in_teardown" not in (tmp_path / "hung.log").read_text()
+
+
+def test_ctrl_c_while_installed_only_sets_a_flag_and_check_raises_it_where_the_program_asks():
+    import os
+    import signal
+
+    from formation_tools.processes import CtrlC
+
+    def before(_signum, _frame):
+        raise AssertionError("the handler before it ran while CtrlC was installed")
+
+    old = signal.signal(signal.SIGINT, before)
+    try:
+        ctrl_c = CtrlC().install()
+        ctrl_c.check()  # not pressed: nothing
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # the handler runs in the main thread between bytecodes: no exception here
+        assert ctrl_c.pressed
+        with pytest.raises(KeyboardInterrupt):
+            ctrl_c.check()
+        ctrl_c.restore()
+        assert signal.getsignal(signal.SIGINT) is before
+        ctrl_c.restore()  # twice: still the one before
+        assert signal.getsignal(signal.SIGINT) is before
+    finally:
+        signal.signal(signal.SIGINT, old)
