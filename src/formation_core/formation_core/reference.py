@@ -19,6 +19,9 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
+#: the samples a reference keeps (FormationReference.sample)
+SAMPLES_KEPT = 4
+
 
 def step_time(k: int, dt_s: float) -> float:
     """Sim time of control step ``k`` [s], rounded to the nanosecond.
@@ -117,7 +120,7 @@ class FormationReference:
                 raise ValueError(f"turn at {tr.start_s} s: rate_rad_s must be > 0, got {tr.rate_rad_s}")
         self.speed = float(speed_m_s)
         self.centre0 = np.asarray(centre0, dtype=float)
-        self._last: Optional[ReferenceSample] = None
+        self._samples: dict[float, ReferenceSample] = {}  #: the last few samples, by time (sample())
 
     def signature(self) -> tuple:
         """A hashable value equal for two references that describe the same formation motion."""
@@ -168,12 +171,15 @@ class FormationReference:
         return c
 
     def sample(self, t: float) -> ReferenceSample:
-        """The whole reference at time ``t`` [s] (the last sample is cached: every agent asks for the same t)."""
-        cached = self._last
-        if cached is not None and cached.t_s == t:
-            return cached
-        self._last = self._sample(t)
-        return self._last
+        """The whole reference at time ``t`` [s] (its arrays are shared: read them, never write them).  The last
+        :data:`SAMPLES_KEPT` are kept: every agent and monitor of a process (:func:`interned`) asks for the same
+        few times a step, the step's, and the plausibility screen's and a delayed law's around it."""
+        cached = self._samples.get(t)
+        if cached is None:
+            if len(self._samples) >= SAMPLES_KEPT:
+                del self._samples[next(iter(self._samples))]
+            cached = self._samples[t] = self._sample(t)
+        return cached
 
     def _sample(self, t: float) -> ReferenceSample:
         th, w = self.theta(t)
@@ -183,5 +189,18 @@ class FormationReference:
         slots_dd = -(w * w) * slots  # d2R/dtheta2 = -R; Theta'' = 0 between the kinks
         vel = self.speed * np.array([math.sin(th), math.cos(th)])
         acc = self.speed * w * np.array([math.cos(th), -math.sin(th)])
-        return ReferenceSample(t_s=t, theta_rad=th, theta_rate_rad_s=w, centre=self.centre(t), velocity=vel,
+        centre = self.centre(t)
+        for a in (slots, slots_d, slots_dd, vel, acc, centre):
+            a.flags.writeable = False  # shared by every caller of this time: a write would change all their laws
+        return ReferenceSample(t_s=t, theta_rad=th, theta_rate_rad_s=w, centre=centre, velocity=vel,
                                acceleration=acc, slots=slots, slots_d=slots_d, slots_dd=slots_dd, ids=self.ids)
+
+
+_INTERNED: dict[tuple, "FormationReference"] = {}
+
+
+def interned(reference: "FormationReference") -> "FormationReference":
+    """The one reference of this process equal to ``reference`` (:meth:`FormationReference.signature`): the
+    nodes of a pod each declare theirs, and one shared sample of a time serves the 100 laws a pod computes on it
+    (its agents' and its monitors' recomputed ones: fdi/conformance.py) instead of 100 samples."""
+    return _INTERNED.setdefault(reference.signature(), reference)

@@ -30,7 +30,7 @@ from formation_core.fdi.monitor import FdiConfig
 from formation_core.fdi.thresholds import MODELS, load_table
 from formation_core.links import MAX_DELAY_STEPS, MAX_LOSS, LinkModel
 from formation_core.ranging import RangingConfig
-from formation_core.reference import FormationReference, Turn
+from formation_core.reference import FormationReference, Turn, interned
 from formation_core.scenario import Scenario, format_fail_option, parse_fail_option
 from formation_core.wind import RULES as WIND_RULES
 from formation_core.wind import STILL, WindConfig
@@ -300,8 +300,8 @@ def declare_formation(node: Any) -> FormationParams:
                       "lockstep: wall time to wait for a live peer's answer before declaring it lost "
                       "(a peer whose process is gone is declared lost sooner, by liveliness) [s]", lo=0.05, hi=600.0)
     try:
-        reference = FormationReference({u: (slots[2 * k], slots[2 * k + 1]) for k, u in enumerate(ids)},
-                                       turns, speed, centre0)
+        reference = interned(FormationReference({u: (slots[2 * k], slots[2 * k + 1]) for k, u in enumerate(ids)},
+                                                turns, speed, centre0))  # one per process: a pod's nodes share it
     except ValueError as exc:
         raise ParameterError(f"parameter 'turns': {exc}") from None
     return FormationParams(ids=tuple(int(i) for i in ids), reference=reference, gains=gains, vehicle=vehicle,
