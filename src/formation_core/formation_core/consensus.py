@@ -22,7 +22,6 @@ from typing import Mapping, Optional, Sequence
 import numpy as np
 
 from formation_core.dynamics import VehicleParams
-from formation_core.graph import laplacian_row
 from formation_core.leave import departure_command
 from formation_core.linearisation import linearising_command, output_point
 from formation_core.reference import FormationReference, ReferenceSample
@@ -64,15 +63,41 @@ def tracking_errors(order: Sequence[int], states: np.ndarray, ref: ReferenceSamp
     return e, ed, acc
 
 
-def consensus_mu(e: np.ndarray, ed: np.ndarray, acc: np.ndarray, lap: np.ndarray, gains: Gains) -> np.ndarray:
-    """The virtual input ``mu`` of Eq. 13 for the first ``r`` UAVs of ``e``, given their ``r`` Laplacian rows.
+def virtual_input(e: np.ndarray, ed: np.ndarray, acc: np.ndarray, coupled: np.ndarray, gains: Gains) -> np.ndarray:
+    """``mu`` of Eq. 13 for UAVs with errors ``e``, ``e'``, desired accelerations ``acc`` and neighbour terms
+    ``coupled`` = their rows of ``L (e + gamma e')``, all (r, 2): ``sum_j g_ij [(e_i - e_j) + gamma (e_i' - e_j')]``."""
+    return acc - gains.alpha * ed - gains.beta * e - coupled
 
-    ``e``, ``ed``, ``acc`` are (m, 2) in one node order; ``lap`` is (r, m) in the same
-    columns (an agent passes its own row, the twin of a monitor the whole ``L``).
-    ``sum_j g_ij [(e_i - e_j) + gamma (e_i' - e_j')]`` is ``L (e + gamma e')``.
+
+def consensus_mu(e: np.ndarray, ed: np.ndarray, acc: np.ndarray, lap: np.ndarray, gains: Gains) -> np.ndarray:
+    """The virtual input ``mu`` of Eq. 13 for the first ``r`` UAVs of ``e``, given their ``r`` Laplacian rows
+    as a matrix (the twin of a monitor passes the whole ``L``; an agent's own row is :func:`row_coupling`).
+
+    ``e``, ``ed``, ``acc`` are (m, 2) in one node order; ``lap`` is (r, m) in the same columns.
     """
     r = lap.shape[0]
-    return acc[:r] - gains.alpha * ed[:r] - gains.beta * e[:r] - lap @ (e + gains.gamma * ed)
+    return virtual_input(e[:r], ed[:r], acc[:r], lap @ (e + gains.gamma * ed), gains)
+
+
+def row_coupling(z: np.ndarray, sizes: Sequence[int]) -> np.ndarray:
+    """The agents' own rows of ``L z`` (Eq. 10, 13), (n, 2), for agents whose rows of ``z`` follow one another,
+    each its own first and then its receive-from set, ``sizes[i]`` rows in all.
+
+    The in-degree row of agent ``i`` in that order is ``[k_i, -1, ..., -1]``, so its term is
+    ``k_i z_i - z_(1) - z_(2) - ...``, subtracted in that order, for every agent alike: how many agents are
+    computed together changes no number (the monitors recompute their neighbours' laws in one call,
+    fdi/conformance.py, and must get what each agent computes alone).  A BLAS product of one row does not
+    promise that: OpenBLAS sums a row of four or more in another order."""
+    sizes = np.asarray(sizes, dtype=np.intp)
+    starts = np.cumsum(sizes) - sizes
+    degrees = sizes - 1
+    out = degrees[:, None] * z[starts]
+    width = int(degrees.max()) if len(degrees) else 0
+    if width:
+        padded = np.concatenate([z, np.zeros((1, 2))])  # the row past the end: nothing to subtract
+        for q in range(1, width + 1):
+            out = out - padded[np.where(degrees >= q, starts + q, len(z))]
+    return out
 
 
 def formation_commands(t_s: float, order: Sequence[int], states: np.ndarray, lap: np.ndarray,
@@ -120,9 +145,7 @@ class AgentCore:
                 others = [u for u in self.reference.ids if u != self.uav]
                 raise ValueError(f"agent {self.uav}: bad neighbour {j}; allowed: {others}")
         changed = new != self.neighbours
-        self.neighbours, self.epoch = new, int(epoch)
-        if changed or not hasattr(self, "_row"):
-            self._row = laplacian_row(self.uav, new, self.needed())[None, :]  # own row of L (Eq. 10)
+        self.neighbours, self.epoch = new, int(epoch)  # its own row of L (Eq. 10): row_coupling
         return changed
 
     def needed(self) -> tuple[int, ...]:
@@ -144,23 +167,36 @@ class AgentCore:
         if self.departing:
             return departure_command(states[self.uav], self.reference.sample(t_s).centre, self.vehicle)
         stack = np.array([states[u] for u in order], dtype=float)
-        return agent_command(t_s, order, stack, self._row, self.reference, self.gains, self.vehicle, sample_times)
+        return agent_command(t_s, order, stack, self.reference, self.gains, self.vehicle, sample_times)
 
 
-def agent_command(t_s: float, order: Sequence[int], stack: np.ndarray, row: np.ndarray,
-                  reference: FormationReference, gains: Gains, vehicle: VehicleParams,
-                  sample_times: Optional[Mapping[int, float]] = None) -> np.ndarray:
+def agent_command(t_s: float, order: Sequence[int], stack: np.ndarray, reference: FormationReference, gains: Gains,
+                  vehicle: VehicleParams, sample_times: Optional[Mapping[int, float]] = None) -> np.ndarray:
     """The command of UAV ``order[0]`` (Eq. 5, 6, 13) from the states ``stack`` of ``order`` (itself, then its
-    receive-from set) and its Laplacian ``row`` (1, m): what :meth:`AgentCore.command` computes, and what the
-    conformance index recomputes (fdi/conformance.py).  ``sample_times``: as :meth:`AgentCore.command`."""
+    receive-from set): what :meth:`AgentCore.command` computes, and what the conformance index recomputes
+    (fdi/conformance.py, :func:`law_commands` for many at once).  ``sample_times``: as :meth:`AgentCore.command`."""
     old = {u: ts for u, ts in (sample_times or {}).items() if u != order[0] and u in order and ts != t_s}
     if not old:
-        return formation_commands(t_s, order, stack, row, reference, gains, vehicle)[0]
+        return law_commands(t_s, [order], stack, reference, gains, vehicle)[0]
     d = vehicle.d_m
     e, ed, acc = tracking_errors(order, stack, reference.sample(t_s), d)
     for r, u in enumerate(order):
         if u in old:
             e_u, ed_u, _ = tracking_errors((u,), stack[r:r + 1], reference.sample(old[u]), d)
             e[r], ed[r] = e_u[0], ed_u[0]
-    mu = consensus_mu(e, ed, acc, row, gains)
+    mu = virtual_input(e[:1], ed[:1], acc[:1], row_coupling(e + gains.gamma * ed, [len(order)]), gains)
     return linearising_command(stack[:1], mu, vehicle)[0]
+
+
+def law_commands(t_s: float, orders: Sequence[Sequence[int]], stacks: np.ndarray, reference: FormationReference,
+                 gains: Gains, vehicle: VehicleParams) -> np.ndarray:
+    """The commands (n, 2) of the agents ``orders[i][0]`` at ``t_s`` (Eq. 5, 6, 13), saturated, each computed on
+    its own states: ``stacks`` holds, one order after another, the states of each ``orders[i]`` (the agent,
+    then its receive-from set).  Every operation is row by row (:func:`row_coupling`), so an agent's command is
+    the same to the bit whether computed alone (:func:`agent_command`) or with others."""
+    sizes = [len(o) for o in orders]
+    flat = [u for o in orders for u in o]
+    starts = np.cumsum(sizes) - sizes
+    e, ed, acc = tracking_errors(flat, stacks, reference.sample(t_s), vehicle.d_m)
+    mu = virtual_input(e[starts], ed[starts], acc[starts], row_coupling(e + gains.gamma * ed, sizes), gains)
+    return linearising_command(stacks[starts], mu, vehicle)

@@ -73,3 +73,43 @@ def test_bad_gains_and_neighbours_are_rejected():
         Gains(2.0, -1.0, 1.0)
     with pytest.raises(ValueError, match="bad neighbour 1"):
         AgentCore(1, [1], REF, G, VEH)
+
+
+@given(st.lists(st.integers(1, 7), min_size=1, max_size=8), st.integers(0, 2**32 - 1))
+def test_an_agent_s_row_of_l_is_eq_10_and_the_same_to_the_bit_alone_or_with_others(sizes, seed):
+    """``row_coupling`` is ``L z`` on each agent's own row, and how many agents are computed together changes
+    no bit of any (a monitor recomputes the laws of all it judges in one call: fdi/conformance.py)."""
+    from formation_core.consensus import row_coupling
+    from formation_core.graph import laplacian_row
+
+    rng = np.random.default_rng(seed)
+    z = rng.normal(size=(sum(sizes), 2)) * rng.choice([1e-3, 1.0, 1e3], size=(sum(sizes), 2))
+    together = row_coupling(z, sizes)
+    start = 0
+    for i, m in enumerate(sizes):
+        seg = z[start:start + m]
+        lap = laplacian_row(0, list(range(1, m)), list(range(m)))  # the agent first, then its receive-from set
+        assert np.allclose(together[i], lap @ seg, rtol=1e-12, atol=1e-9)
+        assert np.array_equal(together[i], row_coupling(seg, [m])[0])
+        start += m
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 30.0))
+def test_the_laws_of_many_agents_at_once_are_each_agent_s_own_command_to_the_bit(seed, t):
+    from formation_core.consensus import agent_command, law_commands
+
+    rng = np.random.default_rng(seed)
+    base = on_slot_states(t)
+    orders = [(1, 2, 3), (2, 1), (3,), (1, 3), (3, 1, 2)]
+    stacks = [np.array([base[u] + rng.normal(scale=[1.0, 1.0, 0.3, 0.5, 0.2]) for u in o]) for o in orders]
+    together = law_commands(t, orders, np.concatenate(stacks), REF, G, VEH)
+    for i, (order, stack) in enumerate(zip(orders, stacks)):
+        alone = agent_command(t, order, stack, REF, G, VEH)
+        assert np.array_equal(together[i], alone)
+        agent = AgentCore(order[0], order[1:], REF, G, VEH)
+        assert np.array_equal(agent.command(t, dict(zip(order, stack))), alone)
+    # Eq. 13 through Eq. 5, 6, against the dense Laplacian of the whole formation
+    from formation_core.consensus import formation_commands
+    lap = laplacian({1: [2, 3]}, [1, 2, 3])[:1]
+    assert np.allclose(formation_commands(t, (1, 2, 3), stacks[0], lap, REF, G, VEH)[0], together[0],
+                       rtol=1e-12, atol=1e-12)

@@ -30,14 +30,14 @@ from __future__ import annotations
 import math
 from collections import deque
 from functools import partial
-from typing import Mapping, Optional, Sequence
+from typing import Mapping, NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from formation_core.consensus import Gains, agent_command
-from formation_core.dynamics import VehicleParams, rk4_step, saturate
+from formation_core.consensus import Gains, agent_command, law_commands
+from formation_core.dynamics import VehicleParams, rk4_step
 from formation_core.fdi.thresholds import wrap_angle
-from formation_core.graph import ReceiveFrom, laplacian_row
+from formation_core.graph import ReceiveFrom
 from formation_core.linearisation import output_point
 from formation_core.reference import FormationReference, step_time
 from formation_core.wind import air_displacement
@@ -80,7 +80,6 @@ class Conformance:
         #: down by ``sqrt(smooth)``, a failure's departure (slow against a period) does not
         self.smooth = max(1, int(round(smooth_s / dt_s)))
         self._recent: dict[int, deque] = {}
-        self._laps: dict[tuple, np.ndarray] = {}  #: the Laplacian rows of the judged UAVs, per graph
         self.reference, self.gains, self.vehicle = reference, gains, vehicle
         self.dt_s, self.substeps = dt_s, substeps
         self.window = max(1, int(round(window_s / dt_s)))
@@ -147,7 +146,7 @@ class Conformance:
             if not self.pool.has(again):
                 times = {u: step_time(m_then, self.dt_s) for u in row} if m_then != m else None
                 self.pool.ask(last, again, self._restarted(j, fix),
-                              self._command(step_time(m, self.dt_s), j, row, needed, times))
+                              Law(step_time(m, self.dt_s), (j, *row), needed, times))
 
     def _then(self, m: int, at_m: Mapping[int, np.ndarray]) -> tuple[int, Mapping[int, np.ndarray]]:
         """The step of the neighbours' states an agent commands on at step ``m`` (``links.delay_steps`` older;
@@ -205,9 +204,10 @@ class Conformance:
             key = keys[j] = (id(self._tracks.get(j)), k, self.window, row, seen, m, needed.tobytes())
             if not self.pool.has(key):
                 times = {u: step_time(m, self.dt_s) for u in row} if m != k else None
-                # made when the pool flies them, which a node does once its answer is out (settle)
+                # made when the pool flies them, which a node does once its answer is out (settle): the laws of
+                # a step all in one call (law_commands)
                 self.pool.ask(k, key, partial(restarted, self._tracks.get(j), states[j], self.window),
-                              partial(self._command, t_s, j, row, needed, times))
+                              Law(t_s, (j, *row), needed, times))
         self._keys, self._valid, self._asks = keys, valid, asks
         return out
 
@@ -227,17 +227,23 @@ class Conformance:
         them otherwise): a node calls it once its answer is out (formation_core.fdi.monitor.MonitorCore.settle)."""
         self.pool.fly_asked(self)
 
-    def _command(self, t_s: float, j: int, row: tuple, needed: np.ndarray,
-                 sample_times: Optional[Mapping[int, float]] = None) -> np.ndarray:
-        """``j``'s command now, as its agent computes it (:func:`formation_core.consensus.agent_command`: its
-        own Laplacian row over itself and ``row``, Eq. 5, 6, 13; the neighbours' states sampled at
-        ``sample_times`` when delayed), saturated as the vehicle applies it."""
-        order = (j, *row)
-        lap = self._laps.get(order)
-        if lap is None:
-            lap = self._laps[order] = laplacian_row(j, row, order)[None, :]
-        return saturate(agent_command(t_s, order, needed, lap, self.reference, self.gains, self.vehicle,
-                                      sample_times), self.vehicle)
+    def commands(self, laws: Sequence["Law"]) -> np.ndarray:
+        """The commands (n, 2) of ``laws``, as their agents compute them (Eq. 5, 6, 13, saturated as the vehicle
+        applies them): those without delayed samples in one call of
+        :func:`formation_core.consensus.law_commands` per time, the others one by one
+        (:func:`formation_core.consensus.agent_command`); the same numbers either way."""
+        out = np.empty((len(laws), 2))
+        now: dict[float, list[int]] = {}
+        for i, law in enumerate(laws):
+            if law.sample_times is None:
+                now.setdefault(law.t_s, []).append(i)
+            else:
+                out[i] = agent_command(law.t_s, law.order, law.states, self.reference, self.gains, self.vehicle,
+                                       law.sample_times)
+        for t_s, rows in now.items():
+            out[rows] = law_commands(t_s, [laws[i].order for i in rows], np.concatenate([laws[i].states for i in rows]),
+                                     self.reference, self.gains, self.vehicle)
+        return out
 
     def fly(self, tracks: Sequence[np.ndarray], commands: Sequence[np.ndarray]) -> list[np.ndarray]:
         """Every one of ``tracks`` one period on under its ``command``, held over the period (Eq. 1, the
@@ -274,6 +280,16 @@ class Conformance:
             moves = [(r[k][0][:2] - r[start][0][:2]) - (r[k][1] - r[start][1]) for r in rings if start in r]
             return np.median(np.array(moves), axis=0) if moves else np.zeros(2)
         return since
+
+
+class Law(NamedTuple):
+    """A command to recompute: agent ``order[0]``'s at ``t_s`` on ``states`` (of ``order``: itself, then its
+    receive-from set), its neighbours' sampled at ``sample_times`` when delayed (None: at ``t_s``)."""
+
+    t_s: float
+    order: tuple[int, ...]
+    states: np.ndarray
+    sample_times: Optional[Mapping[int, float]] = None
 
 
 def restarted(track: Optional[np.ndarray], fix: np.ndarray, window: int) -> np.ndarray:
@@ -317,8 +333,9 @@ class PredictionPool:
         return key in self.tracks or key in self._asked
 
     def ask(self, k: int, key: tuple, track, command) -> None:
-        """Fly ``track`` one period under ``command`` (at step ``k``) before it is next asked for; either may be
-        a function of nothing that gives it, called when the pool flies (after the lockstep answer, in a node)."""
+        """Fly ``track`` one period under ``command`` (at step ``k``) before it is next asked for: ``track`` may be
+        a function of nothing that gives it, and ``command`` a :class:`Law` to recompute, both made when the pool
+        flies (after the lockstep answer, in a node)."""
         self._asked[key] = (track, command)
         self._steps.setdefault(k, []).append(key)
         for old in [s for s in self._steps if s < k - 1]:
@@ -338,7 +355,12 @@ class PredictionPool:
             return
         keys = list(self._asked)
         asked = [self._asked[q] for q in keys]
-        flown = flyer.fly([_made(track) for track, _ in asked], [_made(command) for _, command in asked])
+        laws = [(i, command) for i, (_, command) in enumerate(asked) if isinstance(command, Law)]
+        commands = [command for _, command in asked]
+        if laws:
+            for (i, _), u in zip(laws, flyer.commands([law for _, law in laws])):
+                commands[i] = u
+        flown = flyer.fly([_made(track) for track, _ in asked], commands)
         self.tracks.update(zip(keys, flown))
         self._asked.clear()
 
