@@ -88,6 +88,11 @@ def row_coupling(z: np.ndarray, sizes: Sequence[int]) -> np.ndarray:
     computed together changes no number (the monitors recompute their neighbours' laws in one call,
     fdi/conformance.py, and must get what each agent computes alone).  A BLAS product of one row does not
     promise that: OpenBLAS sums a row of four or more in another order."""
+    if len(sizes) == 1:  # one agent (its own command): the same operations on rows, without the index arrays
+        out = float(sizes[0] - 1) * z[:1]
+        for q in range(1, sizes[0]):
+            out = out - z[q:q + 1]
+        return out
     sizes = np.asarray(sizes, dtype=np.intp)
     starts = np.cumsum(sizes) - sizes
     degrees = sizes - 1
@@ -195,8 +200,10 @@ def law_commands(t_s: float, orders: Sequence[Sequence[int]], stacks: np.ndarray
     then its receive-from set).  Every operation is row by row (:func:`row_coupling`), so an agent's command is
     the same to the bit whether computed alone (:func:`agent_command`) or with others."""
     sizes = [len(o) for o in orders]
-    flat = [u for o in orders for u in o]
-    starts = np.cumsum(sizes) - sizes
+    if len(orders) == 1:
+        flat, starts = orders[0], slice(0, 1)
+    else:
+        flat, starts = [u for o in orders for u in o], np.cumsum(sizes) - sizes
     e, ed, acc = tracking_errors(flat, stacks, reference.sample(t_s), vehicle.d_m)
     mu = virtual_input(e[starts], ed[starts], acc[starts], row_coupling(e + gains.gamma * ed, sizes), gains)
     return linearising_command(stacks[starts], mu, vehicle)
