@@ -31,7 +31,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from formation_core.consensus import AgentCore
+from formation_core.consensus import AgentCore, commands_together
 from formation_core.dynamics import World, observe
 from formation_core.fdi.monitor import Isolation, MonitorCore
 from formation_core.fdi.twin import TwinPool
@@ -155,12 +155,13 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
         history.append(screen_step(bounds, k, broadcast, agent_good, out=unneeded, failing=failing,
                                    health=screened))
         obs_map = {u: x for u, x in history[-1].items() if u not in silent_from}
+        if not sc.links.active and not silent_from:  # every sample is the step's own: the laws in one call
+            commands[k] = commands_together([agents[u] for u in ids], t, obs_map)
         for r, u in enumerate(ids):
             if u in silent_from:
                 commands[k, r] = np.nan  # its agent hears nothing, not even its own position: it sends nothing
                 continue
             if not sc.links.active and not silent_from:
-                commands[k, r] = agents[u].command(t, obs_map)  # every sample is the step's own
                 continue
             needed = agents[u].needed()
             picks = links[u].steps(k, needed, silent_from)

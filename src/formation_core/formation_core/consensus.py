@@ -175,6 +175,31 @@ class AgentCore:
         return agent_command(t_s, order, stack, self.reference, self.gains, self.vehicle, sample_times)
 
 
+def commands_together(agents: Sequence[AgentCore], t_s: float, states: Mapping[int, np.ndarray]) -> np.ndarray:
+    """``agent.command(t_s, states)`` of every one of ``agents``, (n, 2): the laws of those of one formation (the
+    first one's reference, gains and vehicle) in one call of :func:`law_commands`, the same to the bit (the
+    in-process run's agents, all on the step's own samples)."""
+    out = np.empty((len(agents), 2))
+    laws = []
+    first = agents[0] if agents else None
+    for r, agent in enumerate(agents):
+        if agent.departing or (agent.reference, agent.gains, agent.vehicle) != (first.reference, first.gains,
+                                                                               first.vehicle):
+            out[r] = agent.command(t_s, states)
+            continue
+        order = agent.needed()
+        missing = [u for u in order if u not in states]
+        if missing:
+            raise KeyError(f"agent {agent.uav} has no state for UAV(s) {missing} at t={t_s:.3f} s")
+        laws.append(r)
+    if laws:
+        orders = [agents[r].needed() for r in laws]
+        stacks = np.array([states[u] for order in orders for u in order], dtype=float)
+        out[laws] = law_commands(t_s, orders, stacks, agents[laws[0]].reference, agents[laws[0]].gains,
+                                 agents[laws[0]].vehicle)
+    return out
+
+
 def agent_command(t_s: float, order: Sequence[int], stack: np.ndarray, reference: FormationReference, gains: Gains,
                   vehicle: VehicleParams, sample_times: Optional[Mapping[int, float]] = None) -> np.ndarray:
     """The command of UAV ``order[0]`` (Eq. 5, 6, 13) from the states ``stack`` of ``order`` (itself, then its

@@ -113,3 +113,19 @@ def test_the_laws_of_many_agents_at_once_are_each_agent_s_own_command_to_the_bit
     lap = laplacian({1: [2, 3]}, [1, 2, 3])[:1]
     assert np.allclose(formation_commands(t, (1, 2, 3), stacks[0], lap, REF, G, VEH)[0], together[0],
                        rtol=1e-12, atol=1e-12)
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 30.0))
+def test_the_agents_of_a_formation_commanded_together_are_each_one_alone_to_the_bit(seed, t):
+    from formation_core.consensus import commands_together
+
+    rng = np.random.default_rng(seed)
+    states = {u: x + rng.normal(scale=[1.0, 1.0, 0.3, 0.5, 0.2]) for u, x in on_slot_states(t).items()}
+    agents = [AgentCore(1, [2, 3], REF, G, VEH), AgentCore(2, [1], REF, G, VEH), AgentCore(3, [], REF, G, VEH),
+              AgentCore(1, [3], REF, G, VEH)]
+    agents[3].leave()  # a departing agent flies its own command
+    together = commands_together(agents, t, states)
+    for r, agent in enumerate(agents):
+        assert np.array_equal(together[r], agent.command(t, states))
+    with pytest.raises(KeyError, match="agent 1 has no state for UAV"):
+        commands_together(agents[:1], t, {1: states[1]})
