@@ -165,14 +165,26 @@ class AgentCore:
         formation_core.links), the time it was sampled at [s].  Its errors ``e_j, e_j'`` (Eq. 18) are
         then taken against the reference of that time: a delayed error, not the old position against
         today's slot (which would pull the UAV back by the distance the formation flew meanwhile)."""
+        law = self.law(t_s, states, sample_times)
+        if law is not None:
+            return law_commands(t_s, [law[0]], law[1], self.reference, self.gains, self.vehicle)[0]
+        if self.departing:
+            return departure_command(states[self.uav], self.reference.sample(t_s).centre, self.vehicle)
+        stack = np.array([states[u] for u in self.needed()], dtype=float)
+        return agent_command(t_s, self.needed(), stack, self.reference, self.gains, self.vehicle, sample_times)
+
+    def law(self, t_s: float, states: Mapping[int, np.ndarray],
+            sample_times: Optional[Mapping[int, float]] = None) -> Optional[tuple[tuple[int, ...], np.ndarray]]:
+        """What :meth:`command` computes Eq. 13 on, ``(order, stack)`` (itself, then its receive-from set, and their
+        states), when that is the plain law on samples of ``t_s`` (:func:`law_commands` computes many at once);
+        None when it departs or a neighbour's sample is older.  Raises KeyError for a state it lacks."""
         order = self.needed()
         missing = [u for u in order if u not in states]
         if missing:
             raise KeyError(f"agent {self.uav} has no state for UAV(s) {missing} at t={t_s:.3f} s")
-        if self.departing:
-            return departure_command(states[self.uav], self.reference.sample(t_s).centre, self.vehicle)
-        stack = np.array([states[u] for u in order], dtype=float)
-        return agent_command(t_s, order, stack, self.reference, self.gains, self.vehicle, sample_times)
+        if self.departing or any(ts != t_s for u, ts in (sample_times or {}).items() if u != self.uav and u in order):
+            return None
+        return order, np.array([states[u] for u in order], dtype=float)
 
 
 def commands_together(agents: Sequence[AgentCore], t_s: float, states: Mapping[int, np.ndarray]) -> np.ndarray:
@@ -180,23 +192,19 @@ def commands_together(agents: Sequence[AgentCore], t_s: float, states: Mapping[i
     first one's reference, gains and vehicle) in one call of :func:`law_commands`, the same to the bit (the
     in-process run's agents, all on the step's own samples)."""
     out = np.empty((len(agents), 2))
-    laws = []
+    rows, laws = [], []
     first = agents[0] if agents else None
     for r, agent in enumerate(agents):
-        if agent.departing or (agent.reference, agent.gains, agent.vehicle) != (first.reference, first.gains,
-                                                                               first.vehicle):
+        law = agent.law(t_s, states)
+        if law is None or (agent.reference, agent.gains, agent.vehicle) != (first.reference, first.gains,
+                                                                            first.vehicle):
             out[r] = agent.command(t_s, states)
-            continue
-        order = agent.needed()
-        missing = [u for u in order if u not in states]
-        if missing:
-            raise KeyError(f"agent {agent.uav} has no state for UAV(s) {missing} at t={t_s:.3f} s")
-        laws.append(r)
+        else:
+            rows.append(r)
+            laws.append(law)
     if laws:
-        orders = [agents[r].needed() for r in laws]
-        stacks = np.array([states[u] for order in orders for u in order], dtype=float)
-        out[laws] = law_commands(t_s, orders, stacks, agents[laws[0]].reference, agents[laws[0]].gains,
-                                 agents[laws[0]].vehicle)
+        out[rows] = law_commands(t_s, [order for order, _ in laws], np.concatenate([stack for _, stack in laws]),
+                                 first.reference, first.gains, first.vehicle)
     return out
 
 

@@ -258,6 +258,11 @@ def command_msg(uav: int, command: np.ndarray, t_s: float) -> TwistStamped:
     return msg
 
 
+def fill_command(msg: TwistStamped, command: np.ndarray) -> None:
+    """Set the ``(v_c, omega_c)`` of a :func:`command_msg` (one posted before its command was computed)."""
+    msg.twist.linear.x, msg.twist.angular.z = float(command[0]), float(command[1])
+
+
 def command_of(msg: Any) -> np.ndarray:
     """``(v_c, omega_c)`` of a ``geometry_msgs/TwistStamped``; raises :class:`BadMessage` when not finite."""
     u = np.array([msg.twist.linear.x, msg.twist.angular.z], dtype=float)

@@ -107,6 +107,7 @@ class PodLink:
         self._depth = 0  # > 0 while the pod delivers a batch
         self._pending: dict[Callable, None] = {}  # what the nodes asked to run once the batch is delivered
         self._after: dict[Callable, None] = {}  # ... and once it is sent (after_flush)
+        self._before: dict[Callable, None] = {}  # ... before what they posted is taken (before_send)
         self._cmds, self._arrays = PodAnswers(), PodIndices()
         self._cmds.pod = self._arrays.pod = pod
         self.sent = {"commands": 0, "arrays": 0, "messages": 0}
@@ -153,6 +154,17 @@ class PodLink:
             self._triggered = True
             self.guard.trigger()
 
+    def before_send(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` before the pod next takes what its nodes posted: it may fill in messages posted unfilled,
+        such as the agents' lockstep commands, computed together (uav_agent.node.CommandBatch)."""
+        self._before[fn] = None
+
+    def _run_before(self) -> None:
+        while self._before:
+            before, self._before = self._before, {}
+            for fn in before:
+                fn()
+
     def _run_pending(self) -> None:
         while self._pending:
             fns = list(self._pending)
@@ -194,6 +206,8 @@ class PodLink:
         try:
             while self.queue or self._pending:
                 while self.queue:
+                    if self._before:
+                        self._run_before()
                     topic, msg = self.queue.popleft()
                     if topic.endswith(names.CMD_VEL):
                         answers.uav_ids.append(batched_uav(topic))

@@ -25,13 +25,15 @@ Its ``/diagnostics`` count ``link_lost``, ``link_delivered`` and ``link_silent``
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from typing import Optional, Sequence
 
+import numpy as np
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 
-from formation_core.consensus import AgentCore
+from formation_core.consensus import AgentCore, law_commands
 from formation_core.errors import BadMessage
 from formation_core.fdi.conformance import COMMAND_AGE_S
 from formation_core.links import LinkReceiver
@@ -58,6 +60,8 @@ class AgentNode(FormationNode):
                                 screen=Screen(Plausibility(self.p.vehicle, self.p.reference, self.p.dt_s), self.health),
                                 clock_step=self.clock_step(self.p.dt_s, self.p.mode))
         self.lockstep = self.p.mode == "lockstep"
+        #: a pod in lockstep with the pod transport: its agents' commands are computed together (CommandBatch)
+        self.batch = command_batch(self.pod_link) if self.lockstep and self.pod_link is not None else None
 
         self.cmd_pub = self.pub(TwistStamped, names.CMD_VEL, qos.STREAM)
         self.sub(Adjacency, names.ADJACENCY, self.on_adjacency, qos.LATCHED)
@@ -216,8 +220,60 @@ class AgentNode(FormationNode):
             self.publish_command(step_time(picked[0], self.p.dt_s), picked[1])
 
     def publish_command(self, t_s: float, states: dict, sample_times: Optional[dict] = None) -> None:
-        self.cmd_pub.publish(cv.command_msg(self.uav, self.core.command(t_s, states, sample_times), t_s))
+        if self.batch is not None:  # a pod in lockstep: filled in with the pod's other agents' (CommandBatch)
+            msg = cv.command_msg(self.uav, UNFILLED, t_s)
+            self.batch.ask(self.core, t_s, states, sample_times, msg)
+        else:
+            msg = cv.command_msg(self.uav, self.core.command(t_s, states, sample_times), t_s)
+        self.cmd_pub.publish(msg)
         self.health.count("commands")
+
+
+#: a command message posted to be filled in (CommandBatch): were it ever sent so, the simulator would drop it
+UNFILLED = (math.nan, math.nan)
+
+
+class CommandBatch:
+    """The lockstep commands of a pod's agents, computed together (formation_core.consensus.law_commands:
+    the same numbers as each alone).  An agent posts its command message at once, unfilled, and the pod fills
+    in every one asked before it takes them (formation_ros.podlink.PodLink.before_send): in a pod of 50 agents,
+    one call a step instead of 50."""
+
+    def __init__(self, link) -> None:
+        self.link = link
+        self.asked: list[tuple] = []
+
+    def ask(self, core: AgentCore, t_s: float, states: dict, sample_times: Optional[dict], msg) -> None:
+        """Fill ``msg`` with ``core.command(t_s, states, sample_times)``: before the pod sends it, with the
+        others asked, when it is the plain law (AgentCore.law, taken now: the row in force now); else now."""
+        law = core.law(t_s, states, sample_times)
+        if law is None:  # departing, or a delayed sample
+            cv.fill_command(msg, core.command(t_s, states, sample_times))
+            return
+        if not self.asked:
+            self.link.before_send(self.fill)
+        self.asked.append((core, t_s, law, msg))
+
+    def fill(self) -> None:
+        asked, self.asked = self.asked, []
+        together: dict[tuple, list[int]] = {}
+        for i, (core, t_s, _law, _msg) in enumerate(asked):
+            together.setdefault((t_s, id(core.reference), core.gains, core.vehicle), []).append(i)
+        for rows in together.values():
+            core, t_s = asked[rows[0]][0], asked[rows[0]][1]
+            laws = [asked[i][2] for i in rows]
+            commands = law_commands(t_s, [order for order, _ in laws], np.concatenate([stack for _, stack in laws]),
+                                    core.reference, core.gains, core.vehicle)
+            for i, u in zip(rows, commands):
+                cv.fill_command(asked[i][3], u)
+
+
+_BATCHES: dict[int, CommandBatch] = {}
+
+
+def command_batch(link) -> CommandBatch:
+    """The :class:`CommandBatch` of the pod transport ``link`` (made on first use)."""
+    return _BATCHES.setdefault(id(link), CommandBatch(link))
 
 
 def main(args: Optional[list[str]] = None) -> int:
