@@ -194,9 +194,11 @@ def test_a_simulator_whose_participants_are_another_flight_s_refuses_when_it_fin
     """A simulator started on a taken domain saw every participant ready (the other flight's transient-local
     announcements) but not, in its look before flying, the other simulator's /clock: under the suite's load that
     discovery once took longer than the look, and the intruder flew its 80 s beside the flight. In lockstep it goes on
-    looking while step 0 waits for answers that never come, and refuses (exit 3) once it sees the other /clock."""
+    looking while step 0 waits for answers that never come, and refuses (exit 3) once it sees another sim_world's /clock
+    (a /clock writer that is no simulator does not end it)."""
     import time
 
+    from rclpy.node import Node
     from rosgraph_msgs.msg import Clock as ClockMsg
 
     from formation_msgs.msg import LockstepAck
@@ -214,10 +216,21 @@ def test_a_simulator_whose_participants_are_another_flight_s_refuses_when_it_fin
         proc.check_alive()
         assert time.monotonic() < deadline, proc.log_tail(20)
         ros_node.executor.spin_once(timeout_sec=0.1)
-    ros_node.node.create_publisher(ClockMsg, names.CLOCK, qos.CLOCK)  # the other simulator, discovered late
-    while proc.running and time.monotonic() < deadline:
+    # a /clock writer that is no simulator (a user's topic pub) ends no flight once it has begun ...
+    ros_node.node.create_publisher(ClockMsg, names.CLOCK, qos.CLOCK)
+    t_end = time.monotonic() + 2.0
+    while time.monotonic() < t_end:
         ros_node.executor.spin_once(timeout_sec=0.1)
-    code = proc.wait(timeout_s=5)
+    assert proc.running, proc.log_tail(20)
+    # ... another sim_world's does: the other flight's simulator, discovered late
+    other = Node(names.SIM_NODE, context=ros_node.node.context)
+    try:
+        other.create_publisher(ClockMsg, names.CLOCK, qos.CLOCK)
+        while proc.running and time.monotonic() < deadline:
+            ros_node.executor.spin_once(timeout_sec=0.1)
+        code = proc.wait(timeout_s=5)
+    finally:
+        other.destroy_node()
     log = proc.log_text()
     assert code == 3 and "found while step 0 waited for its answers" in log, log
     assert "t=0.05 s" not in log and "Traceback" not in log  # it never flew past step 0

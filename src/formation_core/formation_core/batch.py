@@ -157,11 +157,9 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
         obs_map = {u: x for u, x in history[-1].items() if u not in silent_from}
         if not sc.links.active and not silent_from:  # every sample is the step's own: the laws in one call
             commands[k] = commands_together([agents[u] for u in ids], t, obs_map)
-        for r, u in enumerate(ids):
+        for r, u in (() if not sc.links.active and not silent_from else enumerate(ids)):
             if u in silent_from:
                 commands[k, r] = np.nan  # its agent hears nothing, not even its own position: it sends nothing
-                continue
-            if not sc.links.active and not silent_from:
                 continue
             needed = agents[u].needed()
             picks = links[u].steps(k, needed, silent_from)

@@ -58,7 +58,8 @@ def laplacian(receive_from: ReceiveFrom, ids: Sequence[int]) -> np.ndarray:
 
 
 def laplacian_row(uav: int, neighbours: Sequence[int], ids: Sequence[int]) -> np.ndarray:
-    """One agent's own row of ``L``: what an agent rebuilds after an adjacency update."""
+    """One agent's own row of ``L`` as a dense vector over ``ids`` (an agent applies its row as
+    :func:`formation_core.consensus.row_coupling`, the same sum in a fixed order)."""
     return laplacian({uav: list(neighbours)}, ids)[list(ids).index(uav)]
 
 

@@ -202,5 +202,7 @@ _INTERNED: dict[tuple, "FormationReference"] = {}
 def interned(reference: "FormationReference") -> "FormationReference":
     """The one reference of this process equal to ``reference`` (:meth:`FormationReference.signature`): the
     nodes of a pod each declare theirs, and one shared sample of a time serves the 100 laws a pod computes on it
-    (its agents' and its monitors' recomputed ones: fdi/conformance.py) instead of 100 samples."""
+    (its agents' and its monitors' recomputed ones: fdi/conformance.py) instead of 100 samples.  A reference is
+    never changed once made (every user only reads it): a change to an interned one would reach every node of
+    the process, and its kept samples would be stale."""
     return _INTERNED.setdefault(reference.signature(), reference)

@@ -129,3 +129,20 @@ def test_the_agents_of_a_formation_commanded_together_are_each_one_alone_to_the_
         assert np.array_equal(together[r], agent.command(t, states))
     with pytest.raises(KeyError, match="agent 1 has no state for UAV"):
         commands_together(agents[:1], t, {1: states[1]})
+
+
+@given(st.integers(0, 2**32 - 1))
+def test_a_pod_s_worth_of_laws_at_once_are_each_agent_s_own_command_to_the_bit(seed):
+    """As many rows as a pod recomputes a step (about 150), so that no numpy loop that depends on the length of its
+    arrays (a vectorised cos, sin) could give a row other bits than alone."""
+    from formation_core.consensus import agent_command, law_commands
+
+    rng = np.random.default_rng(seed)
+    t = float(rng.uniform(0.0, 30.0))
+    base = on_slot_states(t)
+    orders = [tuple(int(u) for u in rng.permutation([1, 2, 3])[:rng.integers(1, 4)]) for _ in range(60)]
+    stacks = [np.array([base[u] + rng.normal(scale=[1.0, 1.0, 0.3, 0.5, 0.2]) for u in o]) for o in orders]
+    together = law_commands(t, orders, np.concatenate(stacks), REF, G, VEH)
+    assert sum(len(o) for o in orders) > 60
+    for i, (order, stack) in enumerate(zip(orders, stacks)):
+        assert np.array_equal(together[i], agent_command(t, order, stack, REF, G, VEH))

@@ -62,3 +62,27 @@ def test_manoeuvre_time_counts_from_the_turn_start_until_the_settle_time():
 def test_overlapping_turns_are_rejected():
     with pytest.raises(ValueError, match="overlap"):
         FormationReference(SLOTS, [Turn(10, 1.0, 0.1), Turn(12, 1.0, 0.1)], 2.0)
+
+
+def test_a_process_keeps_one_reference_per_formation_and_its_samples_read_only():
+    import numpy as np
+
+    from formation_core.reference import SAMPLES_KEPT, FormationReference, Turn, interned
+
+    def make():
+        return FormationReference({1: (0.0, 5.0), 2: (-5.0, 0.0)}, [Turn(10.0, 1.5, 0.2)], 2.0)
+
+    a, b = interned(make()), interned(make())
+    assert a is b  # the nodes of a pod each declare theirs: one object
+    assert interned(FormationReference({1: (0.0, 6.0), 2: (-5.0, 0.0)}, [], 2.0)) is not a
+    fresh = make()
+    times = [0.05 * k for k in range(3 * SAMPLES_KEPT)]
+    for t in times + times[::-1]:  # more times than it keeps, and back: every sample is the one of its time
+        got = a.sample(t)
+        want = fresh._sample(t)
+        assert got.t_s == t and np.array_equal(got.slots, want.slots) and np.array_equal(got.centre, want.centre)
+    s = a.sample(12.0)
+    assert a.sample(12.0) is s  # kept
+    for arr in (s.slots, s.slots_d, s.slots_dd, s.velocity, s.acceleration, s.centre):
+        with pytest.raises(ValueError):
+            arr[0] = 1.0  # shared by every law of that time

@@ -20,6 +20,9 @@ step streams:
 - the agents read their neighbours' states from the positioning broadcast (``uav_agent.node``), which
   carries the very values of the ``/uavN/odom`` of that step.
 
+A message may be posted unfilled and filled in before the pod takes it (:meth:`PodLink.before_send`): a pod's
+agents in lockstep post their commands so and the pod computes them all in one call (``uav_agent.node.CommandBatch``).
+
 Delivery inside the pod is deferred to the pod's guard condition, so a callback never runs inside another
 node's publish (a monitor's step would otherwise start inside its peer's); in lockstep the order of
 deliveries changes nothing (each rule waits for its inputs of a step), so the flight equals ``sim`` as the
@@ -108,6 +111,8 @@ class PodLink:
         self._pending: dict[Callable, None] = {}  # what the nodes asked to run once the batch is delivered
         self._after: dict[Callable, None] = {}  # ... and once it is sent (after_flush)
         self._before: dict[Callable, None] = {}  # ... before what they posted is taken (before_send)
+        #: helpers the nodes of the pod share, by name (uav_agent.node.command_batch)
+        self.helpers: dict[str, object] = {}
         self._cmds, self._arrays = PodAnswers(), PodIndices()
         self._cmds.pod = self._arrays.pod = pod
         self.sent = {"commands": 0, "arrays": 0, "messages": 0}

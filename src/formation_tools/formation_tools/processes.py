@@ -28,7 +28,7 @@ class CtrlC:
     call argument"), which ended ``fly`` with a traceback and without its results (CI, 2026-12-18).
 
     Installed only from the main thread (the only one that may set handlers); :meth:`restore` puts the
-    handler before it back, or the default one where that was not Python's."""
+    handler before it back, or, where that was not Python's, Python's own (``KeyboardInterrupt``)."""
 
     def __init__(self) -> None:
         self.pressed = False
@@ -36,7 +36,7 @@ class CtrlC:
         self._previous = None
 
     def install(self) -> "CtrlC":
-        if threading.current_thread() is threading.main_thread():
+        if not self._installed and threading.current_thread() is threading.main_thread():
             self._previous = signal.signal(signal.SIGINT, self._press)
             self._installed = True
         return self
@@ -51,7 +51,7 @@ class CtrlC:
 
     def restore(self) -> None:
         if self._installed:
-            signal.signal(signal.SIGINT, self._previous if self._previous is not None else signal.SIG_DFL)
+            signal.signal(signal.SIGINT, self._previous if self._previous is not None else signal.default_int_handler)
             self._installed = False
 
 

@@ -66,9 +66,10 @@ WARM_UP_STEPS = 10
 #: how long the simulator looks for another simulator's /clock before it flies, counted from its
 #: start [s]: an existing flight's transient-local ready messages can arrive before its /clock
 #: writer is discovered, so "every participant is ready" alone does not mean discovery has settled.
-#: In lockstep it goes on looking until its step 0 is answered: a flight's participants never
-#: answer another simulator's step 0, so one that started on a taken domain still refuses even
-#: where discovery took longer than this (it did once, under the suite's load, with 2 s)
+#: In lockstep it goes on looking, for another sim_world's /clock only, while its step 0 waits: a
+#: flight's participants never answer another simulator's step 0, so one that started on a taken
+#: domain still refuses where discovery took longer than this (it did once, under the suite's load,
+#: with 2 s), unless it declares them all lost first (the lockstep timeout, 20 s by default)
 DISCOVERY_S = qos.DISCOVERY_S
 #: the longest wait of one spin [s]: any answer wakes the simulator at once, so this only bounds how
 #: late a lost participant, a stop or a deadline is seen (a spin costs CPU: a 2 ms wait spun some 30
@@ -370,9 +371,14 @@ class SimNode(FormationNode):
                      f"{1e3 * self.slowest[0]:.0f} ms at t = {step_time(self.slowest[1], self.p.dt_s):g} s")
         self.get_logger().info(done)
 
-    def other_simulator(self) -> bool:
-        """Another simulator publishes /clock on this domain (this one is the first publisher)."""
-        return self.count_publishers(names.CLOCK) > 1
+    def other_simulator(self, named: bool = False) -> bool:
+        """Another writer of /clock on this domain (this one is the first); ``named``: another ``sim_world``'s only.
+        Before the flight any other writer refuses it (a ``bag play`` of ``/clock`` would set the nodes' clocks
+        too); once it has published, only another simulator does (a user's ``topic pub /clock`` during a long
+        step 0 is no reason to end a flight)."""
+        if not named:
+            return self.count_publishers(names.CLOCK) > 1
+        return sum(info.node_name == names.SIM_NODE for info in self.get_publishers_info_by_topic(names.CLOCK)) > 1
 
     def refuse_to_fly(self, when: str = "") -> None:
         """Stop with exit code 3: another simulator flies on this domain (``when``: what this one had done)."""
@@ -400,7 +406,7 @@ class SimNode(FormationNode):
                                        f"for {', '.join(slow)}")
             if stop_requested():
                 raise Stopped
-            if k == 0 and self.other_simulator():  # its participants are another flight's (DISCOVERY_S)
+            if k == 0 and self.other_simulator(named=True):  # its participants are another flight's (DISCOVERY_S)
                 self.refuse_to_fly(" (found while step 0 waited for its answers)")
             executor.spin_once(timeout_sec=WAIT_S)
 

@@ -268,12 +268,12 @@ class CommandBatch:
                 cv.fill_command(asked[i][3], u)
 
 
-_BATCHES: dict[int, CommandBatch] = {}
-
-
 def command_batch(link) -> CommandBatch:
-    """The :class:`CommandBatch` of the pod transport ``link`` (made on first use)."""
-    return _BATCHES.setdefault(id(link), CommandBatch(link))
+    """The :class:`CommandBatch` of the pod transport ``link`` (made on first use, kept by the link)."""
+    batch = link.helpers.get("command_batch")
+    if batch is None:
+        batch = link.helpers["command_batch"] = CommandBatch(link)
+    return batch
 
 
 def main(args: Optional[list[str]] = None) -> int:

@@ -333,9 +333,9 @@ class PredictionPool:
         return key in self.tracks or key in self._asked
 
     def ask(self, k: int, key: tuple, track, command) -> None:
-        """Fly ``track`` one period under ``command`` (at step ``k``) before it is next asked for: ``track`` may be
-        a function of nothing that gives it, and ``command`` a :class:`Law` to recompute, both made when the pool
-        flies (after the lockstep answer, in a node)."""
+        """Fly ``track`` one period under ``command`` (at step ``k``) before it is next asked for: each may be a
+        function of nothing that gives it, and ``command`` a :class:`Law` to recompute (all of a step's in one
+        call), all made when the pool flies (after the lockstep answer, in a node)."""
         self._asked[key] = (track, command)
         self._steps.setdefault(k, []).append(key)
         for old in [s for s in self._steps if s < k - 1]:
@@ -356,7 +356,7 @@ class PredictionPool:
         keys = list(self._asked)
         asked = [self._asked[q] for q in keys]
         laws = [(i, command) for i, (_, command) in enumerate(asked) if isinstance(command, Law)]
-        commands = [command for _, command in asked]
+        commands = [None if isinstance(command, Law) else _made(command) for _, command in asked]
         if laws:
             for (i, _), u in zip(laws, flyer.commands([law for _, law in laws])):
                 commands[i] = u
