@@ -12,6 +12,7 @@ rosidl_runtime_py's message_to_csv.
 from __future__ import annotations
 
 import array
+import faulthandler
 import math
 import os
 import sys
@@ -152,6 +153,10 @@ def _resolve(topic: str) -> str:
 TOOL_TRANSPORTS = "UDPv4"
 
 
+#: the longest a command's rclpy teardown may take [s] (_Session.close)
+TEARDOWN_S = 10.0
+
+
 class _Session:
     """A Context, a hidden node and an executor, shut down on close().
 
@@ -200,14 +205,22 @@ class _Session:
             self.spin_once(min(left, 0.1))
 
     def close(self) -> None:
+        """Destroy the executor, the node and the context.  rclpy's teardown once never came back (the launcher's,
+        fly.close_launcher; and once a ``topic hz`` on Ctrl-C, in CI, 2026-12-21): past :data:`TEARDOWN_S`
+        faulthandler prints the stacks on stderr, so the log says where (it does not exit: a test may call the
+        command in its own process)."""
         self._ctrl_c.restore()
+        faulthandler.dump_traceback_later(TEARDOWN_S, exit=False)
         try:
             if self.executor is not None:
                 self.executor.shutdown()
             if self.node is not None:
                 self.node.destroy_node()
         finally:
-            self.context.try_shutdown()
+            try:
+                self.context.try_shutdown()
+            finally:
+                faulthandler.cancel_dump_traceback_later()
 
 
 #: what ends a command cleanly (exit 0): Ctrl-C, before or after rclpy took over SIGINT
