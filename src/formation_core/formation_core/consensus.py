@@ -203,8 +203,22 @@ def commands_together(agents: Sequence[AgentCore], t_s: float, states: Mapping[i
             rows.append(r)
             laws.append(law)
     if laws:
-        out[rows] = law_commands(t_s, [order for order, _ in laws], np.concatenate([stack for _, stack in laws]),
-                                 first.reference, first.gains, first.vehicle)
+        out[rows] = laws_together([(t_s, order, stack) for order, stack in laws], first.reference, first.gains,
+                                  first.vehicle)
+    return out
+
+
+def laws_together(laws: Sequence[tuple[float, Sequence[int], np.ndarray]], reference: FormationReference,
+                  gains: Gains, vehicle: VehicleParams) -> np.ndarray:
+    """The commands (n, 2) of ``laws``, each ``(t_s, order, states)`` as :func:`law_commands` takes one agent's:
+    one call of it per time (the agents of ``sim``, of a pod, and a monitor's recomputed ones)."""
+    out = np.empty((len(laws), 2))
+    at: dict[float, list[int]] = {}
+    for i, law in enumerate(laws):
+        at.setdefault(law[0], []).append(i)
+    for t_s, rows in at.items():
+        out[rows] = law_commands(t_s, [laws[i][1] for i in rows], np.concatenate([laws[i][2] for i in rows]),
+                                 reference, gains, vehicle)
     return out
 
 

@@ -29,11 +29,10 @@ import math
 from collections import deque
 from typing import Optional, Sequence
 
-import numpy as np
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 
-from formation_core.consensus import AgentCore, law_commands
+from formation_core.consensus import AgentCore, laws_together
 from formation_core.errors import BadMessage
 from formation_core.fdi.conformance import COMMAND_AGE_S
 from formation_core.links import LinkReceiver
@@ -256,14 +255,13 @@ class CommandBatch:
 
     def fill(self) -> None:
         asked, self.asked = self.asked, []
-        together: dict[tuple, list[int]] = {}
-        for i, (core, t_s, _law, _msg) in enumerate(asked):
-            together.setdefault((t_s, id(core.reference), core.gains, core.vehicle), []).append(i)
-        for rows in together.values():
-            core, t_s = asked[rows[0]][0], asked[rows[0]][1]
-            laws = [asked[i][2] for i in rows]
-            commands = law_commands(t_s, [order for order, _ in laws], np.concatenate([stack for _, stack in laws]),
-                                    core.reference, core.gains, core.vehicle)
+        formations: dict[tuple, list[int]] = {}
+        for i, (core, _t, _law, _msg) in enumerate(asked):
+            formations.setdefault((id(core.reference), core.gains, core.vehicle), []).append(i)
+        for rows in formations.values():
+            core = asked[rows[0]][0]
+            commands = laws_together([(asked[i][1], *asked[i][2]) for i in rows], core.reference, core.gains,
+                                     core.vehicle)
             for i, u in zip(rows, commands):
                 cv.fill_command(asked[i][3], u)
 

@@ -34,7 +34,7 @@ from typing import Mapping, NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from formation_core.consensus import Gains, agent_command, law_commands
+from formation_core.consensus import Gains, agent_command, laws_together
 from formation_core.dynamics import VehicleParams, rk4_step
 from formation_core.fdi.thresholds import wrap_angle
 from formation_core.graph import ReceiveFrom
@@ -233,16 +233,15 @@ class Conformance:
         :func:`formation_core.consensus.law_commands` per time, the others one by one
         (:func:`formation_core.consensus.agent_command`); the same numbers either way."""
         out = np.empty((len(laws), 2))
-        now: dict[float, list[int]] = {}
+        plain = []
         for i, law in enumerate(laws):
             if law.sample_times is None:
-                now.setdefault(law.t_s, []).append(i)
+                plain.append(i)
             else:
                 out[i] = agent_command(law.t_s, law.order, law.states, self.reference, self.gains, self.vehicle,
                                        law.sample_times)
-        for t_s, rows in now.items():
-            out[rows] = law_commands(t_s, [laws[i].order for i in rows], np.concatenate([laws[i].states for i in rows]),
-                                     self.reference, self.gains, self.vehicle)
+        if plain:
+            out[plain] = laws_together([laws[i][:3] for i in plain], self.reference, self.gains, self.vehicle)
         return out
 
     def fly(self, tracks: Sequence[np.ndarray], commands: Sequence[np.ndarray]) -> list[np.ndarray]:
