@@ -10,7 +10,6 @@ then computed from the bag.
 
 from __future__ import annotations
 
-import faulthandler
 import os
 import resource
 import shutil
@@ -46,7 +45,7 @@ from formation_ros.params import parameter_file, write_parameter_file
 from formation_tools.bags.record import BAG_CLOSED
 from formation_tools.foxglove_bridge import start_bridge
 from formation_tools.netns import SIM_HOST, Hosts
-from formation_tools.processes import CtrlC, RosProcess, find_executable
+from formation_tools.processes import CtrlC, RosProcess, find_executable, stacks_after
 
 
 @dataclass
@@ -203,11 +202,10 @@ def close_launcher(flight: Flight) -> None:
     prints the launcher's stacks and exits 1."""
     if flight.close_ros is None:
         return
-    faulthandler.dump_traceback_later(LAUNCHER_TEARDOWN_S, exit=True)
     try:
-        flight.close_ros()
+        with stacks_after(LAUNCHER_TEARDOWN_S, exit=True):
+            flight.close_ros()
     finally:
-        faulthandler.cancel_dump_traceback_later()
         flight.close_ros = None
 
 

@@ -10,6 +10,9 @@ is read from pipes, so a chatty node can never block.
 
 from __future__ import annotations
 
+import contextlib
+import faulthandler
+import io
 import os
 import shutil
 import signal
@@ -19,6 +22,35 @@ import threading
 import time
 from pathlib import Path
 from typing import Sequence
+
+
+def _fault_stream():
+    """The stream faulthandler can write to: ``sys.stderr`` where it is a file, else the process's own
+    stderr (pytest's ``capsys`` and a caller's ``StringIO`` have no file descriptor, and faulthandler
+    raised ``io.UnsupportedOperation`` on them: CI, 2026-12-21), else none."""
+    for stream in (sys.stderr, sys.__stderr__):
+        try:
+            if stream is not None and stream.fileno() >= 0:
+                return stream
+        except (AttributeError, ValueError, OSError, io.UnsupportedOperation):
+            continue
+    return None
+
+
+@contextlib.contextmanager
+def stacks_after(seconds: float, *, exit: bool):
+    """Bound a teardown that once never came back (rclpy's, in CI): past ``seconds`` faulthandler writes
+    every thread's stack to stderr, and with ``exit`` ends the process (exit 1).  Where no stream has a file
+    descriptor it only runs the body: arming the watch must never stop the teardown it watches."""
+    stream = _fault_stream()
+    if stream is None:
+        yield
+        return
+    faulthandler.dump_traceback_later(seconds, exit=exit, file=stream)
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
 
 
 class CtrlC:

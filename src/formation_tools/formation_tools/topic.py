@@ -12,7 +12,6 @@ rosidl_runtime_py's message_to_csv.
 from __future__ import annotations
 
 import array
-import faulthandler
 import math
 import os
 import sys
@@ -29,7 +28,7 @@ from rclpy.node import Node
 
 from formation_ros.conversions import message_class
 from formation_ros.qos import compatible
-from formation_tools.processes import CtrlC
+from formation_tools.processes import CtrlC, stacks_after
 
 #: subscription history of echo and hz (what ros2 topic echo uses)
 ECHO_DEPTH = 10
@@ -210,17 +209,14 @@ class _Session:
         faulthandler prints the stacks on stderr, so the log says where (it does not exit: a test may call the
         command in its own process)."""
         self._ctrl_c.restore()
-        faulthandler.dump_traceback_later(TEARDOWN_S, exit=False)
-        try:
-            if self.executor is not None:
-                self.executor.shutdown()
-            if self.node is not None:
-                self.node.destroy_node()
-        finally:
+        with stacks_after(TEARDOWN_S, exit=False):
             try:
-                self.context.try_shutdown()
+                if self.executor is not None:
+                    self.executor.shutdown()
+                if self.node is not None:
+                    self.node.destroy_node()
             finally:
-                faulthandler.cancel_dump_traceback_later()
+                self.context.try_shutdown()
 
 
 #: what ends a command cleanly (exit 0): Ctrl-C, before or after rclpy took over SIGINT
