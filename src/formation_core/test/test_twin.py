@@ -126,3 +126,84 @@ def test_a_local_twin_leaves_out_a_uav_removed_from_the_graph_and_says_what_it_n
     assert twin.rows_of({2: [], 3: [2], 4: [3]}) != twin.rows  # a rewired member: its monitor restarts the twin
     twin.reset(0.0, {u: x for u, x in states.items() if u != 1}, RF4, members=(3, 4))
     assert twin.unseen == (1,) and twin.boundary == ()  # never observed: out of the law, and listed
+
+
+def fly_late(told: bool, steps=200, late_every=5):
+    """UAV 2's agent is late every ``late_every`` steps of the turn: it flies its command of the step before over
+    that period (real time's zero-order hold); the twin is ``told`` the step of the command each UAV flew."""
+    ids = [1, 2, 3]
+    pts = np.array([SLOTS[u] for u in ids])
+    world = World(ids, initial_states(ids, pts, math.pi / 2, 2.0, V.d_m), V, [])
+    agents = {u: AgentCore(u, RF[u], REF, G, V) for u in ids}
+    twin = FormationTwin(REF, G, V, DT, 4)
+    twin.reset(0.0, world.state_map(), RF)
+    last = None
+    flown = None
+    worst = 0.0
+    for k in range(steps):
+        t = step_time(k, DT)
+        twin.advance_to(t, world.state_map(), flown if told else None)
+        obs = world.state_map()
+        worst = max(worst, max(np.linalg.norm(output_point(obs[u], V.d_m)[0] - twin.output_points()[u]) for u in ids))
+        u = np.array([agents[i].command(t, obs) for i in ids])
+        computed = u.copy()
+        late = last is not None and k >= 60 and k % late_every == 0
+        flown = {1: k, 2: k - 1 if late else k, 3: k}
+        if late:
+            u[1] = last[1]
+        world.step(t, u, DT, 4)
+        last = computed
+    return worst
+
+
+def test_a_late_command_the_twin_is_told_of_is_predicted_and_one_it_is_not_shows_in_the_residual():
+    # real time: a late command leaves the one before it in force; the broadcast says which step's each UAV flew
+    assert fly_late(told=True) < 1e-9
+    assert fly_late(told=False) > 1e-4
+
+
+def test_a_command_flown_as_computed_changes_nothing():
+    # the lockstep case: every UAV flew its command of the step before, the twin is the same as untold
+    assert fly_late(told=True, late_every=10**9) == fly_late(told=False, late_every=10**9)
+
+
+def test_a_residual_monitor_told_of_a_late_command_keeps_that_uav_s_residual_at_zero():
+    """The paper scenario without noise, the residual index: UAV 3's agent is late every fourth step of the first
+    turn (55 s on) and flies its command of the step before.  Its monitor, given the step of the command each UAV
+    flew (the broadcast's command_stamp_s), predicts that; not given it, the lag shows in UAV 3's residual."""
+    from dataclasses import replace
+
+    from formation_core import batch
+    from formation_core import scenario as S
+    from formation_core.fdi.monitor import MonitorCore
+
+    sc = S.load("paper").with_overrides(noise_sigma_m=0.0)
+    sc = replace(sc, fdi=replace(sc.fdi, method="residual"), failures=())
+    ref = sc.reference()
+
+    def worst_residual_of_3(told: bool) -> float:
+        world = World(sc.ids, sc.initial_states(), sc.vehicle, [])
+        agents = batch.make_agents(sc)
+        mon = MonitorCore(3, sc.receive_from, ref, sc.fdi, sc.vehicle, sc.gains, sc.dt_s, sc.substeps)
+        shared: dict = {}
+        flown, last, worst = None, None, 0.0
+        for k in range(int(62.0 / sc.dt_s)):
+            t = step_time(k, sc.dt_s)
+            obs = world.state_map()
+            out = mon.step(t, obs, shared, flown=flown if told else None)
+            shared = {3: (out.epoch, out.entries, out.row, out.removed)}
+            if k * sc.dt_s >= 55.0:
+                worst = max(worst, max(e.value_m for e in out.entries if e.members == (3,)))
+            u = np.array([agents[i].command(t, obs) for i in sc.ids])
+            computed = u.copy()
+            late = last is not None and k * sc.dt_s >= 55.0 and k % 4 == 0
+            flown = {i: k for i in sc.ids}
+            if late:
+                u[sc.ids.index(3)] = last[sc.ids.index(3)]
+                flown[3] = k - 1
+            world.step(t, u, sc.dt_s, sc.substeps)
+            last = computed
+        return worst
+
+    told, untold = worst_residual_of_3(True), worst_residual_of_3(False)
+    assert told < 1e-6 < 1e-3 < untold, (told, untold)

@@ -85,7 +85,7 @@ def test_the_teardown_watch_arms_where_stderr_is_no_file_and_the_body_always_run
     assert ran == ["body"]
     with pytest.raises(ZeroDivisionError):  # the watch is cancelled and the body's error is the one raised
         with stacks_after(30.0, exit=False):
-            1 / 0
+            raise ZeroDivisionError("in the body")
 
 
 WATCHED = textwrap.dedent("""

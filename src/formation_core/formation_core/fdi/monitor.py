@@ -569,8 +569,8 @@ class MonitorCore:
         states of the UAVs it sees and the arrays of the monitors it hears count (given more, it leaves the
         rest out, so the in-process run, which hands every monitor everything, computes what a node does).
         ``flown``: UAV -> the step of the agent command it flew over the last period, as the broadcast reports it
-        (real time, where a late command leaves the one before it in force: fdi/conformance.py); None or a
-        UAV left out: the step before, as in lockstep."""
+        (real time, where a late command leaves the one before it in force: fdi/conformance.py, and the residual
+        index's twin, fdi/twin.py); None or a UAV left out: the step before, as in lockstep."""
         self.settle_ranging()  # the last step's evidence, if its node has not solved it since (update_ranging)
         k = step_index(now_s, self.dt_s)
         heard: tuple[int, ...] = ()
@@ -603,7 +603,7 @@ class MonitorCore:
                     wind = self.twin.wind if self.twin is not None else WindEstimate(self.dt_s)
                 start = dict(states)
                 if self._carry and self.twin is not None:
-                    self.twin.advance_to(now_s, states)
+                    self.twin.advance_to(now_s, states, flown)
                     start.update({j: self.twin.state(j).copy() for j in self._carry
                                   if j in self.rows and j in self.twin.order})
                 self._carry = {}
@@ -613,7 +613,7 @@ class MonitorCore:
                 self._restart_twin = False
                 self.noise.restart()
             else:
-                self.twin.advance_to(now_s, states)
+                self.twin.advance_to(now_s, states, flown)
             # fdi.local: a removal heard from a peer changes the graph as one of its own does, and so does a
             # member's row that its own monitor rewired later (in real time a judge may decide a step or two after
             # another): the twin restarts on the rows in force at the next step

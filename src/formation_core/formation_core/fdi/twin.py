@@ -20,13 +20,14 @@ boundary is followed as observed and raises none of the members' residuals.
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections import deque
+from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
 from formation_core.consensus import Gains, formation_commands
 from formation_core.dynamics import VehicleParams, World
-from formation_core.fdi.conformance import PredictionPool
+from formation_core.fdi.conformance import COMMAND_AGE_S, PredictionPool
 from formation_core.graph import ReceiveFrom, laplacian
 from formation_core.linearisation import output_point
 from formation_core.reference import FormationReference, step_index, step_time
@@ -102,6 +103,9 @@ class FormationTwin:
         self._points_t: float | None = None
         self._points: dict[int, np.ndarray] = {}
         self._velocities: dict[int, np.ndarray] = {}
+        #: (step, commands) the twin's law gave its UAVs at its last steps, newest last (the commands a late
+        #: agent leaves in force, :meth:`advance_to`), as many as COMMAND_AGE_S
+        self._commands: deque = deque(maxlen=max(1, int(round(COMMAND_AGE_S / dt_s))) + 1)
 
     def reset(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom,
               wind: WindEstimate | None = None, members: Sequence[int] | None = None) -> None:
@@ -128,15 +132,23 @@ class FormationTwin:
         self.k = step_index(t_s, self.dt_s)
         self.t_s = step_time(self.k, self.dt_s)
         self._points_t = None
+        self._commands.clear()
 
     def rows_of(self, receive_from: ReceiveFrom) -> dict[int, tuple[int, ...]]:
         """The members' rows in ``receive_from``, without the UAVs no longer in it (a row a peer reported may
         still name a UAV removed since); a twin of members flies these, and restarts when they change."""
         return {u: tuple(j for j in receive_from.get(u, ()) if j in receive_from) for u in self.order}
 
-    def advance_to(self, t_s: float, states: Mapping[int, np.ndarray] | None = None) -> None:
+    def advance_to(self, t_s: float, states: Mapping[int, np.ndarray] | None = None,
+                   flown: Optional[Mapping[int, int]] = None) -> None:
         """Step the nominal formation forward to ``t_s`` (whole control periods, on the shared step times);
-        with a wind estimate, ``states`` (the broadcast of ``t_s``) updates it first."""
+        with a wind estimate, ``states`` (the broadcast of ``t_s``) updates it first.
+
+        ``flown``: UAV -> the step of the agent command it flew over the last period (the broadcast's
+        ``command_stamp_s``).  In real time a late command leaves the one before it in force, and a UAV that
+        flew its agent's command of step ``m`` over the last period is predicted under the command this twin's
+        law gave it at step ``m``, when that is at most ``COMMAND_AGE_S`` old; in lockstep it is always the
+        last step's, and nothing changes."""
         assert self.world is not None, "reset() first"
         target = step_index(t_s, self.dt_s)
         if self.wind is not None and states is not None:
@@ -146,12 +158,29 @@ class FormationTwin:
             x = np.vstack([self.world.states, self._boundary_states]) if self.boundary else self.world.states
             u = formation_commands(self.t_s, self.order + self.boundary, x, self.lap, self.reference, self.gains,
                                    self.vehicle)
+            self._commands.append((self.k, u))
+            if flown and self.k == target - 1:
+                u = self._as_flown(u, flown)
             self.world.step(self.t_s, u, self.dt_s, self.substeps)
             self.k += 1
             self.t_s = step_time(self.k, self.dt_s)
         if self.boundary and states is not None and target == self.k:
             self._boundary_states = np.array([states[j] if j in states else self._boundary_states[n]
                                               for n, j in enumerate(self.boundary)], dtype=float)
+
+    def _as_flown(self, u: np.ndarray, flown: Mapping[int, int]) -> np.ndarray:
+        """The last period's commands ``u`` (of step ``self.k``), each UAV's replaced by the one of the older step
+        its agent's command flown was of, where this twin holds it (:meth:`advance_to`)."""
+        held = dict(self._commands)
+        out = u
+        for i, uav in enumerate(self.order):
+            m = flown.get(uav)
+            if m is None or m == self.k or m not in held:
+                continue
+            if out is u:
+                out = np.array(u, dtype=float)
+            out[i] = held[m][i]
+        return out
 
     def output_points(self) -> dict[int, np.ndarray]:
         """Predicted output points ``r_f`` (Eq. 3) of every UAV now, computed once per time."""
