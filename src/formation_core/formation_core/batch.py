@@ -40,7 +40,7 @@ from formation_core.health import Health
 from formation_core.leave import Leave
 from formation_core.links import RADIO_LOSS, LinkReceiver
 from formation_core.plausibility import Plausibility, screen_step
-from formation_core.ranging import OffsetPool, Ranger
+from formation_core.ranging import Ranger
 from formation_core.reference import step_time
 from formation_core.scenario import Scenario
 from formation_core.wind import field as wind_field
@@ -91,9 +91,9 @@ def make_agents(sc: Scenario) -> dict[int, AgentCore]:
 def make_monitors(sc: Scenario) -> dict[int, MonitorCore]:
     """Every UAV's :class:`MonitorCore`, sharing one :class:`TwinPool` (the twins are the same)."""
     ref = sc.reference()
-    pool, offsets = TwinPool(ref, sc.gains, sc.vehicle, sc.dt_s, sc.substeps), OffsetPool()
+    pool = TwinPool(ref, sc.gains, sc.vehicle, sc.dt_s, sc.substeps)  # its OffsetPool too
     monitors = {i: MonitorCore(i, sc.receive_from, ref, sc.fdi, sc.vehicle, sc.gains, sc.dt_s, sc.substeps, pool,
-                               offsets, delay_steps=sc.links.delay_steps) for i in sc.ids}
+                               delay_steps=sc.links.delay_steps) for i in sc.ids}
     for lv in sc.leaves:
         monitors[lv.uav].leave_s = lv.time_s
     return monitors

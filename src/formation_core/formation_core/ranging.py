@@ -203,6 +203,11 @@ def _estimates(layout: "RangingLayout", used: np.ndarray, ja: np.ndarray, jb: np
     found = least_norm_rigid(ja, jb, unit, rhs, xy[used], indices)
     if found is None:
         found = least_norm(ja, jb, unit, rhs, int(used.sum()))
+    return _norms(layout, used, found)
+
+
+def _norms(layout: "RangingLayout", used: np.ndarray, found: np.ndarray) -> dict[int, float]:
+    """Each ranged member's offset estimate [m] from the solution ``found`` over the ``used`` members."""
     sol = np.zeros((len(layout.members), 2))
     sol[used] = found.reshape(-1, 2)
     norms = np.hypot(sol[:, 0], sol[:, 1]).tolist()
@@ -289,14 +294,6 @@ def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.n
     n = len(xy)
     if n < 2:
         return None
-    centred = xy - xy.sum(axis=0) / n  # xy.mean(axis=0), without its checks (the same sum and division)
-    null = np.zeros((2 * n, 3))
-    null[0::2, 0] = null[1::2, 1] = 1.0 / math.sqrt(n)
-    null[0::2, 2], null[1::2, 2] = -centred[:, 1], centred[:, 0]
-    spread = math.sqrt(float((centred * centred).sum()))
-    if spread < 1e-9:
-        return None
-    null[:, 2] /= spread
     # A^T A: the block (a, a) and (b, b) gain u u^T, the blocks (a, b) and (b, a) lose it
     size = 2 * n
     flat, cols = normal_indices(ja, jb, n) if indices is None else indices
@@ -307,6 +304,22 @@ def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.n
     push = unit * rhs[:, None]
     rhs_n = np.bincount(cols, weights=np.concatenate([-push[:, 0], -push[:, 1], push[:, 0], push[:, 1]]),
                         minlength=size)
+    return solve_rigid(normal, rhs_n, xy)
+
+
+def solve_rigid(normal: np.ndarray, rhs_n: np.ndarray, xy: np.ndarray) -> Optional[np.ndarray]:
+    """:func:`least_norm_rigid` once ``A^T A`` (``normal``) and ``A^T rhs`` (``rhs_n``) are assembled, for the UAVs
+    at ``xy`` (``n >= 2``): one Cholesky factorisation with the null space fixed, and the checks that the ranges
+    hold the UAVs rigid; None when they do not."""
+    n = len(xy)
+    centred = xy - xy.sum(axis=0) / n  # xy.mean(axis=0), without its checks (the same sum and division)
+    null = np.zeros((2 * n, 3))
+    null[0::2, 0] = null[1::2, 1] = 1.0 / math.sqrt(n)
+    null[0::2, 2], null[1::2, 2] = -centred[:, 1], centred[:, 0]
+    spread = math.sqrt(float((centred * centred).sum()))
+    if spread < 1e-9:
+        return None
+    null[:, 2] /= spread
     scale = float(normal.diagonal().max())
     if not scale > 0:
         return None
@@ -328,26 +341,136 @@ def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.n
     return x
 
 
+class _Ask:
+    """One monitor's ranging system of one step, asked of an :class:`OffsetPool` and solved with the others."""
+
+    __slots__ = ("ranges", "positions", "members", "layout", "value")
+
+    def __init__(self, ranges: Ranges, positions: Mapping[int, np.ndarray], members: list[int],
+                 layout: Optional[RangingLayout]):
+        self.ranges, self.positions, self.members, self.layout = ranges, positions, members, layout
+        self.value: Optional[dict[int, float]] = None
+
+
+class RangingBatch:
+    """The integers that put several monitors' systems (their :class:`RangingLayout`) into one array each, so
+    that their ``A^T A`` and ``A^T rhs`` are summed by one ``np.bincount`` and their pairs' geometry by one numpy
+    call per quantity (:func:`offsets_together`).  A bin of ``np.bincount`` adds its weights in the order they
+    come, and the systems' bins are apart, so each system's sums are the ones it makes alone, to the bit."""
+
+    def __init__(self, layouts: Sequence[RangingLayout]):
+        self.layouts = tuple(layouts)
+        n_members = [len(lay.members) for lay in layouts]
+        n_pairs = [len(lay.pairs) for lay in layouts]
+        sizes = [2 * lay.n for lay in layouts]
+        self.member_base = np.cumsum([0, *n_members])
+        self.pair_base = np.cumsum([0, *n_pairs])
+        self.normal_base = np.cumsum([0, *(size * size for size in sizes)])
+        self.rhs_base = np.cumsum([0, *sizes])
+        mb = self.member_base
+        self.ia = np.concatenate([lay.ia + mb[i] for i, lay in enumerate(layouts)])
+        self.ib = np.concatenate([lay.ib + mb[i] for i, lay in enumerate(layouts)])
+        self.flat = np.concatenate([lay.indices[0] + self.normal_base[i] for i, lay in enumerate(layouts)])
+        self.cols = np.concatenate([lay.indices[1] + self.rhs_base[i] for i, lay in enumerate(layouts)])
+        # each system's weights in least_norm_rigid's order, gathered from [uu, -uu] (the pairs' u u^T, 4 each)
+        # and from [-push_x, -push_y, push_x, push_y]
+        m = int(self.pair_base[-1])
+        uu_at, push_at = [], []
+        for i in range(len(layouts)):
+            p0, p1 = int(self.pair_base[i]), int(self.pair_base[i + 1])
+            at = np.arange(4 * p0, 4 * p1)
+            uu_at += [at, at, at + 4 * m, at + 4 * m]
+            pairs = np.arange(p0, p1)
+            push_at += [pairs, pairs + m, pairs + 2 * m, pairs + 3 * m]
+        self.uu_at = np.concatenate(uu_at) if uu_at else np.zeros(0, dtype=int)
+        self.push_at = np.concatenate(push_at) if push_at else np.zeros(0, dtype=int)
+
+    def fits(self, layouts: Sequence[RangingLayout]) -> bool:
+        return len(layouts) == len(self.layouts) and all(a is b for a, b in zip(layouts, self.layouts))
+
+
+def offsets_together(asks: Sequence[_Ask], batch: Optional[RangingBatch] = None) -> RangingBatch:
+    """:func:`fix_offsets` of every ask with a layout, its ``value`` set: the same numbers as each alone (a unit
+    test), with the pairs' geometry and the normal equations of all made in one numpy call each.  Returns the
+    batch of integers used (``batch`` when it still fits), for the next step's."""
+    layouts = [a.layout for a in asks]
+    if batch is None or not batch.fits(layouts):
+        batch = RangingBatch(layouts)
+    xy = np.concatenate([np.array([a.positions[u][:2] for u in a.members], dtype=float) for a in asks])
+    r = np.concatenate([a.ranges.arrays()[2][a.layout.pairs] for a in asks])
+    diff = xy[batch.ia] - xy[batch.ib]
+    dist = np.hypot(diff[:, 0], diff[:, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):  # two fixes at one point: their system is solved apart
+        unit = diff / dist[:, None]
+    rhs = r - dist
+    uu = (unit[:, :, None] * unit[:, None, :]).reshape(-1, 4).ravel()
+    normals = np.bincount(batch.flat, weights=np.concatenate([uu, -uu])[batch.uu_at],
+                          minlength=int(batch.normal_base[-1]))
+    push = unit * rhs[:, None]
+    pushes = np.concatenate([-push[:, 0], -push[:, 1], push[:, 0], push[:, 1]])
+    rhs_ns = np.bincount(batch.cols, weights=pushes[batch.push_at], minlength=int(batch.rhs_base[-1]))
+    far = (dist >= 1e-9).tolist()
+    for i, a in enumerate(asks):
+        lay = a.layout
+        p0, p1 = int(batch.pair_base[i]), int(batch.pair_base[i + 1])
+        m0 = int(batch.member_base[i])
+        mine = xy[m0:m0 + len(a.members)]
+        if not all(far[p0:p1]):  # two fixes at one point: that pair says nothing of their offsets
+            d, keep = dist[p0:p1], dist[p0:p1] >= 1e-9
+            a.value = _fix_offsets_kept(lay, mine, diff[p0:p1], d, keep, r[p0:p1])
+            continue
+        size = 2 * lay.n
+        found = None
+        if lay.n >= 2:
+            n0, c0 = int(batch.normal_base[i]), int(batch.rhs_base[i])
+            found = solve_rigid(normals[n0:n0 + size * size].reshape(size, size), rhs_ns[c0:c0 + size],
+                                mine[lay.used])
+        if found is None:
+            found = least_norm(lay.ja, lay.jb, unit[p0:p1], rhs[p0:p1], lay.n)
+        a.value = _norms(lay, lay.used, found)
+    return batch
+
+
 class OffsetPool:
-    """One :func:`fix_offsets` per step for the monitors of one process: in ``sim`` all six compute the same
-    estimate from the same broadcast (the way :class:`formation_core.fdi.twin.TwinPool` shares the twin)."""
+    """The :func:`fix_offsets` of the monitors of one process, solved together: each asks for its system of the
+    step (:meth:`ask`, while it steps) and takes the estimate when it needs it (:meth:`take`, next step or after
+    its answer is out); the first take solves every system asked (:func:`offsets_together`).  In ``sim`` all six
+    monitors of the paper ask the same system of the same broadcast, solved once (the way
+    :class:`formation_core.fdi.twin.TwinPool` shares the twin); a pod's monitors each ask their own."""
 
     def __init__(self) -> None:
         self._key: Optional[tuple] = None
-        self._held: tuple = ()
-        self._value: dict[int, float] = {}
+        self._last: Optional[_Ask] = None
+        self._asked: list[_Ask] = []
         self._layouts: dict[tuple, RangingLayout] = {}  #: members asked for -> the layout of their last ranges
+        self._batch: Optional[RangingBatch] = None
 
-    def get(self, ranges: Ranges, positions: Mapping[int, np.ndarray], members: Sequence[int]) -> dict[int, float]:
+    def ask(self, ranges: Ranges, positions: Mapping[int, np.ndarray], members: Sequence[int]) -> _Ask:
+        """The estimate of ``members``' fix offsets from ``ranges`` against ``positions``, to :meth:`take`."""
         members = tuple(members)
         key = (id(ranges), id(positions), members)
-        if key != self._key:
-            self._key, self._held = key, (ranges, positions)  # held: their ids stay theirs
-            present = [u for u in members if u in positions]
-            layout = self._layouts.get(members)
-            # one layout per member set asked for: a monitor's changes only when it removes a UAV
-            if present and len(ranges) and (layout is None or not layout.fits(ranges, present)):
-                layout = self._layouts[members] = RangingLayout(ranges, present)
-            self._value = fix_offsets(ranges, positions, present, layout)
-        return self._value
+        if key == self._key and self._last is not None:
+            return self._last  # held: their ids stay theirs
+        present = [u for u in members if u in positions]
+        layout = self._layouts.get(members)
+        # one layout per member set asked for: a monitor's changes only when it removes a UAV
+        if present and len(ranges) and (layout is None or not layout.fits(ranges, present)):
+            layout = self._layouts[members] = RangingLayout(ranges, present)
+        ask = _Ask(ranges, positions, present, layout if present and len(ranges) else None)
+        if ask.layout is None or not len(ask.layout.pairs):
+            ask.value = {}
+        else:
+            self._asked.append(ask)
+        self._key, self._last = key, ask
+        return ask
 
+    def take(self, ask: _Ask) -> dict[int, float]:
+        if ask.value is None:
+            asked, self._asked = self._asked, []
+            asked.sort(key=lambda a: id(a.layout))  # the same order every step while the layouts stay
+            self._batch = offsets_together(asked, self._batch)
+        return ask.value
+
+    def get(self, ranges: Ranges, positions: Mapping[int, np.ndarray], members: Sequence[int]) -> dict[int, float]:
+        """:meth:`ask` and :meth:`take` at once."""
+        return self.take(self.ask(ranges, positions, members))

@@ -125,6 +125,39 @@ def test_a_layout_kept_from_step_to_step_changes_no_number(n, seed, steps):
     assert fix_offsets(other, fixes, members, layout) == fix_offsets(other, fixes, members)
 
 
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(3, 40), seed=st.integers(0, 10_000), monitors=st.integers(1, 12), steps=st.integers(1, 3))
+def test_the_systems_of_many_monitors_solved_together_are_each_the_one_solved_alone(n, seed, monitors, steps):
+    """A process's monitors ask their ranging systems of one pool and the first take solves all of them at once
+    (offsets_together): each estimate is, to the bit, fix_offsets of that monitor alone, for member sets that
+    hold the UAVs rigid or not (a UAV with one range, a line of UAVs: the gelsy path), with two fixes at one point,
+    with no pair at all, and with the same system asked twice (solved once)."""
+    rng = np.random.default_rng(seed)
+    ids = tuple(range(1, n + 1))
+    side = int(np.ceil(np.sqrt(n)))
+    grid = np.zeros((n, 5))
+    grid[:, :2] = 12.0 * np.array([(k % side, k // side) for k in range(n)]) + rng.uniform(-1.5, 1.5, (n, 2))
+    if rng.random() < 0.3:
+        grid[:, 1] = 0.0  # a line: ranges that leave the UAVs free to bend
+    ranger = Ranger(ids, 20.0, RangingConfig(sigma_m=0.1), seed)
+    sets = [sorted(rng.choice(ids, size=int(rng.integers(1, n + 1)), replace=False).tolist())
+            for _ in range(monitors)]
+    pool = OffsetPool()
+    for step in range(steps):
+        true = grid.copy()
+        true[:, :2] += 0.2 * step
+        fixes = {u: true[u - 1] + np.r_[rng.normal(0, 0.1, 2), 0, 0, 0] for u in ids}
+        if rng.random() < 0.3 and n >= 2:
+            fixes[2] = fixes[1].copy()  # two fixes at one point
+        ranges = ranger.measure(true)
+        views = [fixes if rng.random() < 0.5 else {u: fixes[u] for u in members} for members in sets]
+        asks = [pool.ask(ranges, view, members) for view, members in zip(views, sets)]
+        again = pool.ask(ranges, views[-1], sets[-1])
+        assert again is asks[-1]
+        got = [pool.take(a) for a in asks]
+        assert got == [fix_offsets(ranges, view, members) for view, members in zip(views, sets)]
+
+
 def linearised(xy: np.ndarray, pairs: list, rng) -> tuple:
     """The inputs of least_norm_rigid for UAVs at ``xy`` (rows) and their ``pairs`` of rows, ranges noisy."""
     ja, jb = np.array([a for a, _ in pairs]), np.array([b for _, b in pairs])

@@ -206,14 +206,14 @@ class MonitorCore:
         stability re-check after a change)
     dt_s, substeps : control period [s] and physics substeps, as the simulator uses them
     twins : a :class:`TwinPool` to share with other monitors of the same process (optional)
-    offsets : a :class:`formation_core.ranging.OffsetPool` to share likewise (optional)
+    offsets : a :class:`formation_core.ranging.OffsetPool` to share likewise (optional; default: the one of
+        ``twins``, whose monitors' ranging systems are then solved together)
     """
 
     def __init__(self, uav: int, receive_from: ReceiveFrom, reference: FormationReference, config: FdiConfig,
                  vehicle: VehicleParams, gains: Gains, dt_s: float, substeps: int,
                  twins: Optional[TwinPool] = None, offsets: Optional[OffsetPool] = None, delay_steps: int = 0):
         self.uav = uav
-        self.offsets = offsets or OffsetPool()
         solver()  # imported now, not at the first step (formation_core.ranging.solver)
         self.rows0 = copy_receive_from(receive_from)
         self.rows = copy_receive_from(receive_from)
@@ -223,6 +223,7 @@ class MonitorCore:
         self.d_m = vehicle.d_m
         self.gains = gains
         self.twins = twins or TwinPool(reference, gains, vehicle, dt_s, substeps)
+        self.offsets = offsets or self.twins.offsets
         self.dt_s = dt_s
         self.twin: Optional[FormationTwin] = None
         self._restart_twin = False
@@ -355,8 +356,9 @@ class MonitorCore:
         if ranges is None or not len(ranges) or not self.config.enabled or self.uav in self.removed:
             self.ranging = {}
             return
-        self._ranging_due = (now_s, ranges, states, [u for u in sorted(self.rows) if u not in self.removed
-                                                     and u in states])
+        # asked now, solved at the first take of any monitor sharing the pool: all of a step's at once
+        self._ranging_due = (now_s, self.offsets.ask(ranges, states, [u for u in sorted(self.rows)
+                                                                      if u not in self.removed and u in states]))
 
     def settle(self) -> None:
         """The work of the last step that its answer (its entries and decision) did not need: the ranging
@@ -372,8 +374,8 @@ class MonitorCore:
         due, self._ranging_due = self._ranging_due, None
         if due is None:
             return
-        now_s, ranges, states, members = due
-        offsets = self.offsets.get(ranges, states, members)
+        now_s, ask = due
+        offsets = self.offsets.take(ask)
         thr = self.config.ranging_threshold_m
         self.ranging = {u: (off, self.persistence.update(("ranging", u), off >= thr, now_s))
                         for u, off in offsets.items()}

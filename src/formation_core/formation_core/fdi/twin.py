@@ -30,6 +30,7 @@ from formation_core.dynamics import VehicleParams, World
 from formation_core.fdi.conformance import COMMAND_AGE_S, PredictionPool
 from formation_core.graph import ReceiveFrom, laplacian
 from formation_core.linearisation import output_point
+from formation_core.ranging import OffsetPool
 from formation_core.reference import FormationReference, step_index, step_time
 from formation_core.wind import air_displacement
 
@@ -218,6 +219,8 @@ class TwinPool:
         self._keep = keep
         #: the ``conformance`` method's predictions, shared likewise (formation_core.fdi.conformance)
         self.predictions = PredictionPool()
+        #: the ranging systems of the monitors, solved together (formation_core.ranging)
+        self.offsets = OffsetPool()
 
     def signature(self) -> tuple:
         """Equal for two pools that build the same twins (same reference, gains, vehicle and timing)."""
