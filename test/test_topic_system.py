@@ -165,6 +165,22 @@ def test_hz_of_a_transient_local_topic_is_its_rate_not_the_burst_of_its_history(
 
 
 @pytest.mark.unit
+def test_a_command_whose_teardown_hangs_prints_its_stacks_and_ends(tmp_path):
+    """rclpy's teardown once never came back (a ``topic hz`` after its Ctrl-C, in CI): a command run as the process
+    prints every thread's stack after topic.TEARDOWN_S and exits 1, its output already out, instead of holding
+    the terminal (a teardown stuck in DDS's C code no second Ctrl-C interrupts)."""
+    import subprocess
+
+    env = {**os.environ, "FORMATION_TOPIC_TEARDOWN_HANG_S": "120"}
+    t0 = time.monotonic()
+    done = subprocess.run([sys.executable, "-m", "formation_tools.cli", "topic", "list"], env=env, cwd=tmp_path,
+                          capture_output=True, text=True, timeout=90)
+    assert done.returncode == 1, done
+    assert "/parameter_events" in done.stdout  # the list was printed before the teardown
+    assert "most recent call first" in done.stderr and "close" in done.stderr, done.stderr
+    assert time.monotonic() - t0 < topic.TEARDOWN_S + 60
+
+
 def test_message_to_dict_and_flatten_pure():
     msg = FdiIndexArray(method="it's", indices=[FdiIndex(member_ids=[9])])
     d = topic.message_to_dict(msg)

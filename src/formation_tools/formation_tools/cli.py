@@ -772,4 +772,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 
 if __name__ == "__main__":
+    from formation_tools import processes
+
+    processes.COMMAND_IS_PROCESS = True  # a hung rclpy teardown may end it (topic._Session.close)
     sys.exit(main())

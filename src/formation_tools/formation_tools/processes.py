@@ -23,6 +23,10 @@ import time
 from pathlib import Path
 from typing import Sequence
 
+#: True where the command run is the process itself (``python -m formation_tools.cli``, what
+#: ``scripts/formation`` runs); False where a caller runs it in its own process (a test calling ``cli.main``)
+COMMAND_IS_PROCESS = False
+
 
 def _fault_stream():
     """The stream faulthandler can write to: ``sys.stderr`` where it is a file, else the process's own

@@ -28,6 +28,7 @@ from rclpy.node import Node
 
 from formation_ros.conversions import message_class
 from formation_ros.qos import compatible
+from formation_tools import processes
 from formation_tools.processes import CtrlC, stacks_after
 
 #: subscription history of echo and hz (what ros2 topic echo uses)
@@ -206,10 +207,12 @@ class _Session:
     def close(self) -> None:
         """Destroy the executor, the node and the context.  rclpy's teardown once never came back (the launcher's,
         fly.close_launcher; and once a ``topic hz`` on Ctrl-C, in CI, 2026-12-21): past :data:`TEARDOWN_S`
-        faulthandler prints the stacks on stderr, so the log says where (it does not exit: a test may call the
-        command in its own process)."""
+        faulthandler prints the stacks on stderr, so the log says where; where the command is the process
+        (``processes.COMMAND_IS_PROCESS``) it then exits 1: its output is out, and a teardown stuck in DDS's C
+        code no second Ctrl-C could interrupt."""
         self._ctrl_c.restore()
-        with stacks_after(TEARDOWN_S, exit=False):
+        with stacks_after(TEARDOWN_S, exit=processes.COMMAND_IS_PROCESS):
+            time.sleep(float(os.environ.get("FORMATION_TOPIC_TEARDOWN_HANG_S", "0")))  # tests: a hung teardown
             try:
                 if self.executor is not None:
                     self.executor.shutdown()
