@@ -153,23 +153,15 @@ def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
     (:func:`least_norm`); the two agree to about 1e-15 m.  ``layout``: which pairs and columns these members
     and pairs make, kept from the last step (:class:`RangingLayout`); the numbers are the same without it."""
     members = list(positions) if members is None else [u for u in members if u in positions]
-    if not members:
-        return {}
-    a, b, r = ranges.arrays()
-    if not len(r):
+    if not members or not len(ranges):
         return {}
     if layout is None or not layout.fits(ranges, members):
         layout = RangingLayout(ranges, members)
     if not len(layout.pairs):
         return {}
-    r = r[layout.pairs]
-    xy = np.array([positions[u][:2] for u in members], dtype=float)
-    diff = xy[layout.ia] - xy[layout.ib]
-    dist = np.hypot(diff[:, 0], diff[:, 1])
-    keep = dist >= 1e-9
-    if not keep.all():  # two fixes at one point: that pair says nothing of their offsets
-        return _fix_offsets_kept(layout, xy, diff, dist, keep, r)
-    return _estimates(layout, layout.used, layout.ja, layout.jb, diff / dist[:, None], r - dist, xy, layout.indices)
+    ask = _Ask(ranges, positions, members, layout)
+    offsets_together([ask])  # a batch of one: the same numbers as in any batch (a property test)
+    return ask.value
 
 
 def _fix_offsets_kept(layout: "RangingLayout", xy: np.ndarray, diff: np.ndarray, dist: np.ndarray,

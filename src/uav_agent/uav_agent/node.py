@@ -34,7 +34,7 @@ from nav_msgs.msg import Odometry
 
 from formation_core.consensus import AgentCore, laws_together
 from formation_core.errors import BadMessage
-from formation_core.fdi.conformance import COMMAND_AGE_S
+from formation_core.fdi.conformance import command_age_steps
 from formation_core.links import LinkReceiver
 from formation_core.lockstep import AgentSteps
 from formation_core.plausibility import Plausibility, Screen
@@ -86,7 +86,7 @@ class AgentNode(FormationNode):
                           self.steps.waiting_for if self.lockstep else None, lambda: self.steps.k)
         if not self.lockstep:
             #: real time: the steps of odometry kept to command on one broadcast (AgentSteps.realtime_snapshot)
-            self.keep_steps = max(1, round(COMMAND_AGE_S / self.p.dt_s))
+            self.keep_steps = command_age_steps(self.p.dt_s)
             self.create_timer(self.p.dt_s, self.realtime_tick)
 
     # -- subscriptions ----------------------------------------------------------------------

@@ -51,6 +51,11 @@ FIX_PAIR = math.sqrt(2.0)
 COMMAND_AGE_S = 0.5
 
 
+def command_age_steps(dt_s: float) -> int:
+    """:data:`COMMAND_AGE_S` in control steps of ``dt_s`` (at least one)."""
+    return max(1, int(round(COMMAND_AGE_S / dt_s)))
+
+
 class Conformance:
     """One monitor's predictions of the UAVs it judges, each flown from its fix ``W`` steps ago.
 
@@ -71,7 +76,7 @@ class Conformance:
         #: their commands are recomputed on the broadcast of then (a lost sample, random, is not known)
         self.delay = int(delay_steps)
         #: real time: the oldest command a UAV may be reported flying that is still its law's, in steps
-        self.max_age = max(1, int(round(COMMAND_AGE_S / dt_s)))
+        self.max_age = command_age_steps(dt_s)
         #: (step, states) of the last D + 1 steps, and as many more as a command flown may be old
         self._history: deque = deque(maxlen=self.delay + 1 + self.max_age)
         #: UAV -> (row, seen, fix) of the prediction asked for it last step (to ask again under the command flown)

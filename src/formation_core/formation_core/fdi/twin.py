@@ -27,7 +27,7 @@ import numpy as np
 
 from formation_core.consensus import Gains, formation_commands
 from formation_core.dynamics import VehicleParams, World
-from formation_core.fdi.conformance import COMMAND_AGE_S, PredictionPool
+from formation_core.fdi.conformance import PredictionPool, command_age_steps
 from formation_core.graph import ReceiveFrom, laplacian
 from formation_core.linearisation import output_point
 from formation_core.ranging import OffsetPool
@@ -106,7 +106,7 @@ class FormationTwin:
         self._velocities: dict[int, np.ndarray] = {}
         #: (step, commands) the twin's law gave its UAVs at its last steps, newest last (the commands a late
         #: agent leaves in force, :meth:`advance_to`), as many as COMMAND_AGE_S
-        self._commands: deque = deque(maxlen=max(1, int(round(COMMAND_AGE_S / dt_s))) + 1)
+        self._commands: deque = deque(maxlen=command_age_steps(dt_s) + 1)
 
     def reset(self, t_s: float, states: Mapping[int, np.ndarray], receive_from: ReceiveFrom,
               wind: WindEstimate | None = None, members: Sequence[int] | None = None) -> None:
