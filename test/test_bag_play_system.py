@@ -11,7 +11,8 @@ from formation_tools.bags.info import info
 from formation_tools.bags.read import read_messages
 from formation_tools.processes import RosProcess
 
-pytestmark = [pytest.mark.system, pytest.mark.slow]
+# lockstep: its claims hold whatever the load (scripts/test runs it beside other tests)
+pytestmark = [pytest.mark.system, pytest.mark.slow, pytest.mark.lockstep]
 
 
 @pytest.fixture(scope="module")

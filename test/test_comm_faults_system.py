@@ -21,7 +21,8 @@ from formation_core.leave import Leave
 from formation_core.wind import parse_spec
 from formation_tools import results
 
-pytestmark = [pytest.mark.system, pytest.mark.slow]
+# lockstep: its claims hold whatever the load (scripts/test runs it beside other tests)
+pytestmark = [pytest.mark.system, pytest.mark.slow, pytest.mark.lockstep]
 DURATION, DELAY, LOSS = 9.0, 1, 0.05
 WIND = "2,45,0.5,5"
 ARGS = ["--fail", "3@4:radio_loss", "--fail", "2@2:sensor_bias", "--leave", "5@7.5", "--delay", str(DELAY),

@@ -12,7 +12,8 @@ from formation_core import scenario as S
 from formation_core.dynamics import FAILURES
 from formation_core.wind import WindConfig
 
-pytestmark = [pytest.mark.system, pytest.mark.slow]
+# lockstep: its claims hold whatever the load (scripts/test runs it beside other tests)
+pytestmark = [pytest.mark.system, pytest.mark.slow, pytest.mark.lockstep]
 
 
 @pytest.mark.timeout(300)

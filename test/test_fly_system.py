@@ -56,8 +56,13 @@ def read_states(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
-# The whole paper flight with detection; without detection, 40 s in which UAV 1 fails at 20 s and
-# drags its neighbours away (the no-FDI path of the monitors, at a fifth of the cost).
+# The paper flight with detection through both failures, both isolations and 10 s after the second (150 of
+# its 220 s: the rest is the third turn flown on the final graph, which adds time and no new event); without
+# detection, 40 s in which UAV 1 fails at 20 s and drags its neighbours away (the no-FDI path of the
+# monitors, at a fifth of the cost).
+PAPER_S = 150.0
+
+
 def assert_same_as_the_in_process_run(run_dir: Path, sc: S.Scenario, ref_dir: Path) -> dict:
     """The flight's summary and states equal those of ``sim`` on the same scenario; returns the summary."""
     expected = results.write_run(ref_dir, reference_run(sc))
@@ -75,16 +80,17 @@ def assert_same_as_the_in_process_run(run_dir: Path, sc: S.Scenario, ref_dir: Pa
     return got
 
 
+@pytest.mark.lockstep
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize("fdi", [True, False], ids=["with-detection", "without-detection"])
 def test_the_paper_scenario_in_lockstep_reproduces_the_in_process_run(tmp_path, fdi):
-    args = [] if fdi else ["--no-fdi", "--fail", "1@20:stop", "--duration", "40"]
+    args = ["--duration", f"{PAPER_S:g}"] if fdi else ["--no-fdi", "--fail", "1@20:stop", "--duration", "40"]
     fly, run_dir = start_fly(tmp_path, *args)
     code = fly.wait(timeout_s=600)
     assert code == 0, fly.log_tail(40)
     node_logs_are_clean(run_dir)
 
-    sc = S.load("paper").with_overrides(fdi=fdi)
+    sc = S.load("paper").with_overrides(fdi=fdi, duration_s=PAPER_S)
     if not fdi:
         sc = sc.with_overrides(failures=[S.Failure(1, 20.0, "stop")], duration_s=40.0)
     got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
@@ -103,6 +109,7 @@ def test_the_paper_scenario_in_lockstep_reproduces_the_in_process_run(tmp_path, 
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("layout,transport", [("uav", "topics"), ("pods", "topics"), ("pods", "pod")],
                          ids=["uav", "pods", "pods-pod-transport"])
+@pytest.mark.lockstep
 def test_every_layout_flies_the_same_numbers_as_the_in_process_run(tmp_path, layout, transport):
     # Several nodes per process (as ROS 2 composition loads them): only the process boundary moves,
     # each node keeps its name, namespace, parameters and topics, and lockstep still equals sim. With the pod
@@ -145,6 +152,7 @@ def test_every_layout_flies_the_same_numbers_as_the_in_process_run(tmp_path, lay
     assert all(flown[k] == dict.fromkeys(range(1, 7), k - 1) for k in range(1, sc.n_steps + 1))
 
 
+@pytest.mark.lockstep
 @pytest.mark.timeout(300)
 def test_with_the_pod_transport_a_uav_s_odometry_goes_to_whoever_subscribes(tmp_path):
     """No node of a pod-transport flight reads ``/uavN/odom``, so the simulator sends it only to a subscriber:
@@ -333,6 +341,7 @@ def wait_for_sim_time(node: TestNode, t_s: float, timeout_s: float, processes) -
         node.node.destroy_subscription(sub)
 
 
+@pytest.mark.lockstep
 def test_inject_failure_on_a_running_system_is_isolated(tmp_path, ros_node):
     from formation_msgs.msg import FailureReport
     from formation_msgs.srv import InjectFailure
@@ -377,6 +386,7 @@ def kill_node(command_line: str) -> None:
     os.kill(int(victim[0]), signal.SIGKILL)
 
 
+@pytest.mark.lockstep
 def test_a_killed_agent_is_reported_and_isolated_and_the_others_re_form(tmp_path, ros_node):
     fly, run_dir = start_fly(tmp_path, "--fail", "none", "--duration", "45")
     wait_for_sim_time(ros_node, 8.0, 120, [fly])
@@ -398,6 +408,7 @@ def test_a_killed_agent_is_reported_and_isolated_and_the_others_re_form(tmp_path
             assert "Traceback" not in log_file.read_text(errors="replace"), log_file.name
 
 
+@pytest.mark.lockstep
 def test_ctrl_c_stops_every_node_and_keeps_the_part_flown(tmp_path, ros_node):
     from mcap.reader import make_reader
 
@@ -417,6 +428,7 @@ def test_ctrl_c_stops_every_node_and_keeps_the_part_flown(tmp_path, ros_node):
     assert steps >= 9.0 / 0.05 and clocks >= steps
 
 
+@pytest.mark.lockstep
 def test_a_flight_cut_short_by_the_simulator_dying_says_so(tmp_path, ros_node):
     fly, run_dir = start_fly(tmp_path, "--fail", "none", "--duration", "60")
     wait_for_sim_time(ros_node, 5.0, 120, [fly])
@@ -429,6 +441,7 @@ def test_a_flight_cut_short_by_the_simulator_dying_says_so(tmp_path, ros_node):
     assert "NOT COMPLETE" in fly.log_text()
 
 
+@pytest.mark.lockstep
 def test_two_flights_at_once_each_fly_their_own_domain_and_a_third_on_a_taken_one_is_refused(tmp_path):
     # ROS_DOMAIN_ID unset, as in a user's shell: each flight claims a free domain of its own
     unset = {"ROS_DOMAIN_ID": ""}

@@ -25,7 +25,8 @@ from formation_tools import cli
 from formation_tools.processes import RosProcess, find_executable, formation_script
 from ros_process import TestNode
 
-pytestmark = [pytest.mark.system, pytest.mark.slow]
+# lockstep: its claims hold whatever the load (scripts/test runs it beside other tests)
+pytestmark = [pytest.mark.system, pytest.mark.slow, pytest.mark.lockstep]
 
 UAVS = range(1, 7)
 NODES = ["/sim_world"] + [f"/uav{u}/{kind}" for u in UAVS for kind in ("uav_agent", "fdi_monitor")]

@@ -28,6 +28,7 @@ from formation_tools.bags.read import read_messages
 pytestmark = [pytest.mark.system, pytest.mark.slow]
 
 
+@pytest.mark.lockstep
 @pytest.mark.timeout(300)
 def test_a_spoofed_odometry_and_a_rogue_command_change_nothing_and_are_reported(tmp_path, ros_node):
     fly, run_dir = start_fly(tmp_path, "--fail", "2@4", "--duration", "14")

@@ -20,7 +20,8 @@ from formation_core import scenario as S
 from formation_tools import netns
 from formation_tools.processes import RosProcess
 
-pytestmark = [pytest.mark.system, pytest.mark.slow]
+# lockstep: its claims hold whatever the load (scripts/test runs it beside other tests)
+pytestmark = [pytest.mark.system, pytest.mark.slow, pytest.mark.lockstep]
 WHY = netns.unavailable()
 needs_netns = pytest.mark.skipif(WHY is not None, reason=f"network namespaces cannot be made here: {WHY}")
 CUT_UAV, CUT_AT_S, CUT_DURATION_S = 3, 4.0, 18.0
