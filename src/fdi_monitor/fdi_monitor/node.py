@@ -35,7 +35,7 @@ from formation_core.lockstep import MonitorSteps
 from formation_core.plausibility import Plausibility, Screen
 from formation_core.ranging import Ranges
 from formation_core.reference import step_time
-from formation_msgs.msg import Adjacency, FailureReport, FdiIndexArray, FormationStates, LeaveNotice, LockstepAck
+from formation_msgs.msg import Adjacency, FailureReport, FormationStates, LeaveNotice, LockstepAck
 from formation_msgs.srv import LeaveFormation
 from formation_ros import conversions as cv
 from formation_ros import names, qos, shared
@@ -89,13 +89,13 @@ class MonitorNode(FormationNode):
                                   clock_step=self.clock_step(self.p.dt_s, self.p.mode))
         self.lockstep = self.p.mode == "lockstep"
 
-        self.index_pub = self.pub(FdiIndexArray, names.FDI_INDEX, qos.STREAM)
+        self.index_pub = self.index_arrays_pub()  # takes IndexArray values (FdiIndexArray on the topic)
         self.adj_pub = self.pub(Adjacency, names.ADJACENCY, qos.LATCHED)
         self.fail_pub = self.pub(FailureReport, names.FDI_FAILURE, qos.EVENTS)
         self.leave_pub = self.pub(LeaveNotice, names.LEAVE_NOTICES, qos.EVENTS)
         self.create_service(LeaveFormation, names.LEAVE, self.on_leave_request)
         inputs = [self.sub(FormationStates, names.STATES, self.on_states, qos.STREAM)]
-        inputs += [self.sub(FdiIndexArray, names.fdi_index_topic(u), lambda m, u=u: self.on_index(u, m), qos.STREAM)
+        inputs += [self.index_arrays_sub(names.fdi_index_topic(u), lambda a, u=u: self.on_index(u, a))
                    for u in self.hears]
         self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS_IN)
         if not self.lockstep and not self.core.local:  # real time, formation-wide: one agreed history
@@ -166,12 +166,12 @@ class MonitorNode(FormationNode):
         """The inputs the current step lacks; a UAV's state comes with the positioning broadcast."""
         return [("states" if kind == "odom" else kind, u) for kind, u in self.steps.waiting_for()]
 
-    def on_index(self, owner: int, msg: FdiIndexArray) -> None:
+    def on_index(self, owner: int, arr: IndexArray) -> None:
+        """Monitor ``owner``'s index array of a step (converted from its message: FormationNode.index_arrays_sub)."""
         try:
-            if msg.owner_id != owner:
-                raise BadMessage(f"owner_id {msg.owner_id} on {names.fdi_index_topic(owner)}")
-            arr = shared.once(self.shared, cv.index_array_of, msg)
-            k = cv.grid_step(msg.header.stamp, self.p.dt_s)
+            if arr.owner != owner:
+                raise BadMessage(f"owner_id {arr.owner} on {names.fdi_index_topic(owner)}")
+            k = cv.grid_step_s(arr.time_s, self.p.dt_s)
         except BadMessage as exc:
             self.drop("fdi_index", exc)
             return
@@ -256,8 +256,8 @@ class MonitorNode(FormationNode):
         if step.announces:
             self.leave_pub.publish(cv.leave_notice_msg(self.uav, t))
             self.get_logger().info(f"t={t:.2f} s: UAV {self.uav} leaves the formation")
-        self.index_pub.publish(cv.index_array_msg(IndexArray(self.uav, step.epoch, self.core.config.method, t,
-                                                             step.entries, step.leaving, step.row, step.removed)))
+        self.index_pub.publish(IndexArray(self.uav, step.epoch, self.core.config.method, t, step.entries,
+                                          step.leaving, step.row, step.removed))
         self.steps.add_shared(self.uav, k, (step.epoch, step.entries, step.leaving, step.row, step.removed))
         # the step's ranging evidence and the next predictions count first at the next step: made once the
         # answer is out, while the simulator integrates (MonitorCore.settle)

@@ -13,6 +13,7 @@ attributes, so they work on rclpy messages and on the messages the ``rosbags`` r
 | ``geometry_msgs/TwistStamped`` | command ``(v_c, omega_c)`` (:func:`command_msg`, :func:`command_of`) |
 | ``formation_msgs/Adjacency`` | :class:`~formation_core.fdi.monitor.AdjacencyRow` |
 | ``formation_msgs/FdiIndexArray`` | :class:`~formation_core.fdi.indices.IndexArray` |
+| ``formation_msgs/PodIndices`` | a list of :class:`~formation_core.fdi.indices.IndexArray` (flat; nested in old bags) |
 | ``formation_msgs/FailureReport`` | :class:`~formation_core.fdi.monitor.FailureNotice` |
 | ``formation_msgs/FaultEvent`` | :class:`~formation_core.dynamics.Failure` |
 | ``formation_msgs/LockstepAck`` | ``(participant, step)`` |
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import importlib
 import math
+from array import array
 from typing import Any, Optional, Sequence
 
 import numpy as np
@@ -53,6 +55,7 @@ from formation_msgs.msg import (
     FormationStates,
     LeaveNotice,
     LockstepAck,
+    PodIndices,
 )
 from formation_ros.names import WORLD_FRAME, body_frame
 
@@ -103,7 +106,13 @@ def time_msg(t_s: float) -> Time:
 
 def grid_step(stamp: Any, dt_s: float) -> int:
     """The control step of a stamp; raises :class:`BadMessage` for a stamp off the grid of ``dt_s`` [s]."""
-    t = stamp_s(stamp)
+    return grid_step_s(stamp_s(stamp), dt_s)
+
+
+def grid_step_s(t: float, dt_s: float) -> int:
+    """The control step of time ``t`` [s]; raises :class:`BadMessage` for a time off the grid of ``dt_s``."""
+    if not math.isfinite(t):
+        raise BadMessage(f"time {t} is not finite")
     k = step_index(t, dt_s)
     if step_time(k, dt_s) != t:
         raise BadMessage(f"stamp {t} is not on the control grid of {dt_s} s")
@@ -340,6 +349,90 @@ def index_array_of(msg: Any) -> IndexArray:
                       time_s=stamp_s(msg.header.stamp), entries=tuple(entries), leaving=bool(msg.leaving),
                       receive_from=tuple(int(u) for u in row),
                       removed=tuple((int(u), bool(f)) for u, f in zip(ids, left)))
+
+
+def pod_indices_msg(pod: str, arrays: Sequence[IndexArray], msg: Optional[PodIndices] = None) -> PodIndices:
+    """A pod's index arrays of one wake-up as one flat ``formation_msgs/PodIndices`` (into ``msg`` when given):
+    each field one array over the arrays or over all their entries, so that the message costs a few dozen
+    fields to build and read whatever the number of entries.  ``header.stamp`` is the newest array's time."""
+    msg = PodIndices() if msg is None else msg
+    msg.pod = pod
+    entries = [e for a in arrays for e in a.entries]
+    msg.owner_ids = array("B", [a.owner for a in arrays])
+    stamps = [int(round(a.time_s * 1e9)) for a in arrays]
+    msg.stamps_ns = array("q", stamps)
+    set_stamp_ns(msg.header.stamp, max(stamps, default=0))
+    msg.epochs = array("I", [a.epoch for a in arrays])
+    msg.methods = [a.method for a in arrays]
+    msg.leaving = [bool(a.leaving) for a in arrays]
+    msg.index_counts = array("H", [len(a.entries) for a in arrays])
+    msg.receive_from_counts = array("H", [len(a.receive_from) for a in arrays])
+    msg.removed_counts = array("H", [len(a.removed) for a in arrays])
+    msg.receive_from = array("B", [u for a in arrays for u in a.receive_from])
+    msg.removed_ids = array("B", [u for a in arrays for u, _left in a.removed])
+    msg.removed_left = [bool(left) for a in arrays for _u, left in a.removed]
+    msg.entry_owner_ids = array("B", [e.owner for e in entries])
+    msg.member_counts = array("B", [len(e.members) for e in entries])
+    msg.member_ids = array("B", [u for e in entries for u in e.members])
+    msg.value_m = array("d", [e.value_m for e in entries])
+    msg.normalised_m = array("d", [e.normalised_m for e in entries])
+    msg.threshold_m = array("d", [e.threshold_m for e in entries])
+    msg.over_threshold = [bool(e.over) for e in entries]
+    msg.seconds_over_s = array("d", [e.seconds_over_s for e in entries])
+    return msg
+
+
+def _runs(counts: Sequence[int], values: Sequence, what: str) -> list:
+    """``values`` cut into consecutive runs of ``counts``; their total must be ``len(values)``."""
+    if sum(counts) != len(values):
+        raise BadMessage(f"{what}: the counts add up to {sum(counts)} but there are {len(values)} values")
+    out, at = [], 0
+    for n in counts:
+        out.append(values[at:at + n])
+        at += n
+    return out
+
+
+def pod_indices_of(msg: Any) -> list[IndexArray]:
+    """The index arrays of a ``PodIndices``, in order: the flat form, or the nested one of older bags
+    (``FdiIndexArray[] arrays``).  Arrays of different lengths, counts that do not add up or a non-finite value
+    make the whole message a :class:`BadMessage`."""
+    if hasattr(msg, "arrays"):  # the nested form (a bag recorded before the flat one)
+        return [index_array_of(a) for a in msg.arrays]
+    owners = [int(u) for u in msg.owner_ids]
+    n = len(owners)
+    per_array = {f: getattr(msg, f) for f in ("stamps_ns", "epochs", "methods", "leaving", "index_counts",
+                                               "receive_from_counts", "removed_counts")}
+    for field, values in per_array.items():
+        if len(values) != n:
+            raise BadMessage(f"{field} has {len(values)} values for {n} arrays")
+    member_counts = [int(c) for c in msg.member_counts]
+    n_entries = len(member_counts)
+    per_entry = {f: getattr(msg, f) for f in ("entry_owner_ids", "value_m", "normalised_m", "threshold_m",
+                                               "over_threshold", "seconds_over_s")}
+    for field, values in per_entry.items():
+        if len(values) != n_entries:
+            raise BadMessage(f"{field} has {len(values)} values for {n_entries} entries")
+    floats = [per_entry[f] for f in ("value_m", "normalised_m", "threshold_m", "seconds_over_s")]
+    if n_entries and not np.isfinite(np.asarray(floats, dtype=float)).all():
+        raise BadMessage("non-finite index values")
+    if len(msg.removed_ids) != len(msg.removed_left):
+        raise BadMessage(f"removed_ids has {len(msg.removed_ids)} ids but removed_left {len(msg.removed_left)} flags")
+    members = _runs(member_counts, [int(u) for u in msg.member_ids], "member_ids")
+    entries = [IndexEntry(owner=int(o), members=tuple(m), value_m=float(v), normalised_m=float(nm),
+                          threshold_m=float(th), over=bool(ov), seconds_over_s=float(so))
+               for o, m, v, nm, th, ov, so in zip(per_entry["entry_owner_ids"], members, *floats[:3],
+                                                  per_entry["over_threshold"], floats[3])]
+    by_array = _runs([int(c) for c in per_array["index_counts"]], entries, "index_counts")
+    rows = _runs([int(c) for c in per_array["receive_from_counts"]], [int(u) for u in msg.receive_from],
+                 "receive_from_counts")
+    removed = _runs([int(c) for c in per_array["removed_counts"]],
+                    [(int(u), bool(f)) for u, f in zip(msg.removed_ids, msg.removed_left)], "removed_counts")
+    return [IndexArray(owner=owner, epoch=int(epoch), method=str(method), time_s=round(int(ns) / 1e9, 9),
+                       entries=tuple(ents), leaving=bool(leave), receive_from=tuple(row), removed=tuple(rem))
+            for owner, ns, epoch, method, leave, ents, row, rem
+            in zip(owners, per_array["stamps_ns"], per_array["epochs"], per_array["methods"], per_array["leaving"],
+                   by_array, rows, removed)]
 
 
 # -- failure reports and fault events ----------------------------------------------------------------

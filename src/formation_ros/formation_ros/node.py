@@ -32,10 +32,18 @@ from formation_core.errors import BadMessage, ParameterError
 from formation_core.health import Health
 from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
 from formation_core.reference import step_index
-from formation_msgs.msg import LockstepAck
+from formation_msgs.msg import FdiIndexArray, LockstepAck
 from formation_ros import conversions as cv
 from formation_ros import podlink, qos, shared
-from formation_ros.names import DIAGNOSTICS, LOCKSTEP_READY, STATES, input_topic, odom_topic, stream_writer
+from formation_ros.names import (
+    DIAGNOSTICS,
+    FDI_INDEX,
+    LOCKSTEP_READY,
+    STATES,
+    input_topic,
+    odom_topic,
+    stream_writer,
+)
 
 #: wall-clock period of the /diagnostics report [s]
 HEALTH_PERIOD_S = 1.0
@@ -281,10 +289,48 @@ class FormationNode(Node):
         ``fdi/index`` go out in the pod's messages (formation_ros.podlink)."""
         if self.pod_link is not None:
             resolved = self.resolve_topic_name(topic)
-            if podlink.batched_uav(resolved) is not None:
-                return self.pod_link.publisher(resolved)
+            if podlink.batched_uav(resolved) is not None:  # the pod carries an index array as the core's value
+                return self.pod_link.publisher(resolved, cv.index_array_of if resolved.endswith(FDI_INDEX) else None)
         return self.create_publisher(msg_type, topic, qos_profile,
                                      event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+
+    def index_arrays_pub(self):
+        """The publisher of this node's index arrays on its ``fdi/index``: ``publish`` takes the core's
+        :class:`~formation_core.fdi.indices.IndexArray` and sends it as an ``FdiIndexArray``, or, with the pod
+        transport, hands it as it is to the pod's readers and sends it in the pod's flat ``PodIndices``
+        (formation_ros.podlink), so that no message is built for a reader of the pod."""
+        if self.pod_link is not None:
+            return self.pod_link.publisher(self.resolve_topic_name(FDI_INDEX))
+        return _Converting(self.pub(FdiIndexArray, FDI_INDEX, qos.STREAM), cv.index_array_msg)
+
+    def index_arrays_sub(self, topic: str, callback: Callable[[Any], None]):
+        """A subscription to an ``fdi/index`` whose ``callback`` is given each sample's
+        :class:`~formation_core.fdi.indices.IndexArray`, converted once for the nodes of a pod
+        (formation_ros.shared.once); a malformed sample is dropped and counted (``dropped_fdi_index``).  With the
+        pod transport the pod hands the values themselves."""
+        resolved = self.resolve_topic_name(topic)
+        if self.pod_link is not None and podlink.batched_uav(resolved) is not None:
+            return self._link_sub(resolved, callback)
+
+        def converted(msg) -> None:
+            try:
+                arr = shared.once(self.shared, cv.index_array_of, msg)
+            except BadMessage as exc:
+                self.drop("fdi_index", exc, resolved)
+                return
+            callback(arr)
+
+        return self.sub(FdiIndexArray, topic, converted, qos.STREAM)
+
+    def _link_sub(self, resolved: str, callback):
+        counters = self.health.counters
+        counters.setdefault("callbacks", 0)
+
+        def delivered(msg) -> None:
+            counters["callbacks"] += 1
+            callback(msg)
+
+        return self.pod_link.subscribe(resolved, delivered)
 
     def sub(self, msg_type, topic: str, callback, qos_profile, liveliness=None, **kw):
         """A subscription; ``liveliness(info)`` is called on every change of its writers'
@@ -301,12 +347,10 @@ class FormationNode(Node):
         counters.setdefault("callbacks", 0)
         if self.pod_link is not None and podlink.batched_uav(resolved) is not None and liveliness is None and not kw:
             # the pod transport: from the pod's own nodes, or from another pod's message (whose writer the pod's
-            # node checks as any stream's)
-            def delivered(msg) -> None:
-                counters["callbacks"] += 1
-                callback(msg)
-
-            return self.pod_link.subscribe(resolved, delivered)
+            # node checks as any stream's); an index array comes as the core's value, given as the message asked for
+            if resolved.endswith(FDI_INDEX):
+                return self._link_sub(resolved, lambda value: callback(cv.index_array_msg(value)))
+            return self._link_sub(resolved, callback)
         if expected is None:
             def counted(msg) -> None:
                 counters["callbacks"] += 1
@@ -537,6 +581,23 @@ class FormationNode(Node):
     def run(self) -> None:
         """Spin until SIGINT or SIGTERM (the simulator runs its own stepping loop instead)."""
         spin_together([self])
+
+
+class _Converting:
+    """A publisher that publishes ``convert(value)`` of each value it is given."""
+
+    def __init__(self, publisher, convert: Callable):
+        self.publisher, self.convert = publisher, convert
+
+    def publish(self, value) -> None:
+        self.publisher.publish(self.convert(value))
+
+    def get_subscription_count(self) -> int:
+        return self.publisher.get_subscription_count()
+
+    @property
+    def topic_name(self) -> str:
+        return self.publisher.topic_name
 
 
 def node_arguments(namespace: str, params_file: str) -> dict:

@@ -8,15 +8,18 @@ nodes as they are, each with its name, parameters, services, logs and health, an
 step streams:
 
 - a node's publisher of its own ``cmd_vel`` or ``fdi/index`` is a :class:`LinkPublisher`: the sample is
-  handed, as the Python object published, to the pod's nodes that read that topic, and sent out with the
-  pod's other samples of the same wake-up: the index arrays as one ``formation_msgs/PodIndices`` on
-  ``/pods/<pod>/fdi/index``, then the commands, with the monitors and steps of those arrays, as one
+  handed, as the Python object published, to the pod's nodes that read that topic (an index array as the
+  core's :class:`~formation_core.fdi.indices.IndexArray`, which no reader has to convert), and sent out with the
+  pod's other samples of the same wake-up: the index arrays as one flat ``formation_msgs/PodIndices`` on
+  ``/pods/<pod>/fdi/index`` (a few dozen fields whatever the number of arrays: a nested message of 50 arrays
+  cost 3 ms to read), then the commands, with the monitors and steps of those arrays, as one
   ``formation_msgs/PodAnswers`` on ``/pods/<pod>/answers`` (what ``sim_world`` reads: it needs to know that a
   monitor answered its step, not the array, and taking 50 arrays a step as Python objects cost it more than
   the rest of its step);
 - a node's subscription to a ``/uavN/cmd_vel`` or ``/uavN/fdi/index`` is a :class:`LinkSubscription`: it is
   given the samples of the pod's own nodes and each array of the other pods' ``PodIndices`` whose owner it
-  names (``sim_world`` reads the pods' messages itself);
+  names, an array as an ``IndexArray`` (``FormationNode.index_arrays_sub``; a plain ``sub`` is given the
+  ``FdiIndexArray`` it asked for) (``sim_world`` reads the pods' messages itself);
 - the agents read their neighbours' states from the positioning broadcast (``uav_agent.node``), which
   carries the very values of the ``/uavN/odom`` of that step.
 
@@ -35,7 +38,9 @@ from __future__ import annotations
 from collections import deque
 from typing import Callable, Optional, Sequence
 
+from formation_core.errors import BadMessage
 from formation_msgs.msg import PodAnswers, PodIndices
+from formation_ros import conversions as cv
 from formation_ros import names, qos
 
 #: the relative topics of a UAV that the pod transport carries in its pod's messages
@@ -54,13 +59,14 @@ def batched_uav(topic: str) -> Optional[int]:
 
 
 class LinkPublisher:
-    """A node's publisher of its own ``cmd_vel`` or ``fdi/index`` in a pod with the pod transport."""
+    """A node's publisher of its own ``cmd_vel`` or ``fdi/index`` in a pod with the pod transport; ``convert``
+    makes what the node publishes into what the pod carries (an ``FdiIndexArray`` into its ``IndexArray``)."""
 
-    def __init__(self, link: "PodLink", topic: str):
-        self.link, self.topic_name = link, topic
+    def __init__(self, link: "PodLink", topic: str, convert: Optional[Callable] = None):
+        self.link, self.topic_name, self.convert = link, topic, convert
 
     def publish(self, msg) -> None:
-        self.link.post(self.topic_name, msg)
+        self.link.post(self.topic_name, msg if self.convert is None else self.convert(msg))
 
     def get_subscription_count(self) -> int:
         """The pod's readers of the topic, and one for the pod's message when anything outside reads it."""
@@ -113,15 +119,17 @@ class PodLink:
         self._before: dict[Callable, None] = {}  # ... before what they posted is taken (before_send)
         #: helpers the nodes of the pod share, by name (uav_agent.node.command_batch)
         self.helpers: dict[str, object] = {}
-        self._cmds, self._arrays = PodAnswers(), PodIndices()
-        self._cmds.pod = self._arrays.pod = pod
+        self._cmds, self._arrays = PodAnswers(), PodIndices()  # filled anew at each send
+        self._cmds.pod = pod
         self.sent = {"commands": 0, "arrays": 0, "messages": 0}
         self.owner_pod: dict[int, str] = {}  # a monitor of another pod -> the pod its arrays came from
 
     # -- the nodes' side ------------------------------------------------------------------------------
-    def publisher(self, topic: str) -> LinkPublisher:
+    def publisher(self, topic: str, convert: Optional[Callable] = None) -> LinkPublisher:
+        """A node's publisher of ``topic``: a ``cmd_vel`` carries messages, an ``fdi/index`` the core's
+        ``IndexArray`` values (``convert`` makes them of what the node publishes)."""
         self.writers.add(topic)
-        return LinkPublisher(self, topic)
+        return LinkPublisher(self, topic, convert)
 
     def subscribe(self, topic: str, callback: Callable) -> LinkSubscription:
         sub = LinkSubscription(self, topic, callback)
@@ -204,9 +212,8 @@ class PodLink:
                 fn()
 
     def _send(self) -> None:
-        answers, arrays = self._cmds, self._arrays
-        answers.uav_ids, answers.commands, arrays.arrays = [], [], []
-        answers.monitor_ids, answers.monitor_stamps = [], []
+        answers, arrays = self._cmds, []
+        answers.uav_ids, answers.commands = [], []
         self._depth += 1
         try:
             while self.queue or self._pending:
@@ -217,40 +224,48 @@ class PodLink:
                     if topic.endswith(names.CMD_VEL):
                         answers.uav_ids.append(batched_uav(topic))
                         answers.commands.append(msg)
-                    else:
-                        arrays.arrays.append(msg)
-                        answers.monitor_ids.append(int(msg.owner_id))
-                        answers.monitor_stamps.append(msg.header.stamp)
+                    else:  # an IndexArray
+                        arrays.append(msg)
                     self.deliver(topic, msg)
                 self._run_pending()
         finally:
             self._depth -= 1
         self._triggered = False  # what a delivery posted is in the lists above
-        stamps = [m.header.stamp for m in answers.commands] + list(answers.monitor_stamps)
+        stamps = [cv.stamp_ns(m.header.stamp) for m in answers.commands] + [round(a.time_s * 1e9) for a in arrays]
         if not stamps:
             return
-        newest = max(stamps, key=lambda s: (s.sec, s.nanosec))
-        if arrays.arrays:  # the arrays first: a monitor answered once its array is out
-            arrays.header.stamp = newest
-            self.index_pub.publish(arrays)
-        answers.header.stamp = newest
+        newest = max(stamps)
+        answers.monitor_ids = [a.owner for a in arrays]
+        answers.monitor_stamps = [cv.time_msg(a.time_s) for a in arrays]
+        if arrays:  # the arrays first: a monitor answered once its array is out
+            msg = cv.pod_indices_msg(self.pod, arrays, self._arrays)
+            cv.set_stamp_ns(msg.header.stamp, newest)
+            self.index_pub.publish(msg)
+        cv.set_stamp_ns(answers.header.stamp, newest)
         self.cmd_pub.publish(answers)
-        self.sent["messages"] += 1 + bool(arrays.arrays)
+        self.sent["messages"] += 1 + bool(arrays)
         self.sent["commands"] += len(answers.commands)
-        self.sent["arrays"] += len(arrays.arrays)
+        self.sent["arrays"] += len(arrays)
 
     def on_peer(self, pod: str, msg: PodIndices) -> None:
-        """Another pod's index arrays: each to the pod's readers of its owner's ``fdi/index``; an array that
-        claims a monitor of this pod is dropped and counted (that monitor's own arrays are the ones it made)."""
+        """Another pod's index arrays: each, as an ``IndexArray``, to the pod's readers of its owner's
+        ``fdi/index``; a malformed message is dropped and counted whole (``dropped_pod_indices``), and an array
+        that claims a monitor of this pod alone (``dropped_pod_array``: that monitor's arrays are the ones it
+        made)."""
+        try:
+            values = cv.pod_indices_of(msg)
+        except BadMessage as exc:
+            self.node.health.drop("pod_indices", f"{names.pod_index_topic(pod)}: {exc}")
+            return
         self._depth += 1
         try:
-            for arr in msg.arrays:
-                topic = names.fdi_index_topic(int(arr.owner_id))
+            for arr in values:
+                topic = names.fdi_index_topic(arr.owner)
                 if topic in self.writers:
                     self.node.health.drop("pod_array", f"{names.pod_index_topic(pod)}: an array of monitor "
-                                                       f"{arr.owner_id}, which runs in this pod")
+                                                       f"{arr.owner}, which runs in this pod")
                     continue
-                self.owner_pod[int(arr.owner_id)] = pod
+                self.owner_pod[arr.owner] = pod
                 self.deliver(topic, arr)
             self._run_pending()
         finally:

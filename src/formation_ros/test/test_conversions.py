@@ -188,6 +188,71 @@ def test_a_non_finite_index_is_a_bad_message():
         cv.index_array_of(cv.index_array_msg(arr))
 
 
+index_arrays = st.builds(
+    IndexArray, owner=uav_ids, epoch=st.integers(min_value=0, max_value=2**32 - 1),
+    method=st.sampled_from(["residual", "paper"]), time_s=steps.map(lambda k: step_time(k, 0.05)),
+    entries=st.lists(entries, max_size=4).map(tuple), leaving=st.booleans(),
+    receive_from=st.lists(uav_ids, max_size=4).map(tuple),
+    removed=st.lists(st.tuples(uav_ids, st.booleans()), max_size=3).map(tuple))
+
+
+@given(arrays=st.lists(index_arrays, max_size=6))
+def test_a_pods_index_arrays_round_trip_through_the_flat_message_and_its_bytes(arrays):
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from formation_msgs.msg import PodIndices
+
+    msg = cv.pod_indices_msg("pod2", arrays)
+    assert msg.pod == "pod2"
+    assert cv.stamp_ns(msg.header.stamp) == max((round(a.time_s * 1e9) for a in arrays), default=0)
+    assert cv.pod_indices_of(msg) == arrays
+    assert cv.pod_indices_of(deserialize_message(serialize_message(msg), PodIndices)) == arrays
+    # each array as its monitor's own FdiIndexArray would carry it in the per-UAV transport
+    assert [cv.index_array_of(cv.index_array_msg(a)) for a in arrays] == arrays
+
+
+def test_a_flat_pod_message_is_filled_anew_when_reused():
+    one = IndexArray(3, 1, "residual", 1.0, (IndexEntry(3, (2, 3), 1.0, 0.5, 0.4, True, 0.1),), receive_from=(2,))
+    two = IndexArray(4, 1, "residual", 1.05, ())
+    msg = cv.pod_indices_msg("pod1", [one, two])
+    assert cv.pod_indices_of(cv.pod_indices_msg("pod1", [two], msg)) == [two]
+
+
+def test_the_nested_pod_message_of_older_bags_is_read_too():
+    from types import SimpleNamespace as M
+
+    arrays = [IndexArray(2, 0, "paper", 0.5, (IndexEntry(2, (1, 2), 2.0, 1.0, 0.7, True, 0.05),)),
+              IndexArray(5, 1, "paper", 0.5, (), leaving=True)]
+    old = M(pod="pod1", arrays=[cv.index_array_msg(a) for a in arrays])
+    assert cv.pod_indices_of(old) == arrays
+
+
+def _flat(**change):
+    arr = IndexArray(1, 0, "residual", 0.5, (IndexEntry(1, (1, 2), 1.0, 0.5, 0.3, True, 0.05),
+                                             IndexEntry(1, (1, 3), 2.0, 1.0, 0.3, True, 0.05)),
+                     receive_from=(2, 3), removed=((4, False),))
+    msg = cv.pod_indices_msg("pod1", [arr])
+    for field, value in change.items():
+        setattr(msg, field, value)
+    return msg
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"epochs": []}, "epochs has 0 values for 1 arrays"),
+    ({"methods": ["residual", "paper"]}, "methods has 2 values for 1 arrays"),
+    ({"threshold_m": [0.3]}, "threshold_m has 1 values for 2 entries"),
+    ({"index_counts": [3]}, "index_counts: the counts add up to 3 but there are 2 values"),
+    ({"member_counts": [2, 3]}, "member_ids: the counts add up to 5 but there are 4 values"),
+    ({"receive_from_counts": [1]}, "receive_from_counts: the counts add up to 1 but there are 2 values"),
+    ({"removed_left": []}, "removed_ids has 1 ids but removed_left 0 flags"),
+    ({"value_m": [1.0, math.nan]}, "non-finite index values"),
+    ({"seconds_over_s": [math.inf, 0.0]}, "non-finite index values"),
+])
+def test_a_malformed_flat_pod_message_is_a_bad_message_that_names_the_field(change, words):
+    with pytest.raises(BadMessage, match=words):
+        cv.pod_indices_of(_flat(**change))
+
+
 def test_failure_report_round_trip():
     graph = freeze_graph({2: [3, 4], 3: [2, 6], 4: [2], 6: [3], 5: []})
     n = FailureNotice(failed=5, time_s=140.5, epoch=2, reporters=(4, 5, 6), before=(1,), receive_from=graph,

@@ -21,6 +21,7 @@ from formation_core.batch import RunRecord, TopologyChange
 from formation_core.dynamics import Failure
 from formation_core.errors import BadMessage
 from formation_core.fdi.agreement import Decision, freeze_graph, outcome, rank
+from formation_core.fdi.indices import IndexArray
 from formation_core.fdi.monitor import AdjacencyRow, Isolation
 from formation_core.graph import StabilityReport, stability, without
 from formation_core.leave import Leave
@@ -34,9 +35,10 @@ from formation_tools.bags.record import FOREIGN_PREFIX
 
 def _per_uav(messages, ids) -> Iterator[tuple]:
     """The bag's samples, each ``/pods/<pod>/answers`` and ``/pods/<pod>/fdi/index`` (the pod transport,
-    formation_ros.podlink) as the ``/uavN/cmd_vel`` and ``/uavN/fdi/index`` samples it carries, in its order; a
-    malformed one (arrays of different lengths) or an entry of a UAV not of the flight as ``(pod topic, type,
-    time, None)``."""
+    formation_ros.podlink) as the ``/uavN/cmd_vel`` and ``/uavN/fdi/index`` samples it carries, in its order (an
+    index array as its :class:`~formation_core.fdi.indices.IndexArray`, from the flat form or the nested one of
+    older bags); a malformed one (arrays of different lengths, counts that do not add up) or an entry of a UAV not
+    of the flight as ``(pod topic, type, time, None)``."""
     for topic, mtype, t_ns, msg in messages:
         if names.pod_of_topic(topic) is None:
             yield topic, mtype, t_ns, msg
@@ -48,8 +50,13 @@ def _per_uav(messages, ids) -> Iterator[tuple]:
             for u, cmd in zip(uavs, msg.commands):
                 yield (names.cmd_topic(u), mtype, t_ns, cmd) if u in ids else (topic, mtype, t_ns, None)
         else:
-            for arr in msg.arrays:
-                u = int(arr.owner_id)
+            try:
+                arrays = cv.pod_indices_of(msg)
+            except BadMessage:
+                yield topic, mtype, t_ns, None
+                continue
+            for arr in arrays:
+                u = arr.owner
                 yield (names.fdi_index_topic(u), mtype, t_ns, arr) if u in ids else (topic, mtype, t_ns, None)
 
 
@@ -126,7 +133,7 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
                 held[key] = value
         elif kind == "fdi":
             try:
-                arr = cv.index_array_of(msg)
+                arr = msg if isinstance(msg, IndexArray) else cv.index_array_of(msg)
             except BadMessage:
                 dropped[topic] += 1
                 continue

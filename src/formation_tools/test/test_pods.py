@@ -1,5 +1,8 @@
-"""How fly deals nodes into processes, and names them."""
+"""How fly deals nodes into processes, and names them; what a pod's messages carry."""
 
+from pathlib import Path
+
+import numpy as np
 import pytest
 
 from formation_tools.fly import pod_name, pods
@@ -40,20 +43,89 @@ def test_the_pod_command_line_names_a_wrong_transport_argument(capsys):
 def test_the_flight_record_reads_a_pods_messages_as_the_per_uav_samples_they_carry():
     from types import SimpleNamespace as M
 
+    from formation_core.fdi.indices import IndexArray
+    from formation_ros import conversions as cv
     from formation_ros import names
     from formation_tools.flight_record import _per_uav
 
     cmd = [M(name=f"cmd{u}") for u in (1, 3)]
-    arrays = [M(owner_id=1), M(owner_id=3), M(owner_id=9)]
+    arrays = [IndexArray(u, 0, "residual", 0.4, ()) for u in (1, 3, 9)]
+    bad = cv.pod_indices_msg("pod1", arrays[:1])
+    bad.epochs = []
     bag = [("/uav1/odom", "odom", 5, "o"),
            (names.pod_answers_topic("pod1"), "answers", 6, M(uav_ids=[1, 3], commands=cmd)),
            (names.pod_answers_topic("pod1"), "answers", 7, M(uav_ids=[1, 3], commands=cmd[:1])),  # lengths differ
-           (names.pod_index_topic("pod1"), "indices", 8, M(arrays=arrays))]
+           (names.pod_index_topic("pod1"), "indices", 8, cv.pod_indices_msg("pod1", arrays)),
+           (names.pod_index_topic("pod1"), "indices", 9, bad)]  # a field short: the whole message
     got = list(_per_uav(bag, ids=(1, 2, 3)))
     assert got == [("/uav1/odom", "odom", 5, "o"), ("/uav1/cmd_vel", "answers", 6, cmd[0]),
                    ("/uav3/cmd_vel", "answers", 6, cmd[1]), ("/pods/pod1/answers", "answers", 7, None),
                    ("/uav1/fdi/index", "indices", 8, arrays[0]), ("/uav3/fdi/index", "indices", 8, arrays[1]),
-                   ("/pods/pod1/fdi/index", "indices", 8, None)]  # UAV 9 is not of the flight
+                   ("/pods/pod1/fdi/index", "indices", 8, None),  # UAV 9 is not of the flight
+                   ("/pods/pod1/fdi/index", "indices", 9, None)]
+
+
+#: PodIndices as it was before its flat form: a bag recorded then carries this definition
+NESTED_POD_INDICES = """std_msgs/Header header
+string pod
+FdiIndexArray[] arrays
+"""
+
+
+def test_a_bag_of_either_form_of_the_pods_index_arrays_reads_back_the_same_arrays(tmp_path):
+    """A real MCAP bag with the nested PodIndices of older flights (its definition embedded in the bag, as the
+    recorder embeds it) and one with the flat form: the flight record's reader gives the same arrays from each."""
+    from ament_index_python.packages import get_package_share_directory
+    from rclpy.serialization import serialize_message
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from formation_core.fdi.indices import IndexArray, IndexEntry
+    from formation_ros import conversions as cv
+    from formation_ros import names
+    from formation_tools.bags.read import read_messages
+    from formation_tools.bags.typestore import typestore
+    from formation_tools.flight_record import _per_uav
+
+    arrays = [IndexArray(2, 1, "residual", 12.35, (IndexEntry(2, (1, 2), 2.5, 1.25, 0.75, True, 0.2),),
+                         receive_from=(1, 3), removed=((4, False),)),
+              IndexArray(5, 1, "residual", 12.35, (), leaving=True)]
+    kind, topic = "formation_msgs/msg/PodIndices", names.pod_index_topic("pod1")
+    old_store = get_typestore(Stores.ROS2_JAZZY)  # the store of a workspace before the flat form
+    share = Path(get_package_share_directory("formation_msgs")) / "msg"
+    for name in ("FdiIndex", "FdiIndexArray"):
+        old_store.register(get_types_from_msg((share / f"{name}.msg").read_text(), f"formation_msgs/msg/{name}"))
+    old_store.register(get_types_from_msg(NESTED_POD_INDICES, kind))
+    assert old_store.hash_rihs01(kind) != typestore().hash_rihs01(kind)
+    Nested = old_store.types[kind]
+    Array, Index = old_store.types["formation_msgs/msg/FdiIndexArray"], old_store.types["formation_msgs/msg/FdiIndex"]
+    Header, Time = old_store.types["std_msgs/msg/Header"], old_store.types["builtin_interfaces/msg/Time"]
+
+    def nested(a):
+        msg = cv.index_array_msg(a)  # the rclpy message, copied field by field into the old store's classes
+        head = Header(stamp=Time(sec=msg.header.stamp.sec, nanosec=msg.header.stamp.nanosec), frame_id="world")
+        return Array(header=head, owner_id=a.owner, epoch=a.epoch, method=a.method, leaving=a.leaving,
+                     indices=[Index(header=head, owner_id=i.owner_id, member_ids=np.array(i.member_ids, np.uint8),
+                                    value_m=i.value_m, normalised_m=i.normalised_m, threshold_m=i.threshold_m,
+                                    over_threshold=i.over_threshold, seconds_over_s=i.seconds_over_s)
+                              for i in msg.indices],
+                     receive_from=np.array(msg.receive_from, np.uint8),
+                     removed_ids=np.array(msg.removed_ids, np.uint8),
+                     removed_left=np.array(msg.removed_left, dtype=bool))
+
+    bags = {}
+    for form, store, raw in (
+            ("nested", old_store, lambda: old_store.serialize_cdr(
+                Nested(header=Header(stamp=Time(sec=12, nanosec=350_000_000), frame_id=""), pod="pod1",
+                       arrays=[nested(a) for a in arrays]), kind)),
+            ("flat", typestore(), lambda: serialize_message(cv.pod_indices_msg("pod1", arrays)))):
+        bags[form] = tmp_path / form
+        with Writer(bags[form], version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+            conn = writer.add_connection(topic, kind, typestore=store, serialization_format="cdr")
+            writer.write(conn, 12_350_000_000, bytes(raw()))
+    for form, bag in bags.items():
+        got = [msg for _t, _k, _ns, msg in _per_uav(read_messages(bag, topics=[topic]), ids=range(1, 7))]
+        assert got == arrays, form
 
 
 def test_the_pod_topics_are_named_and_written_by_the_pods_own_node():

@@ -39,7 +39,7 @@ from formation_core.links import LinkReceiver
 from formation_core.lockstep import AgentSteps
 from formation_core.plausibility import Plausibility, Screen
 from formation_core.reference import step_time
-from formation_msgs.msg import Adjacency, FdiIndexArray, FormationStates, LockstepAck
+from formation_msgs.msg import Adjacency, FormationStates, LockstepAck
 from formation_ros import conversions as cv
 from formation_ros import names, qos
 from formation_ros.node import FormationNode, run_node
@@ -64,7 +64,7 @@ class AgentNode(FormationNode):
 
         self.cmd_pub = self.pub(TwistStamped, names.CMD_VEL, qos.STREAM)
         self.sub(Adjacency, names.ADJACENCY, self.on_adjacency, qos.LATCHED)
-        self.sub(FdiIndexArray, names.FDI_INDEX, self.on_monitor, qos.STREAM)
+        self.index_arrays_sub(names.FDI_INDEX, self.on_monitor)
         self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS_IN)
         self.sub(LockstepAck, names.RADIO_SILENT, self.on_radio_silent, qos.EVENTS_IN)
         self.odom_subs: dict[int, object] = {}
@@ -145,16 +145,17 @@ class AgentNode(FormationNode):
             self.adopt(row.epoch, row.receive_from)
         self.try_steps()
 
-    def on_monitor(self, msg: FdiIndexArray) -> None:
+    def on_monitor(self, arr) -> None:
+        """Its monitor's index array of a step (a formation_core.fdi.indices.IndexArray)."""
         try:
-            if msg.owner_id != self.uav:
-                raise BadMessage(f"index array of monitor {msg.owner_id} on this UAV's topic")
-            k = cv.grid_step(msg.header.stamp, self.p.dt_s)
+            if arr.owner != self.uav:
+                raise BadMessage(f"index array of monitor {arr.owner} on this UAV's topic")
+            k = cv.grid_step_s(arr.time_s, self.p.dt_s)
         except BadMessage as exc:
             self.drop("fdi_index", exc, names.fdi_index_topic(self.uav))
             return
         if self.lockstep:  # real time adopts each adjacency as it comes
-            self.steps.add_monitor_epoch(k, int(msg.epoch), bool(msg.leaving))
+            self.steps.add_monitor_epoch(k, arr.epoch, arr.leaving)
             self.settle(self.try_steps)
 
     def on_dead(self, msg: LockstepAck) -> None:
