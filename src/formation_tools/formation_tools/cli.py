@@ -263,7 +263,7 @@ def _fly_results(args, sc, mode, run_dir, flight, wall, domain, hosts) -> int:
     record.shutdown = flight.shutdown_report()
     record.resources = {**record.resources, "cpu_s": round(flight.cpu_s, 3),
                         "processes": len(flight.processes) + 1 + (flight.bridge is not None), "layout": args.layout,
-                        "transport": args.transport}
+                        "transport": args.transport, **flight.phases}
     record.completed = not flight.interrupted and names.SIM_NODE not in flight.died \
         and len(record.times) == sc.n_steps + 1
     if flight.interrupted:

@@ -20,9 +20,10 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -39,6 +40,7 @@ from formation_ros.node import (
     TEARDOWN_LIMIT_S,
     TEARDOWN_PER_NODE_S,
     TEARDOWN_TIMEOUT_MARK,
+    make_executor,
     teardown_limit_s,
 )
 from formation_ros.params import parameter_file, write_parameter_file
@@ -71,6 +73,9 @@ class Flight:
     interrupted: bool = False
     #: the last sim time the launcher saw on /clock [s]
     t_reached_s: float = 0.0
+    #: where the wall time went [s]: ``start_s`` (launch to the first /clock), ``flying_s`` (first to last
+    #: /clock, ``flown_s`` of sim time in it) and ``stop_s`` (the last /clock to the simulator's exit)
+    phases: dict = field(default_factory=dict)
     #: CPU seconds (user + system) of every process of the flight, the recorder included
     cpu_s: float = 0.0
     #: ``fly --hosts netns``: the namespaces the processes run in (formation_tools.netns), else None
@@ -273,6 +278,20 @@ def pod_name(uavs: list[int]) -> str:
     return name if len(name) <= 100 else f"pod_uav{uavs[0]}_to_uav{uavs[-1]}_{len(uavs)}uavs"
 
 
+def phases(t0: float, end: float, clocks: Sequence[tuple[float, float]]) -> dict:
+    """Where a flight's wall time went, from the launch ``t0`` to ``end`` (monotonic [s]) and the ``(wall, sim)``
+    of its first and latest ``/clock``: the start, the flying and the stop [s], and the real-time factor of the
+    flying alone (the sim time flown over its wall time).  Empty when no /clock came."""
+    if len(clocks) < 2:
+        return {}
+    (w0, s0), (w1, s1) = clocks[0], clocks[-1]
+    out = {"start_s": round(w0 - t0, 3), "flying_s": round(w1 - w0, 3), "flown_s": round(s1 - s0, 3),
+           "stop_s": round(end - w1, 3)}
+    if w1 > w0:
+        out["flying_real_time_factor"] = round((s1 - s0) / (w1 - w0), 3)
+    return out
+
+
 def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id: Optional[int] = None,
         domain_source: str = "", on_start=None, layout: str = "processes",
         foxglove_port: Optional[int] = None, hosts: Optional[Hosts] = None,
@@ -411,11 +430,27 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
     if on_start is not None:
         on_start()
 
+    # no QoS-event handlers: rclpy polls each one on every wake-up, and this node reads a topic per UAV
+    # (at 100 UAVs the default handlers made this process cost a tenth of a core while it only watched)
+    quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
+
+    def subscribe(*args):
+        return node.create_subscription(*args, event_callbacks=quiet)
+
     seen = {"t": 0.0}  # and "clock" from the simulator's first /clock on: the start is over
     events: list[str] = []
     ready: set[str] = set()
-    node.create_subscription(ClockMsg, names.CLOCK, lambda m: seen.update(t=cv.clock_s(m), clock=True), qos.CLOCK)
-    node.create_subscription(LockstepAck, names.LOCKSTEP_READY, lambda m: ready.add(cv.ack_of(m)[0]), qos.EVENTS_IN)
+    clocks: list[tuple[float, float]] = []  # (wall, sim) of the first and the latest /clock
+
+    def on_clock(msg) -> None:
+        t = cv.clock_s(msg)
+        seen.update(t=t, clock=True)
+        clocks[1:] = [(time.monotonic(), t)]
+        if len(clocks) == 1:
+            clocks.append(clocks[0])
+
+    subscribe(ClockMsg, names.CLOCK, on_clock, qos.CLOCK)
+    subscribe(LockstepAck, names.LOCKSTEP_READY, lambda m: ready.add(cv.ack_of(m)[0]), qos.EVENTS_IN)
 
     def on_fault(m) -> None:
         try:
@@ -425,7 +460,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             return
         events.append(f"UAV {f.uav} failed ({f.kind}) at {f.time_s:.2f} s")
 
-    node.create_subscription(FaultEvent, names.FAULT_EVENTS, on_fault, qos.EVENTS_IN)
+    subscribe(FaultEvent, names.FAULT_EVENTS, on_fault, qos.EVENTS_IN)
     reported: set[tuple] = set()
 
     def on_failure(m) -> None:
@@ -440,10 +475,10 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
                           + (f" (with the entries of monitors {list(n.stale)} stale)" if n.stale else ""))
 
     for u in sc.ids:
-        node.create_subscription(FailureReport, names.failure_topic(u), on_failure, qos.EVENTS_IN)
-    node.create_subscription(LockstepAck, names.LOCKSTEP_DEAD, lambda m: events.append(f"{cv.ack_of(m)[0]} lost"),
+        subscribe(FailureReport, names.failure_topic(u), on_failure, qos.EVENTS_IN)
+    subscribe(LockstepAck, names.LOCKSTEP_DEAD, lambda m: events.append(f"{cv.ack_of(m)[0]} lost"),
                              qos.EVENTS_IN)
-    executor = SingleThreadedExecutor()
+    executor = make_executor()  # formation_ros.node's (LeanExecutor by default)
     executor.add_node(node)
     t0 = time.monotonic()
     last = 0.0
@@ -473,13 +508,15 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             now = time.monotonic()
             if progress and now - last > (0.5 if tty else 10.0):
                 last = now
-                rtf = seen["t"] / (now - t0) if now > t0 else 0.0
+                # of the flying so far, from the first /clock: the start is not flying (Flight.phases)
+                rtf = (seen["t"] - clocks[0][1]) / (now - clocks[0][0]) if clocks and now > clocks[0][0] else 0.0
                 line = f"fly: t = {seen['t']:6.1f} / {sc.duration_s:g} s  (x{rtf:.1f} real time)"
                 if "clock" not in seen and mode == "lockstep":  # the simulator waits for every node's /lockstep/ready
                     line = (f"fly: starting: {len(ready)} of {2 * len(sc.ids)} nodes ready "
                             f"({now - t0:.0f} s)")
                 print(("\r" + line) if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
         wall = time.monotonic() - t0
+        flight.phases = phases(t0, t0 + wall, clocks)
         for _ in range(5):
             executor.spin_once(timeout_sec=0.05)
         while events:
@@ -490,6 +527,7 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
         flight.interrupted = True
         say(f"\nfly: interrupted at t = {seen['t']:.2f} s, stopping every node (the bag keeps the part flown)")
         wall = time.monotonic() - t0
+        flight.phases = phases(t0, t0 + wall, clocks)
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not lose the results
         try:

@@ -266,6 +266,11 @@ def human_summary(summary: dict, run_dir: Optional[Path] = None) -> str:
     if summary.get("real_time_factor"):
         rtf = summary["real_time_factor"]
         head += f" in {summary['wall_time_s']:.1f} s (x{rtf:.{0 if rtf >= 10 else 1}f} real time)"
+        res = summary.get("resources", {})
+        if res.get("flying_real_time_factor"):  # a distributed flight: its start and stop apart
+            fly_rtf = res["flying_real_time_factor"]
+            head += (f": {res['start_s']:.1f} s to start, {res['flying_s']:.1f} s flying "
+                     f"(x{fly_rtf:.{0 if fly_rtf >= 10 else 2}f} real time), {res['stop_s']:.1f} s to stop")
     fails = [f"UAV {f['uav']} at {f['time_s']:g} s ({f['kind']}"
              + ("" if f.get("value") is None else f" {f['value']:g}") + ")" for f in summary["failures"]]
     dets = [f"UAV {d['uav']} at {d['time_s']:.2f} s (+{d['delay_s']:.2f} s)" for d in summary["detections"]]
