@@ -28,7 +28,7 @@ class _Link:
 
 
 def test_every_command_a_pod_s_agents_post_is_filled_with_their_own_before_it_is_sent():
-    from uav_agent.node import UNFILLED, command_batch
+    from uav_agent.node import command_batch
 
     sc = S.load("paper")
     ref = sc.reference()
@@ -47,13 +47,14 @@ def test_every_command_a_pod_s_agents_post_is_filled_with_their_own_before_it_is
     for u, agent in agents.items():
         times = delayed.get(u)
         expect[u] = agent.command(t, states, times)
-        posted[u] = cv.command_msg(u, UNFILLED, t)
+        posted[u] = cv.Command(u, t)  # unfilled: NaN
+        assert math.isnan(posted[u].v_c)
         batch.ask(agent, t, states, times, posted[u])
     assert link.before == [batch.fill]  # asked once for the whole step
     agents[1].set_neighbours([4, 5], epoch=1)  # a new row adopted before the pod sends: the step's command stands
     link.send()
-    for u, msg in posted.items():
-        got = cv.command_of(msg)
+    for u, value in posted.items():
+        got = cv.command_of(cv.command_msg_of(value))
         assert all(math.isfinite(x) for x in got)
         assert np.array_equal(got, expect[u]), u
     assert batch.asked == [] and link.before == []

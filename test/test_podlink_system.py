@@ -99,3 +99,35 @@ def test_without_the_pod_transport_the_inputs_are_the_uav_topics():
     finally:
         node.destroy_node()
         context.try_shutdown()
+
+
+def test_a_pod_hands_a_command_as_its_value_and_sends_its_answers_flat(pod):
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from formation_msgs.msg import PodAnswers
+
+    link, _hub, make = pod
+    agent, monitor = make("uav_agent", "/uav3"), make("fdi_monitor", "/uav3")
+    sent = []
+    publish = link.cmd_pub.publish
+    link.cmd_pub.publish = lambda msg: (sent.append(serialize_message(msg)), publish(msg))  # what goes on the wire
+    values, messages = [], []
+    monitor.sub(TwistStamped, names.cmd_topic(3), messages.append, qos.STREAM)  # a plain reader, in the pod
+    link.subscribe(names.cmd_topic(3), values.append)
+    command = cv.Command(3, 12.35)  # posted unfilled, filled before the pod sends (uav_agent.node.CommandBatch)
+    agent.commands_pub().publish(command)
+    command.fill((4.25, -0.125))
+    arrays = [IndexArray(3, 0, "conformance", 12.35, ())]
+    monitor.index_arrays_pub().publish(arrays[0])
+    link.flush()
+    assert values == [command] and values[0] is command  # the very value inside the pod
+    assert [(cv.stamp_s(m.header.stamp), m.header.frame_id, m.twist.linear.x, m.twist.angular.z)
+            for m in messages] == [(12.35, "uav3/base_link", 4.25, -0.125)]
+    got = cv.pod_answers_of(deserialize_message(sent[-1], PodAnswers))
+    assert got.commands == [(3, 12_350_000_000, 4.25, -0.125)] and got.monitors == [(3, 12_350_000_000)]
+    agent.pub(TwistStamped, names.CMD_VEL, qos.STREAM).publish(cv.command_msg(3, (1.0, 0.5), 12.4))  # a plain writer
+    link.flush()
+    assert values[-1] == cv.Command(3, 12.4, 1.0, 0.5)
+    assert cv.pod_answers_of(deserialize_message(sent[-1], PodAnswers)).commands == [(3, 12_400_000_000, 1.0, 0.5)]
+    assert link.sent["commands"] == 2

@@ -146,12 +146,8 @@ class MonitorNode(FormationNode):
             # the step's radio ranges (formation_core.ranging) and the steps of the commands flown before it
             # (fdi/conformance.py) come with its broadcast
             self.broadcast_extras[k] = (ranges, flown)
-        seen = self.steps.observed
-        for u in seen:
-            if u not in states:  # absent from the broadcast: its radio is lost
-                self.steps.mark_absent(u, k)
-        new = [self.steps.add_odometry(u, k, states[u], failing) for u in seen if u in states]
-        if any(new):
+        # a UAV it observes absent from the broadcast: its radio is lost (MonitorSteps.add_broadcast)
+        if self.steps.add_broadcast(k, states, failing):
             self.try_steps()
 
     def _part(self, reason: str, convert, msg, *args):

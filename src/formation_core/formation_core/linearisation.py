@@ -37,6 +37,14 @@ def output_point(state: np.ndarray, d_m: float) -> tuple[np.ndarray, np.ndarray]
     return r_f, v_f
 
 
+def output_xy(state: np.ndarray, d_m: float) -> tuple[float, float]:
+    """``r_f`` of Eq. 3 of one state (5,), as two floats: :func:`output_point`'s position of it to the bit,
+    without the arrays (the monitors take a few of these per UAV and step, where the arrays cost more than
+    the maths)."""
+    x, y, psi = float(state[0]), float(state[1]), float(state[2])
+    return x + d_m * math.cos(psi), y + d_m * math.sin(psi)
+
+
 def input_matrix(psi: float, params: VehicleParams) -> np.ndarray:
     """``M(psi)`` of Eq. 6; ``det M = d / (alpha_v alpha_w) > 0``."""
     c, s = math.cos(psi), math.sin(psi)

@@ -20,7 +20,7 @@ injected clock, so every rule is unit-tested without ROS or DDS.
 from __future__ import annotations
 
 import time
-from typing import Callable, Collection, Generic, Hashable, Iterator, Optional, Sequence, TypeVar
+from typing import Callable, Collection, Generic, Hashable, Iterator, Mapping, Optional, Sequence, TypeVar
 
 from formation_core.health import Health
 from formation_core.links import LinkModel, LinkReceiver
@@ -73,6 +73,23 @@ class StepInbox(Generic[T]):
             return DUPLICATE
         self.by_step[(source, k)] = value
         return KEPT
+
+    def add_step(self, k: int, values: Mapping[Hashable, T], next_step: int = 0) -> bool:
+        """:meth:`add` of every ``source -> value`` of ``values`` at step ``k``, in their order; True when any was
+        kept (the same outcome and counts as one :meth:`add` each: a broadcast's states at once)."""
+        latest, by_step = self.latest, self.by_step
+        kept = False
+        for source, value in values.items():
+            if source not in latest or latest[source][0] < k:
+                latest[source] = (k, value)
+            if k < next_step:
+                self._count("history")
+            elif (source, k) in by_step:
+                self._count("duplicate")
+            else:
+                by_step[(source, k)] = value
+                kept = True
+        return kept
 
     def get(self, source: Hashable, k: int, default: Optional[T] = None) -> Optional[T]:
         """The input of ``source`` at step ``k``, or ``default``."""
@@ -357,6 +374,24 @@ class MonitorSteps:
             if state is None:
                 return False
         return self.odometry.add(uav, k, state, self.k) == KEPT
+
+    def add_broadcast(self, k: int, states: Mapping[int, object], failing: Optional[dict] = None) -> bool:
+        """Every observed UAV's state of step ``k`` from one positioning broadcast (UAV -> state): each observed
+        UAV absent from it is marked absent (:meth:`mark_absent`), each present one taken as by
+        :meth:`add_odometry`; True when any was kept.  When the screen's verdict on the whole broadcast
+        (``failing``) names no UAV, the stamp is checked once for all, the same outcome as one by one."""
+        observed = self.observed
+        present = {u: states[u] for u in observed if u in states}
+        if len(present) < len(observed):
+            for u in observed:
+                if u not in present:
+                    self.mark_absent(u, k)
+        screen = self.screen
+        if screen is not None:
+            if failing is None or failing or k > max(self.k, self.clock_step()) + screen.bounds.ahead_steps:
+                return any([self.add_odometry(u, k, state, failing) for u, state in present.items()])
+            screen.good.update(present)
+        return self.odometry.add_step(k, present, self.k)
 
     def add_shared(self, owner: int, k: int, value) -> bool:
         """Keep ``owner``'s shared indices of step ``k`` (older than ``k - 1`` is history)."""

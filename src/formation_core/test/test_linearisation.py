@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from formation_core.dynamics import VehicleParams, saturate
-from formation_core.linearisation import drift, input_matrix, linearising_command, output_point
+from formation_core.linearisation import drift, input_matrix, linearising_command, output_point, output_xy
 
 pytestmark = pytest.mark.unit
 BIG = VehicleParams(alpha_v_s=0.5, alpha_w_s=0.4, d_m=0.7, v_c_max_m_s=1e9, omega_c_max_rad_s=1e9)
@@ -68,3 +68,12 @@ def test_a_stack_of_states_gives_the_same_commands_as_one_by_one(stack, mu):
 def test_bad_vehicle_parameters_name_the_key():
     with pytest.raises(ValueError, match="vehicle.d_m"):
         VehicleParams(d_m=0.0)
+
+
+@given(states, st.floats(0.01, 5))
+def test_the_output_point_as_two_floats_is_the_array_s_to_the_bit(state, d_m):
+    # the monitors' fast form (formation_core.fdi) must not move a residual by one bit from Eq. 3's arrays
+    state = np.array(state)
+    one, stacked = output_point(state, d_m)[0], output_point(state[None, :], d_m)[0][0]
+    assert output_xy(state, d_m) == (one[0], one[1])
+    assert np.allclose(stacked, one, rtol=0, atol=1e-12)

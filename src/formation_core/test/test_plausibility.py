@@ -151,3 +151,40 @@ def test_the_screen_given_the_broadcasts_verdict_takes_what_it_takes_without(k, 
             assert np.array_equal(used_a[u], used_b[u])
         if u in good_a:
             assert np.array_equal(good_a[u], good_b[u])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 30), st.sets(st.integers(1, 6), min_size=1),
+                          st.sampled_from(["ok", "fast", "far"])), min_size=1, max_size=12),
+       st.integers(0, 25))
+def test_a_whole_broadcast_at_once_is_taken_as_its_states_one_by_one(broadcasts, node_k):
+    # MonitorSteps.add_broadcast (a pod's monitors take a broadcast at once) against add_odometry of each UAV:
+    # the same states kept, the same latest, last good states, absences and drop counts, whatever the stamps
+    # (history, duplicates, the future) and the states (one too fast or too far names it in the verdict)
+    def made():
+        health = Health("m")
+        steps = MonitorSteps([1, 2, 4, 6], [], health, screen=Screen(BOUNDS, health), out=lambda: [6])
+        steps.k = node_k
+        return steps, health
+
+    one, h1 = made()
+    whole, h2 = made()
+    for k, present, kind in broadcasts:
+        states = {u: at_slot(u, k, v=2.0 + u) for u in sorted(present)}
+        if kind == "fast":
+            states[min(present)] = at_slot(min(present), k, v=SPEED_FACTOR * SC.vehicle.v_c_max_m_s * 2)
+        elif kind == "far":
+            states[min(present)] = at_slot(min(present), k, dx=2 * FAR_M)
+        failing = BOUNDS.failing(k, states)
+        for u in one.observed:
+            if u not in states:
+                one.mark_absent(u, k)
+        by_one = any([one.add_odometry(u, k, states[u], failing) for u in one.observed if u in states])
+        assert whole.add_broadcast(k, states, failing) == by_one
+    assert one.odometry.by_step.keys() == whole.odometry.by_step.keys()
+    assert all(one.odometry.by_step[key] is whole.odometry.by_step[key] for key in one.odometry.by_step)
+    assert {u: k for u, (k, _) in one.odometry.latest.items()} == {u: k for u, (k, _) in whole.odometry.latest.items()}
+    assert one.screen.good.keys() == whole.screen.good.keys()
+    assert all(one.screen.good[u] is whole.screen.good[u] for u in one.screen.good)
+    assert one.silent_from == whole.silent_from
+    assert (h1.counters, h1.last_error) == (h2.counters, h2.last_error)

@@ -14,6 +14,7 @@ attributes, so they work on rclpy messages and on the messages the ``rosbags`` r
 | ``formation_msgs/Adjacency`` | :class:`~formation_core.fdi.monitor.AdjacencyRow` |
 | ``formation_msgs/FdiIndexArray`` | :class:`~formation_core.fdi.indices.IndexArray` |
 | ``formation_msgs/PodIndices`` | a list of :class:`~formation_core.fdi.indices.IndexArray` (flat; nested in old bags) |
+| ``formation_msgs/PodAnswers`` | :class:`PodAnswersValue`: :class:`Command` values, monitors' stamps (flat or nested) |
 | ``formation_msgs/FailureReport`` | :class:`~formation_core.fdi.monitor.FailureNotice` |
 | ``formation_msgs/FaultEvent`` | :class:`~formation_core.dynamics.Failure` |
 | ``formation_msgs/LockstepAck`` | ``(participant, step)`` |
@@ -27,7 +28,7 @@ from __future__ import annotations
 import importlib
 import math
 from array import array
-from typing import Any, Optional, Sequence
+from typing import Any, NamedTuple, Optional, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -55,6 +56,7 @@ from formation_msgs.msg import (
     FormationStates,
     LeaveNotice,
     LockstepAck,
+    PodAnswers,
     PodIndices,
 )
 from formation_ros.names import WORLD_FRAME, body_frame
@@ -267,16 +269,109 @@ def command_msg(uav: int, command: np.ndarray, t_s: float) -> TwistStamped:
     return msg
 
 
-def fill_command(msg: TwistStamped, command: np.ndarray) -> None:
-    """Set the ``(v_c, omega_c)`` of a :func:`command_msg` (one posted before its command was computed)."""
-    msg.twist.linear.x, msg.twist.angular.z = float(command[0]), float(command[1])
-
-
 def command_of(msg: Any) -> np.ndarray:
     """``(v_c, omega_c)`` of a ``geometry_msgs/TwistStamped``; raises :class:`BadMessage` when not finite."""
     u = np.array([msg.twist.linear.x, msg.twist.angular.z], dtype=float)
     _finite(u.tolist(), "command")
     return u
+
+
+class Command:
+    """An agent's command of one step as a value (what its ``TwistStamped`` on ``/uavN/cmd_vel`` says): the UAV,
+    the step's time [s] and ``(v_c, omega_c)`` [m/s, rad/s].  The pod transport carries it as it is inside a
+    pod and flat in the pod's ``PodAnswers`` (formation_ros.podlink); a pod's agents post theirs unfilled and
+    the pod fills them in together before it sends (uav_agent.node.CommandBatch)."""
+
+    __slots__ = ("uav", "t_s", "v_c", "omega_c")
+
+    def __init__(self, uav: int, t_s: float, v_c: float = math.nan, omega_c: float = math.nan):
+        self.uav, self.t_s, self.v_c, self.omega_c = int(uav), float(t_s), float(v_c), float(omega_c)
+
+    def fill(self, command: Sequence[float]) -> None:
+        """Set ``(v_c, omega_c)``."""
+        self.v_c, self.omega_c = float(command[0]), float(command[1])
+
+    def __repr__(self) -> str:
+        return f"Command(uav={self.uav}, t_s={self.t_s!r}, v_c={self.v_c!r}, omega_c={self.omega_c!r})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Command) and (self.uav, self.t_s, self.v_c, self.omega_c) == (
+            other.uav, other.t_s, other.v_c, other.omega_c)
+
+    __hash__ = None  # mutable (fill)
+
+
+def command_of_value(value: Command) -> np.ndarray:
+    """``(v_c, omega_c)`` of a :class:`Command`; raises :class:`BadMessage` when not finite (as :func:`command_of`)."""
+    u = np.array([value.v_c, value.omega_c], dtype=float)
+    _finite(u.tolist(), "command")
+    return u
+
+
+def command_msg_of(value: Command) -> TwistStamped:
+    """The ``geometry_msgs/TwistStamped`` of a :class:`Command` (:func:`command_msg`)."""
+    return command_msg(value.uav, (value.v_c, value.omega_c), value.t_s)
+
+
+def command_value_of(msg: Any, uav: int) -> Command:
+    """UAV ``uav``'s :class:`Command` of a ``TwistStamped`` (its stamp and its two components, unchecked: a
+    pod's own node's message; the simulator checks every command it takes)."""
+    return Command(uav, stamp_s(msg.header.stamp), msg.twist.linear.x, msg.twist.angular.z)
+
+
+class PodAnswersValue(NamedTuple):
+    """What a ``PodAnswers`` says: ``commands`` as ``(uav, stamp [ns], v_c, omega_c)`` and ``monitors`` as
+    ``(uav, stamp [ns])`` of the index arrays sent, each in the message's order."""
+
+    commands: list[tuple[int, int, float, float]]
+    monitors: list[tuple[int, int]]
+
+
+def pod_answers_msg(pod: str, commands: Sequence[Command], arrays: Sequence[IndexArray],
+                    msg: Optional[PodAnswers] = None) -> PodAnswers:
+    """A pod's answers of one wake-up, flat (into ``msg`` when given): its agents' ``commands`` and the monitors
+    of its index ``arrays`` with their stamps; ``header.stamp`` is the newest of them all."""
+    msg = PodAnswers() if msg is None else msg
+    msg.pod = pod
+    msg.uav_ids = array("B", [c.uav for c in commands])
+    stamps = [int(round(c.t_s * 1e9)) for c in commands]
+    msg.command_stamps_ns = array("q", stamps)
+    msg.v_c = array("d", [c.v_c for c in commands])
+    msg.omega_c = array("d", [c.omega_c for c in commands])
+    msg.monitor_ids = array("B", [a.owner for a in arrays])
+    monitor_stamps = [int(round(a.time_s * 1e9)) for a in arrays]
+    msg.monitor_stamps_ns = array("q", monitor_stamps)
+    set_stamp_ns(msg.header.stamp, max(stamps + monitor_stamps, default=0))
+    return msg
+
+
+def pod_answers_of(msg: Any) -> PodAnswersValue:
+    """The commands and monitors' stamps of a ``PodAnswers``: the flat form, or the nested one of older bags
+    (``TwistStamped[] commands``, ``Time[] monitor_stamps``).  Fields of different lengths make the whole message
+    a :class:`BadMessage`; each command is checked by whoever takes it (a non-finite one, a stamp off the grid)."""
+    uavs = [int(u) for u in msg.uav_ids]
+    monitors = [int(u) for u in msg.monitor_ids]
+    if hasattr(msg, "commands"):  # the nested form (a bag recorded before the flat one)
+        fields = {"commands": msg.commands, "monitor_stamps": msg.monitor_stamps}
+        counts = {"commands": len(uavs), "monitor_stamps": len(monitors)}
+    else:
+        fields = {"command_stamps_ns": msg.command_stamps_ns, "v_c": msg.v_c, "omega_c": msg.omega_c,
+                  "monitor_stamps_ns": msg.monitor_stamps_ns}
+        counts = {"command_stamps_ns": len(uavs), "v_c": len(uavs), "omega_c": len(uavs),
+                  "monitor_stamps_ns": len(monitors)}
+    for field, values in fields.items():
+        if len(values) != counts[field]:
+            what = "monitor_ids" if field.startswith("monitor") else "uav_ids"
+            raise BadMessage(f"{field} has {len(values)} values for {counts[field]} {what}")
+    if hasattr(msg, "commands"):
+        commands = [(u, stamp_ns(c.header.stamp), float(c.twist.linear.x), float(c.twist.angular.z))
+                    for u, c in zip(uavs, msg.commands)]
+        stamps = [stamp_ns(t) for t in msg.monitor_stamps]
+    else:
+        commands = [(u, int(ns), float(v), float(w))
+                    for u, ns, v, w in zip(uavs, msg.command_stamps_ns, msg.v_c, msg.omega_c)]
+        stamps = [int(ns) for ns in msg.monitor_stamps_ns]
+    return PodAnswersValue(commands=commands, monitors=list(zip(monitors, stamps)))
 
 
 # -- adjacency ---------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ from typing import Any, Callable, Optional, Sequence
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -36,6 +37,7 @@ from formation_msgs.msg import FdiIndexArray, LockstepAck
 from formation_ros import conversions as cv
 from formation_ros import podlink, qos, shared
 from formation_ros.names import (
+    CMD_VEL,
     DIAGNOSTICS,
     FDI_INDEX,
     LOCKSTEP_READY,
@@ -289,8 +291,10 @@ class FormationNode(Node):
         ``fdi/index`` go out in the pod's messages (formation_ros.podlink)."""
         if self.pod_link is not None:
             resolved = self.resolve_topic_name(topic)
-            if podlink.batched_uav(resolved) is not None:  # the pod carries an index array as the core's value
-                return self.pod_link.publisher(resolved, cv.index_array_of if resolved.endswith(FDI_INDEX) else None)
+            uav = podlink.batched_uav(resolved)
+            if uav is not None:  # the pod carries an index array as the core's value, a command as a cv.Command
+                return self.pod_link.publisher(resolved, cv.index_array_of if resolved.endswith(FDI_INDEX)
+                                               else lambda msg, uav=uav: cv.command_value_of(msg, uav))
         return self.create_publisher(msg_type, topic, qos_profile,
                                      event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
 
@@ -302,6 +306,14 @@ class FormationNode(Node):
         if self.pod_link is not None:
             return self.pod_link.publisher(self.resolve_topic_name(FDI_INDEX))
         return _Converting(self.pub(FdiIndexArray, FDI_INDEX, qos.STREAM), cv.index_array_msg)
+
+    def commands_pub(self):
+        """The publisher of this agent's commands on its ``cmd_vel``: ``publish`` takes a
+        :class:`formation_ros.conversions.Command` and sends it as a ``geometry_msgs/TwistStamped``, or, with the
+        pod transport, hands it as it is to the pod, which sends it in its flat ``PodAnswers``."""
+        if self.pod_link is not None:
+            return self.pod_link.publisher(self.resolve_topic_name(CMD_VEL))
+        return _Converting(self.pub(TwistStamped, CMD_VEL, qos.STREAM), cv.command_msg_of)
 
     def index_arrays_sub(self, topic: str, callback: Callable[[Any], None]):
         """A subscription to an ``fdi/index`` whose ``callback`` is given each sample's
@@ -350,7 +362,7 @@ class FormationNode(Node):
             # node checks as any stream's); an index array comes as the core's value, given as the message asked for
             if resolved.endswith(FDI_INDEX):
                 return self._link_sub(resolved, lambda value: callback(cv.index_array_msg(value)))
-            return self._link_sub(resolved, callback)
+            return self._link_sub(resolved, lambda value: callback(cv.command_msg_of(value)))
         if expected is None:
             def counted(msg) -> None:
                 counters["callbacks"] += 1

@@ -8,18 +8,19 @@ nodes as they are, each with its name, parameters, services, logs and health, an
 step streams:
 
 - a node's publisher of its own ``cmd_vel`` or ``fdi/index`` is a :class:`LinkPublisher`: the sample is
-  handed, as the Python object published, to the pod's nodes that read that topic (an index array as the
-  core's :class:`~formation_core.fdi.indices.IndexArray`, which no reader has to convert), and sent out with the
-  pod's other samples of the same wake-up: the index arrays as one flat ``formation_msgs/PodIndices`` on
-  ``/pods/<pod>/fdi/index`` (a few dozen fields whatever the number of arrays: a nested message of 50 arrays
-  cost 3 ms to read), then the commands, with the monitors and steps of those arrays, as one
-  ``formation_msgs/PodAnswers`` on ``/pods/<pod>/answers`` (what ``sim_world`` reads: it needs to know that a
-  monitor answered its step, not the array, and taking 50 arrays a step as Python objects cost it more than
-  the rest of its step);
+  handed, as the value published, to the pod's nodes that read that topic (an index array as the core's
+  :class:`~formation_core.fdi.indices.IndexArray`, a command as a :class:`formation_ros.conversions.Command`,
+  which no reader has to convert), and sent out with the pod's other samples of the same wake-up: the index
+  arrays as one flat ``formation_msgs/PodIndices`` on ``/pods/<pod>/fdi/index`` (a few dozen fields whatever
+  the number of arrays: a nested message of 50 arrays cost 3 ms to read), then the commands, with the monitors
+  and steps of those arrays, as one flat ``formation_msgs/PodAnswers`` on ``/pods/<pod>/answers`` (what
+  ``sim_world`` reads: it needs to know that a monitor answered its step, not the array, and taking 50 arrays a
+  step as Python objects cost it more than the rest of its step; 50 nested ``TwistStamped`` cost it about
+  1 ms to read);
 - a node's subscription to a ``/uavN/cmd_vel`` or ``/uavN/fdi/index`` is a :class:`LinkSubscription`: it is
   given the samples of the pod's own nodes and each array of the other pods' ``PodIndices`` whose owner it
   names, an array as an ``IndexArray`` (``FormationNode.index_arrays_sub``; a plain ``sub`` is given the
-  ``FdiIndexArray`` it asked for) (``sim_world`` reads the pods' messages itself);
+  ``FdiIndexArray`` or ``TwistStamped`` it asked for) (``sim_world`` reads the pods' messages itself);
 - the agents read their neighbours' states from the positioning broadcast (``uav_agent.node``), which
   carries the very values of the ``/uavN/odom`` of that step.
 
@@ -120,14 +121,14 @@ class PodLink:
         #: helpers the nodes of the pod share, by name (uav_agent.node.command_batch)
         self.helpers: dict[str, object] = {}
         self._cmds, self._arrays = PodAnswers(), PodIndices()  # filled anew at each send
-        self._cmds.pod = pod
         self.sent = {"commands": 0, "arrays": 0, "messages": 0}
         self.owner_pod: dict[int, str] = {}  # a monitor of another pod -> the pod its arrays came from
 
     # -- the nodes' side ------------------------------------------------------------------------------
     def publisher(self, topic: str, convert: Optional[Callable] = None) -> LinkPublisher:
-        """A node's publisher of ``topic``: a ``cmd_vel`` carries messages, an ``fdi/index`` the core's
-        ``IndexArray`` values (``convert`` makes them of what the node publishes)."""
+        """A node's publisher of ``topic``: a ``cmd_vel`` carries :class:`formation_ros.conversions.Command`
+        values, an ``fdi/index`` the core's ``IndexArray`` values (``convert`` makes them of what the node
+        publishes)."""
         self.writers.add(topic)
         return LinkPublisher(self, topic, convert)
 
@@ -212,8 +213,7 @@ class PodLink:
                 fn()
 
     def _send(self) -> None:
-        answers, arrays = self._cmds, []
-        answers.uav_ids, answers.commands = [], []
+        commands, arrays = [], []
         self._depth += 1
         try:
             while self.queue or self._pending:
@@ -221,9 +221,8 @@ class PodLink:
                     if self._before:
                         self._run_before()
                     topic, msg = self.queue.popleft()
-                    if topic.endswith(names.CMD_VEL):
-                        answers.uav_ids.append(batched_uav(topic))
-                        answers.commands.append(msg)
+                    if topic.endswith(names.CMD_VEL):  # a Command
+                        commands.append(msg)
                     else:  # an IndexArray
                         arrays.append(msg)
                     self.deliver(topic, msg)
@@ -231,20 +230,16 @@ class PodLink:
         finally:
             self._depth -= 1
         self._triggered = False  # what a delivery posted is in the lists above
-        stamps = [cv.stamp_ns(m.header.stamp) for m in answers.commands] + [round(a.time_s * 1e9) for a in arrays]
-        if not stamps:
+        if not commands and not arrays:
             return
-        newest = max(stamps)
-        answers.monitor_ids = [a.owner for a in arrays]
-        answers.monitor_stamps = [cv.time_msg(a.time_s) for a in arrays]
+        answers = cv.pod_answers_msg(self.pod, commands, arrays, self._cmds)  # stamped the newest of them all
         if arrays:  # the arrays first: a monitor answered once its array is out
             msg = cv.pod_indices_msg(self.pod, arrays, self._arrays)
-            cv.set_stamp_ns(msg.header.stamp, newest)
+            cv.set_stamp_ns(msg.header.stamp, cv.stamp_ns(answers.header.stamp))  # a copy: each keeps its own
             self.index_pub.publish(msg)
-        cv.set_stamp_ns(answers.header.stamp, newest)
         self.cmd_pub.publish(answers)
         self.sent["messages"] += 1 + bool(arrays)
-        self.sent["commands"] += len(answers.commands)
+        self.sent["commands"] += len(commands)
         self.sent["arrays"] += len(arrays)
 
     def on_peer(self, pod: str, msg: PodIndices) -> None:

@@ -253,6 +253,57 @@ def test_a_malformed_flat_pod_message_is_a_bad_message_that_names_the_field(chan
         cv.pod_indices_of(_flat(**change))
 
 
+commands = st.builds(cv.Command, uav_ids, steps.map(lambda k: step_time(k, 0.05)), finite, finite)
+
+
+@given(cmds=st.lists(commands, max_size=8), arrays=st.lists(index_arrays, max_size=4))
+def test_a_pods_answers_round_trip_through_the_flat_message_and_its_bytes(cmds, arrays):
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from formation_msgs.msg import PodAnswers
+
+    msg = cv.pod_answers_msg("pod2", cmds, arrays)
+    want = cv.PodAnswersValue(commands=[(c.uav, round(c.t_s * 1e9), c.v_c, c.omega_c) for c in cmds],
+                              monitors=[(a.owner, round(a.time_s * 1e9)) for a in arrays])
+    assert msg.pod == "pod2"
+    assert cv.stamp_ns(msg.header.stamp) == max([round(c.t_s * 1e9) for c in cmds]
+                                                + [round(a.time_s * 1e9) for a in arrays], default=0)
+    assert cv.pod_answers_of(msg) == want
+    assert cv.pod_answers_of(deserialize_message(serialize_message(msg), PodAnswers)) == want
+    # each command as its agent's own TwistStamped would carry it in the per-UAV transport
+    for c in cmds:
+        back = cv.command_msg_of(c)
+        assert cv.command_value_of(back, c.uav) == c and np.array_equal(cv.command_of(back), cv.command_of_value(c))
+    assert cv.pod_answers_of(cv.pod_answers_msg("pod2", cmds[:1], [], msg)).commands == want.commands[:1]  # reused
+
+
+def test_the_nested_pod_answers_of_older_bags_are_read_too():
+    from types import SimpleNamespace as M
+
+    old = M(pod="pod1", uav_ids=[2, 5], monitor_ids=[2], monitor_stamps=[cv.time_msg(1.45)],
+            commands=[cv.command_msg(2, (3.0, 0.1), 1.5), cv.command_msg(5, (2.0, 0.0), 1.5)])
+    assert cv.pod_answers_of(old) == ([(2, 1_500_000_000, 3.0, 0.1), (5, 1_500_000_000, 2.0, 0.0)],
+                                      [(2, 1_450_000_000)])
+    old.commands = old.commands[:1]
+    with pytest.raises(BadMessage, match="commands has 1 values for 2 uav_ids"):
+        cv.pod_answers_of(old)
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"v_c": [1.0]}, "v_c has 1 values for 2 uav_ids"),
+    ({"command_stamps_ns": [0, 0, 0]}, "command_stamps_ns has 3 values for 2 uav_ids"),
+    ({"omega_c": []}, "omega_c has 0 values for 2 uav_ids"),
+    ({"monitor_stamps_ns": []}, "monitor_stamps_ns has 0 values for 1 monitor_ids"),
+])
+def test_malformed_pod_answers_are_a_bad_message_that_names_the_field(change, words):
+    msg = cv.pod_answers_msg("pod1", [cv.Command(1, 0.5, 1.0, 0.0), cv.Command(2, 0.5, 1.0, 0.0)],
+                             [IndexArray(1, 0, "conformance", 0.45, ())])
+    for field, value in change.items():
+        setattr(msg, field, value)
+    with pytest.raises(BadMessage, match=words):
+        cv.pod_answers_of(msg)
+
+
 def test_failure_report_round_trip():
     graph = freeze_graph({2: [3, 4], 3: [2, 6], 4: [2], 6: [3], 5: []})
     n = FailureNotice(failed=5, time_s=140.5, epoch=2, reporters=(4, 5, 6), before=(1,), receive_from=graph,

@@ -35,20 +35,23 @@ from formation_tools.bags.record import FOREIGN_PREFIX
 
 def _per_uav(messages, ids) -> Iterator[tuple]:
     """The bag's samples, each ``/pods/<pod>/answers`` and ``/pods/<pod>/fdi/index`` (the pod transport,
-    formation_ros.podlink) as the ``/uavN/cmd_vel`` and ``/uavN/fdi/index`` samples it carries, in its order (an
-    index array as its :class:`~formation_core.fdi.indices.IndexArray`, from the flat form or the nested one of
-    older bags); a malformed one (arrays of different lengths, counts that do not add up) or an entry of a UAV not
+    formation_ros.podlink) as the ``/uavN/cmd_vel`` and ``/uavN/fdi/index`` samples it carries, in its order (a
+    command as its :class:`formation_ros.conversions.Command`, an index array as its
+    :class:`~formation_core.fdi.indices.IndexArray`, from the flat forms or the nested ones of older bags); a
+    malformed one (arrays of different lengths, counts that do not add up) or an entry of a UAV not
     of the flight as ``(pod topic, type, time, None)``."""
     for topic, mtype, t_ns, msg in messages:
         if names.pod_of_topic(topic) is None:
             yield topic, mtype, t_ns, msg
         elif topic.endswith(names.POD_ANSWERS):
-            uavs = [int(u) for u in msg.uav_ids]
-            if len(uavs) != len(msg.commands):
+            try:
+                answers = cv.pod_answers_of(msg)
+            except BadMessage:
                 yield topic, mtype, t_ns, None
                 continue
-            for u, cmd in zip(uavs, msg.commands):
-                yield (names.cmd_topic(u), mtype, t_ns, cmd) if u in ids else (topic, mtype, t_ns, None)
+            for u, ns, v_c, omega_c in answers.commands:
+                yield ((names.cmd_topic(u), mtype, t_ns, cv.Command(u, round(ns / 1e9, 9), v_c, omega_c)) if u in ids
+                       else (topic, mtype, t_ns, None))
         else:
             try:
                 arrays = cv.pod_indices_of(msg)
@@ -120,8 +123,11 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
             # the recorded samples are what the nodes received, foreign or malformed ones included:
             # a step's first well-formed sample is the simulator's (or the agent's), the rest are counted
             try:
-                k = cv.grid_step(msg.header.stamp, sc.dt_s)
-                value = cv.state_of(msg, u) if kind == "truth" else cv.command_of(msg)
+                if isinstance(msg, cv.Command):  # from a pod's answers (_per_uav)
+                    k, value = cv.grid_step_s(msg.t_s, sc.dt_s), cv.command_of_value(msg)
+                else:
+                    k = cv.grid_step(msg.header.stamp, sc.dt_s)
+                    value = cv.state_of(msg, u) if kind == "truth" else cv.command_of(msg)
             except BadMessage:
                 dropped[topic] += 1
                 continue

@@ -48,18 +48,26 @@ def test_the_flight_record_reads_a_pods_messages_as_the_per_uav_samples_they_car
     from formation_ros import names
     from formation_tools.flight_record import _per_uav
 
-    cmd = [M(name=f"cmd{u}") for u in (1, 3)]
+    cmd = [cv.Command(1, 0.3, 2.0, 0.1), cv.Command(3, 0.3, 1.5, -0.2), cv.Command(9, 0.3, 1.0, 0.0)]
     arrays = [IndexArray(u, 0, "residual", 0.4, ()) for u in (1, 3, 9)]
     bad = cv.pod_indices_msg("pod1", arrays[:1])
     bad.epochs = []
+    short = cv.pod_answers_msg("pod1", cmd[:2], [])
+    short.v_c = short.v_c[:1]  # lengths differ: the whole message
+    nested = M(uav_ids=[1, 3], commands=[cv.command_msg_of(c) for c in cmd[:2]], monitor_ids=[],
+               monitor_stamps=[])  # the form of older bags
     bag = [("/uav1/odom", "odom", 5, "o"),
-           (names.pod_answers_topic("pod1"), "answers", 6, M(uav_ids=[1, 3], commands=cmd)),
-           (names.pod_answers_topic("pod1"), "answers", 7, M(uav_ids=[1, 3], commands=cmd[:1])),  # lengths differ
+           (names.pod_answers_topic("pod1"), "answers", 6, cv.pod_answers_msg("pod1", cmd, arrays)),
+           (names.pod_answers_topic("pod1"), "answers", 7, short),
+           (names.pod_answers_topic("pod1"), "answers", 8, nested),
            (names.pod_index_topic("pod1"), "indices", 8, cv.pod_indices_msg("pod1", arrays)),
            (names.pod_index_topic("pod1"), "indices", 9, bad)]  # a field short: the whole message
     got = list(_per_uav(bag, ids=(1, 2, 3)))
     assert got == [("/uav1/odom", "odom", 5, "o"), ("/uav1/cmd_vel", "answers", 6, cmd[0]),
-                   ("/uav3/cmd_vel", "answers", 6, cmd[1]), ("/pods/pod1/answers", "answers", 7, None),
+                   ("/uav3/cmd_vel", "answers", 6, cmd[1]),
+                   ("/pods/pod1/answers", "answers", 6, None),  # UAV 9 is not of the flight
+                   ("/pods/pod1/answers", "answers", 7, None),
+                   ("/uav1/cmd_vel", "answers", 8, cmd[0]), ("/uav3/cmd_vel", "answers", 8, cmd[1]),
                    ("/uav1/fdi/index", "indices", 8, arrays[0]), ("/uav3/fdi/index", "indices", 8, arrays[1]),
                    ("/pods/pod1/fdi/index", "indices", 8, None),  # UAV 9 is not of the flight
                    ("/pods/pod1/fdi/index", "indices", 9, None)]
@@ -147,3 +155,64 @@ def test_the_pod_transport_without_pods_is_refused_before_anything_starts(layout
     assert cli.main(["fly", "--transport", "pod", "--layout", layout, "--duration", "1"]) == 2
     assert f"--transport pod sends one message per pod and step: it needs --layout pods (got --layout {layout})" \
         in capsys.readouterr().err
+
+
+#: PodAnswers as it was before its flat form
+NESTED_POD_ANSWERS = """std_msgs/Header header
+string pod
+uint8[] uav_ids
+geometry_msgs/TwistStamped[] commands
+uint8[] monitor_ids
+builtin_interfaces/Time[] monitor_stamps
+"""
+
+
+def test_a_bag_of_either_form_of_the_pods_answers_gives_the_same_flight(tmp_path):
+    """A real MCAP bag with the nested PodAnswers of older flights and one with the flat form: the flight record's
+    reader gives the same commands, each as its agent's cmd_vel, from each."""
+    from rclpy.serialization import serialize_message
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from formation_core import scenario as S
+    from formation_ros import conversions as cv
+    from formation_ros import names
+    from formation_tools.bags.read import read_messages
+    from formation_tools.bags.typestore import typestore
+    from formation_tools.flight_record import _per_uav
+
+    sc = S.load("paper")
+    kind, topic = "formation_msgs/msg/PodAnswers", names.pod_answers_topic("pod1")
+    old_store = get_typestore(Stores.ROS2_JAZZY)
+    old_store.register(get_types_from_msg(NESTED_POD_ANSWERS, kind))
+    assert old_store.hash_rihs01(kind) != typestore().hash_rihs01(kind)
+    Nested, Twist = old_store.types[kind], old_store.types["geometry_msgs/msg/TwistStamped"]
+    T = old_store.types
+    Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+    steps = [[cv.Command(u, 0.05 * k, 1.0 + 0.1 * u + 0.01 * k, 0.02 * u) for u in sc.ids] for k in range(3)]
+
+    def twist(c):
+        sec, ns = divmod(round(c.t_s * 1e9), 1_000_000_000)
+        return Twist(header=Header(stamp=Time(sec=sec, nanosec=ns), frame_id=f"uav{c.uav}/base_link"),
+                     twist=T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=c.v_c, y=0.0, z=0.0),
+                                                        angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0,
+                                                                                              z=c.omega_c)))
+
+    records = {}
+    for form, store in (("nested", old_store), ("flat", typestore())):
+        bag = tmp_path / form
+        with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+            conn = writer.add_connection(topic, kind, typestore=store, serialization_format="cdr")
+            for k, cmds in enumerate(steps):
+                if form == "flat":
+                    raw = serialize_message(cv.pod_answers_msg("pod1", cmds, []))
+                else:
+                    raw = old_store.serialize_cdr(Nested(header=Header(stamp=Time(sec=0, nanosec=50_000_000 * k),
+                                                                       frame_id=""), pod="pod1",
+                                                         uav_ids=np.array(sc.ids, np.uint8),
+                                                         commands=[twist(c) for c in cmds],
+                                                         monitor_ids=np.array([], np.uint8), monitor_stamps=[]), kind)
+                writer.write(conn, 50_000_000 * k + 1, bytes(raw))
+        records[form] = [(t, msg) for t, _k, _ns, msg in _per_uav(read_messages(bag, topics=[topic]), ids=sc.ids)]
+    want = [(names.cmd_topic(c.uav), c) for cmds in steps for c in cmds]
+    assert records["nested"] == want and records["flat"] == want

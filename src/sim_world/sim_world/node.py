@@ -168,6 +168,10 @@ class SimNode(FormationNode):
         except BadMessage as exc:
             self.drop("cmd", exc, topic or names.cmd_topic(uav))
             return
+        self.on_command(uav, k, u)
+
+    def on_command(self, uav: int, k: int, u: np.ndarray) -> None:
+        """Agent ``uav``'s command ``u`` of step ``k`` (checked)."""
         if self.commands.add(uav, k, u, self.k) == KEPT and self.lockstep and uav in self.agents:
             self.barrier.answer(names.agent_name(uav), k)
         self.latest_cmd[uav] = self.commands.latest[uav][1]  # real time: the newest, a late one included
@@ -177,8 +181,12 @@ class SimNode(FormationNode):
 
     def on_answered(self, uav: int, stamp, topic: str) -> None:
         """Monitor ``uav`` answered the step of ``stamp`` (its index array's)."""
+        self.on_answered_s(uav, cv.stamp_s(stamp), topic)
+
+    def on_answered_s(self, uav: int, t_s: float, topic: str) -> None:
+        """Monitor ``uav`` answered the step of time ``t_s`` [s] (its index array's)."""
         try:
-            k = cv.grid_step(stamp, self.p.dt_s)
+            k = cv.grid_step_s(t_s, self.p.dt_s)
         except BadMessage as exc:
             self.drop("fdi_index", exc, topic)
             return
@@ -188,27 +196,34 @@ class SimNode(FormationNode):
     def on_pod_answers(self, pod: str, msg: PodAnswers) -> None:
         """A pod's answers (formation_ros.podlink): each command as its agent's ``cmd_vel``, each monitor as having
         answered the step of its stamp (its array is on the pod's ``fdi/index``, which the simulator does not
-        take); an entry of a UAV not of the flight is dropped and counted, and so is the whole message when
-        its arrays differ in length."""
+        take); an entry of a UAV not of the flight, a command that is not finite or a stamp off the control grid
+        is dropped and counted, and so is the whole message when its fields differ in length."""
         topic = names.pod_answers_topic(pod)
-        if len(msg.uav_ids) != len(msg.commands) or len(msg.monitor_ids) != len(msg.monitor_stamps):
-            self.drop("cmd", BadMessage(f"{len(msg.uav_ids)} uav_ids but {len(msg.commands)} commands, or "
-                                        f"{len(msg.monitor_ids)} monitor_ids but {len(msg.monitor_stamps)} "
-                                        f"monitor_stamps"), topic)
+        try:
+            answers = cv.pod_answers_of(msg)
+        except BadMessage as exc:
+            self.drop("cmd", exc, topic)
             return
-        for uav, cmd in zip(msg.uav_ids, msg.commands):
+        for uav, ns, v_c, omega_c in answers.commands:
             if uav not in self.latest_cmd:
                 self.drop("cmd", BadMessage(f"a command of UAV {uav}; allowed: UAVs {list(self.ids)}"), topic)
                 continue
             self.pods[pod].add(names.agent_name(uav))
-            self.on_cmd(uav, cmd, topic)
-        for uav, stamp in zip(msg.monitor_ids, msg.monitor_stamps):
+            try:
+                if not (math.isfinite(v_c) and math.isfinite(omega_c)):
+                    raise BadMessage(f"non-finite command [{v_c}, {omega_c}] of UAV {uav}")
+                k = cv.grid_step_s(round(ns / 1e9, 9), self.p.dt_s)
+            except BadMessage as exc:
+                self.drop("cmd", exc, topic)
+                continue
+            self.on_command(uav, k, np.array([v_c, omega_c]))
+        for uav, ns in answers.monitors:
             if uav not in self.monitors:
                 self.drop("fdi_index", BadMessage(f"an answer of monitor {uav}; allowed: monitors "
                                                   f"{list(self.monitors)}"), topic)
                 continue
             self.pods[pod].add(names.monitor_name(uav))
-            self.on_answered(uav, stamp, topic)
+            self.on_answered_s(uav, round(ns / 1e9, 9), topic)
 
     def on_pod_liveliness(self, pod: str, info) -> None:
         """The liveliness of a pod's writer is that of every participant it answered for."""

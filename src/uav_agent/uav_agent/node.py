@@ -25,11 +25,9 @@ Its ``/diagnostics`` count ``link_lost``, ``link_delivered`` and ``link_silent``
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from typing import Optional, Sequence
 
-from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
 
 from formation_core.consensus import AgentCore, laws_together
@@ -62,7 +60,7 @@ class AgentNode(FormationNode):
         #: a pod in lockstep with the pod transport: its agents' commands are computed together (CommandBatch)
         self.batch = command_batch(self.pod_link) if self.lockstep and self.pod_link is not None else None
 
-        self.cmd_pub = self.pub(TwistStamped, names.CMD_VEL, qos.STREAM)
+        self.cmd_pub = self.commands_pub()  # takes cv.Command values (TwistStamped on the topic)
         self.sub(Adjacency, names.ADJACENCY, self.on_adjacency, qos.LATCHED)
         self.index_arrays_sub(names.FDI_INDEX, self.on_monitor)
         self.sub(LockstepAck, names.LOCKSTEP_DEAD, self.on_dead, qos.EVENTS_IN)
@@ -221,21 +219,18 @@ class AgentNode(FormationNode):
 
     def publish_command(self, t_s: float, states: dict, sample_times: Optional[dict] = None) -> None:
         if self.batch is not None:  # a pod in lockstep: filled in with the pod's other agents' (CommandBatch)
-            msg = cv.command_msg(self.uav, UNFILLED, t_s)
-            self.batch.ask(self.core, t_s, states, sample_times, msg)
+            value = cv.Command(self.uav, t_s)
+            self.batch.ask(self.core, t_s, states, sample_times, value)
         else:
-            msg = cv.command_msg(self.uav, self.core.command(t_s, states, sample_times), t_s)
-        self.cmd_pub.publish(msg)
+            value = cv.Command(self.uav, t_s, *self.core.command(t_s, states, sample_times))
+        self.cmd_pub.publish(value)
         self.health.count("commands")
-
-
-#: a command message posted to be filled in (CommandBatch): were it ever sent so, the simulator would drop it
-UNFILLED = (math.nan, math.nan)
 
 
 class CommandBatch:
     """The lockstep commands of a pod's agents, computed together (formation_core.consensus.law_commands:
-    the same numbers as each alone).  An agent posts its command message at once, unfilled, and the pod fills
+    the same numbers as each alone).  An agent posts its command (a cv.Command) at once, unfilled (NaN: were it
+    ever sent so, the simulator would drop it), and the pod fills
     in every one asked before it takes them (formation_ros.podlink.PodLink.before_send): in a pod of 50 agents,
     one call a step instead of 50."""
 
@@ -243,12 +238,12 @@ class CommandBatch:
         self.link = link
         self.asked: list[tuple] = []
 
-    def ask(self, core: AgentCore, t_s: float, states: dict, sample_times: Optional[dict], msg) -> None:
+    def ask(self, core: AgentCore, t_s: float, states: dict, sample_times: Optional[dict], msg: cv.Command) -> None:
         """Fill ``msg`` with ``core.command(t_s, states, sample_times)``: before the pod sends it, with the
         others asked, when it is the plain law (AgentCore.law, taken now: the row in force now); else now."""
         law = core.law(t_s, states, sample_times)
         if law is None:  # departing, or a delayed sample
-            cv.fill_command(msg, core.command(t_s, states, sample_times))
+            msg.fill(core.command(t_s, states, sample_times))
             return
         if not self.asked:
             self.link.before_send(self.fill)
@@ -264,7 +259,7 @@ class CommandBatch:
             commands = laws_together([(asked[i][1], *asked[i][2]) for i in rows], core.reference, core.gains,
                                      core.vehicle)
             for i, u in zip(rows, commands):
-                cv.fill_command(asked[i][3], u)
+                asked[i][3].fill(u)
 
 
 def command_batch(link) -> CommandBatch:

@@ -38,7 +38,7 @@ from formation_core.consensus import Gains, agent_command, laws_together
 from formation_core.dynamics import VehicleParams, rk4_step
 from formation_core.fdi.thresholds import wrap_angle
 from formation_core.graph import ReceiveFrom
-from formation_core.linearisation import output_point
+from formation_core.linearisation import output_xy
 from formation_core.reference import FormationReference, step_time
 from formation_core.wind import air_displacement
 
@@ -183,7 +183,8 @@ class Conformance:
             for j in judged:
                 track = self._tracks.get(j)
                 if track is not None and len(track) == self.window and self._valid[j][0]:
-                    vec = output_point(states[j], d)[0] - output_point(track[0], d)[0]
+                    (ox, oy), (px, py) = output_xy(states[j], d), output_xy(track[0], d)
+                    vec = np.array((ox - px, oy - py))  # output_point's, to the bit
                     if air is not None:
                         vec = vec - air(k - len(track))
                     out[j] = vec

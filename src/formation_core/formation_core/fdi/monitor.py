@@ -34,7 +34,7 @@ from formation_core.fdi.reconnect import default_degrees, reconnect, reconnect_r
 from formation_core.fdi.thresholds import ThresholdTable
 from formation_core.fdi.twin import FormationTwin, TwinPool, WindEstimate
 from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, remove_uav, stability
-from formation_core.linearisation import output_point
+from formation_core.linearisation import output_point, output_xy
 from formation_core.ranging import OffsetPool, Ranges, solver
 from formation_core.reference import FormationReference, step_index
 
@@ -291,18 +291,18 @@ class MonitorCore:
             return None
         cause = "indices"
         live: list[IndexEntry] = []
-        silent = self.silent(now_s)
+        judged = self._judged()  # the rows do not change before the decision
+        silent = self.silent(now_s, judged)
         if silent:
             failed, reporters, cause = silent[0], (), "silence"
         else:
             live = self._live(shared)
-            judged = self._judged()
             convicting = live if judged is None else [e for e in live if e.members[0] in judged]
             failed = isolate(convicting, self.config.buffer_s, self.removed)
             if failed is not None:
                 reporters = tuple(sorted({e.owner for e in convicting if failed in e.members and e.over}))
             else:
-                failed, reporters, cause = self._ranging_suspect(), (), "ranging"
+                failed, reporters, cause = self._ranging_suspect(judged), (), "ranging"
                 if failed is None:
                     return None
         rows = self._reconnected(failed, states)
@@ -332,13 +332,14 @@ class MonitorCore:
         set); None: every UAV."""
         return set(index_members(self.uav, self.rows)) if self.local else None
 
-    def _ranging_suspect(self) -> Optional[int]:
+    def _ranging_suspect(self, judged: Optional[set[int]] = None) -> Optional[int]:
         """The UAV whose fix the ranges have put over ``fdi.ranging_threshold_m`` off for ``T_buffer``, the
         furthest off of several; None when there is none.  Every monitor computes it from the same
         broadcast, so all reach it at the same step without sharing it; with ``fdi.local`` each solves the
         ranges of its own neighbourhood and decides only about the UAVs it judges, so two judges can reach it
-        a step or two apart, and the later one hears of it from the first."""
-        judged = self._judged()
+        a step or two apart, and the later one hears of it from the first.  ``judged``: :meth:`_judged`, when
+        known."""
+        judged = self._judged() if judged is None and self.local else judged
         due = [(offset, u) for u, (offset, secs) in self.ranging.items()
                if secs >= self.config.buffer_s - 1e-9 and u not in self.removed and (judged is None or u in judged)]
         return max(due)[1] if due else None
@@ -357,8 +358,10 @@ class MonitorCore:
             self.ranging = {}
             return
         # asked now, solved at the first take of any monitor sharing the pool: all of a step's at once
-        self._ranging_due = (now_s, self.offsets.ask(ranges, states, [u for u in sorted(self.rows)
-                                                                      if u not in self.removed and u in states]))
+        # the UAVs of the graph in the broadcast, in id order (from the fewer of the two: fdi.local sees a part)
+        members = sorted(u for u in states if u in self.rows and u not in self.removed) \
+            if len(states) < len(self.rows) else [u for u in sorted(self.rows) if u not in self.removed and u in states]
+        self._ranging_due = (now_s, self.offsets.ask(ranges, states, members))
 
     def settle(self) -> None:
         """The work of the last step that its answer (its entries and decision) did not need: the ranging
@@ -380,14 +383,16 @@ class MonitorCore:
         self.ranging = {u: (off, self.persistence.update(("ranging", u), off >= thr, now_s))
                         for u, off in offsets.items()}
 
-    def silent(self, now_s: float) -> list[int]:
+    def silent(self, now_s: float, judged: Optional[set[int]] = None) -> list[int]:
         """The UAVs of the graph absent from the broadcast for ``fdi.silence_s`` or more (a deadline on
-        each UAV's stream, counted in control steps), lowest id first."""
+        each UAV's stream, counted in control steps), lowest id first; ``fdi.local``: of those it judges
+        (``judged``: :meth:`_judged`, when known)."""
         k = step_index(now_s, self.dt_s)
         limit = max(1, round(self.config.silence_s / self.dt_s))
-        judged = self._judged()
-        return [u for u in sorted(self.rows) if u not in self.removed and u in self.seen_k
-                and k - self.seen_k[u] >= limit and (judged is None or u in judged)]
+        judged = self._judged() if judged is None and self.local else judged
+        seen_k = self.seen_k
+        return [u for u in sorted(self.rows if judged is None else judged) if u in self.rows and u not in self.removed
+                and u in seen_k and k - seen_k[u] >= limit]
 
     def _reconnected(self, uav: int, states: Mapping[int, np.ndarray]) -> ReceiveFrom:
         """The graph without ``uav``, rewired by Eq. 32 on the positions of the UAVs still in it."""
@@ -517,7 +522,8 @@ class MonitorCore:
         tau = self.reference.manoeuvre_time(now_s, table.settle_s)
         out = []
         judged = members if self.conformance is not None or self.local else sorted(self.rows)  # local: its own
-        observed = {u: output_point(states[u], self.d_m)[0] for u in judged}
+        d_m = self.d_m
+        observed = {u: output_xy(states[u], d_m) for u in judged}
         if self.config.method == "paper":
             groups = [_Group(self.uav, members, paper_index(members, states, self.slots0, self.d_m))]
             self.noise.update(step_index(now_s, self.dt_s), observed)
@@ -537,7 +543,7 @@ class MonitorCore:
             points, vels = twin.output_points(), twin.output_velocities()
             if self.config.wind_compensation:
                 points = common_mode_points(points, states, self.d_m)
-            self.noise.update(step_index(now_s, self.dt_s), {u: observed[u] - points[u] for u in observed
+            self.noise.update(step_index(now_s, self.dt_s), {u: np.subtract(observed[u], points[u]) for u in observed
                                                              if u in points})
             h = self.config.horizon_s
             # fdi.local: a UAV an Eq. 32 link made a member this step is predicted from the next (its restart)

@@ -35,8 +35,8 @@ class NoiseEstimate:
     def __init__(self, calibrated_sigma_m: float, window_steps: int = WINDOW_STEPS):
         self.calibrated_sigma_m = float(calibrated_sigma_m)
         self._window: deque[float] = deque(maxlen=window_steps)
-        self._last: dict[int, tuple[int, np.ndarray]] = {}
-        self._before: dict[int, tuple[int, np.ndarray]] = {}
+        self._last: dict[int, tuple[int, tuple[float, float]]] = {}
+        self._before: dict[int, tuple[int, tuple[float, float]]] = {}
 
     def restart(self) -> None:
         """The prediction restarted: the differences start again (the window is kept)."""
@@ -44,14 +44,15 @@ class NoiseEstimate:
         self._before.clear()
 
     def update(self, k: int, vectors: Mapping[int, np.ndarray]) -> None:
-        """Take in the residual vectors of step ``k`` (UAV -> (2,) [m])."""
+        """Take in the residual vectors of step ``k`` (UAV -> (2,) [m], an array or two floats)."""
         sq = []
         for u, e in vectors.items():
-            e = np.asarray(e, dtype=float)
+            e = (float(e[0]), float(e[1]))  # as floats: the arithmetic of (2,) arrays, to the bit, without them
             last, before = self._last.get(u), self._before.get(u)
             if last is not None and before is not None and last[0] == k - 1 and before[0] == k - 2:
-                d2 = e - 2.0 * last[1] + before[1]
-                sq.append(float(d2[0] * d2[0] + d2[1] * d2[1]))
+                (lx, ly), (bx, by) = last[1], before[1]
+                dx, dy = e[0] - 2.0 * lx + bx, e[1] - 2.0 * ly + by
+                sq.append(dx * dx + dy * dy)
             if last is not None:
                 self._before[u] = last
             self._last[u] = (k, e)
