@@ -314,3 +314,31 @@ def test_a_recorder_whose_dds_teardown_hangs_has_closed_its_bag_first(ros_node, 
     assert code == 1 and TEARDOWN_TIMEOUT_MARK in log and BAG_CLOSED in log, log[-3000:]
     assert time.monotonic() - t0 < RECORDER_TEARDOWN_S + 10.0  # bounded, not the 600 s hang
     assert [m.data for _, _, _, m in read_messages(bag_dir, topics=[CHATTER])] == [f"m{i}" for i in range(10)]
+
+
+def test_a_publisher_the_recording_cannot_match_is_met_by_a_new_subscription(ros_node, ros_process, recorder_exe,
+                                                                             tmp_path):
+    """A best-effort publisher that comes to a topic recorded reliably (a user's ``topic pub``, a sensor
+    driver): the recorder sees the topic's publishers change, reads their QoS, subscribes again best effort,
+    and the new publisher's samples are in the bag as well as the first one's."""
+    topic = "/bag_test/mixed"
+    bag_dir = tmp_path / "bag"
+    reliable = ros_node.node.create_publisher(String, topic, QoSProfile(depth=10))
+    rec = ros_process([recorder_exe, topic, "-o", bag_dir], log_name="bag_recorder")
+    wait_matched(ros_node, [reliable], [rec])
+    reliable.publish(String(data="reliable"))
+    best_effort = ros_node.node.create_publisher(
+        String, topic, QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    wait_matched(ros_node, [best_effort], [rec])  # matches only a best-effort subscription: the new one
+    ros_node.spin_until(lambda: "a new publisher needs best_effort" in rec.log_text(), 10, "the recorder to say so",
+                        [rec])
+    spin_for(ros_node, 0.3)
+    for i in range(5):
+        best_effort.publish(String(data=f"best effort {i}"))
+        reliable.publish(String(data=f"reliable {i}"))
+        spin_for(ros_node, 0.05)
+    spin_for(ros_node, 0.5)
+    assert rec.stop() == 0, rec.log_text()
+    got = [msg.data for _, _, _, msg in read_messages(bag_dir, topics=[topic])]
+    assert "reliable" in got and sum(x.startswith("best effort") for x in got) >= 3, got
+    assert sum(x.startswith("reliable ") for x in got) >= 3, got

@@ -114,6 +114,44 @@ def test_a_monitor_drops_a_broadcast_s_bad_ranges_alone_and_still_answers_its_st
     assert "Traceback" not in proc.log_text()
 
 
+def test_the_simulator_drops_what_is_malformed_in_a_pods_answers_and_counts_it(ros_process, ros_node, tmp_path):
+    """sim_world reading a pod's flat PodAnswers (fly --transport pod) as a real process: a message whose fields
+    differ in length is dropped whole; in another, a command of a UAV not of the flight, a non-finite one and one
+    stamped off the control grid are dropped each, and so is the answer of an unknown monitor; the process
+    goes on and counts every drop on /diagnostics."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from formation_core.fdi.indices import IndexArray
+    from formation_msgs.msg import PodAnswers
+    from formation_ros import names, qos
+    from formation_ros.conversions import Command, pod_answers_msg
+
+    sc = S.load("paper")
+    params = write_parameter_file(tmp_path / "params.yaml",
+                                  parameter_file(sc, "lockstep", sc.thresholds_path, pods=["pod1"]))
+    proc = ros_process(node_argv("sim_world", params, None, "-p", "wait_for_recorder:=false"))
+    pub = ros_node.node.create_publisher(PodAnswers, names.pod_answers_topic("pod1"), qos.STREAM)
+    status = {}
+
+    def on_diag(arr):
+        for st in arr.status:
+            if st.name == names.SIM_NODE:
+                status.update({kv.key: kv.value for kv in st.values})
+
+    ros_node.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, 10)
+    ros_node.spin_until(lambda: pub.get_subscription_count() > 0, 30, "the simulator reading pod1's answers", [proc])
+    short = pod_answers_msg("pod1", [Command(1, 0.0, 1.0, 0.0), Command(2, 0.0, 1.0, 0.0)], [])
+    short.omega_c = short.omega_c[:1]
+    pub.publish(short)
+    pub.publish(pod_answers_msg("pod1", [Command(9, 0.0, 1.0, 0.0), Command(2, 0.0, math.nan, 0.0),
+                                         Command(3, 0.0123, 1.0, 0.0), Command(4, 0.0, 1.0, 0.0)],
+                                [IndexArray(8, 0, "conformance", 0.0, ()), IndexArray(4, 0, "conformance", 0.0, ())]))
+    ros_node.spin_until(lambda: status.get("dropped_cmd") == "4" and status.get("dropped_fdi_index") == "1", 30,
+                        "every malformed part counted on /diagnostics", [proc])
+    assert proc.running and proc.stop() == 0
+    assert "Traceback" not in proc.log_text()
+
+
 def test_an_agent_holds_an_implausible_neighbour_state_drops_a_future_one_and_counts_both(
         ros_process, ros_node, params_file):
     """formation_core.plausibility through a real agent process: UAV 1 receives from 2 and 3 (the paper's
@@ -283,7 +321,9 @@ def test_a_node_held_for_release_joins_the_domain_only_when_released_and_says_so
                         "the released monitor in the graph, and its .up file", [proc])
     assert proc.stop() == 0
     held = ros_process(node_argv("uav_agent", params_file, "/uav3"), env={RELEASE_ENV: str(tmp_path / "never")})
-    time.sleep(3.0)
+    deadline = time.monotonic() + 60  # its imports first: a SIGINT before its handler exists is not this claim
+    while "held until the launcher releases" not in held.log_text() and time.monotonic() < deadline:
+        time.sleep(0.1)
     assert held.stop() == 130 and "Traceback" not in held.log_text()  # Ctrl-C while held: no stack, exit 130
 
 

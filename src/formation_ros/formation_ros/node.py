@@ -125,6 +125,8 @@ def wait_for_release() -> None:
         return
     _release.append(path)
     try:
+        # said once the imports are done: a slow start shows which processes were still importing
+        print(f"held until the launcher releases this process ({path})", file=sys.stderr, flush=True)
         while not os.path.exists(path):
             time.sleep(0.01)
     except KeyboardInterrupt:

@@ -47,11 +47,13 @@ from formation_tools.processes import stacks_after
 #: ``--exclude``): every node publishes them, and they are noise in a flight bag.
 DEFAULT_EXCLUDED_TOPICS = frozenset({"/rosout", "/parameter_events"})
 DISCOVERY_PERIOD_S = 0.5
-#: recorded topics whose publishers' QoS one discovery pass checks (in turn): reading a topic's publishers
-#: walks the DDS graph, and a 100-UAV flight records about 800 topics (all of them twice a second kept
-#: the recorder a quarter busy); a publisher whose QoS needs a new subscription is met within
-#: ``DISCOVERY_PERIOD_S * topics / QOS_CHECKS_PER_PASS`` (1.5 s at 6 UAVs, 16 s at 100)
-QOS_CHECKS_PER_PASS = 25
+#: recorded topics whose publishers one discovery pass counts (in turn); their QoS is read again only where
+#: the count changed.  Reading a topic's publishers' QoS walks the DDS graph (about 0.6 ms a topic, against
+#: 0.04 to 0.09 ms for the count, measured in one process with 300 topics), and a 100-UAV flight records about
+#: 800 topics: reading 25 of them a pass was a third of the recorder's CPU.  A publisher whose QoS needs a new
+#: subscription is met within ``DISCOVERY_PERIOD_S * topics / QOS_LOOKS_PER_PASS`` (0.5 s at 6 UAVs, 4 s at
+#: 100), unless another publisher of the topic left in the same interval (the count did not change)
+QOS_LOOKS_PER_PASS = 100
 #: a one-writer topic's samples from another writer are recorded under this prefix (a hidden name)
 FOREIGN_PREFIX = "/_foreign"
 BAG_VERSION = 9
@@ -67,7 +69,8 @@ RECORDER_TEARDOWN_S = 10.0
 class _Recording:
     """One recorded topic: its subscription, its bag connection, its count."""
 
-    __slots__ = ("topic", "msgtype", "connection", "subscription", "qos", "count", "writers", "foreign")
+    __slots__ = ("topic", "msgtype", "connection", "subscription", "qos", "count", "writers", "foreign",
+                 "publishers")
 
     def __init__(self, topic: str, msgtype: str, connection: Connection, qos: QoSProfile):
         self.topic = topic
@@ -79,6 +82,7 @@ class _Recording:
         #: a topic with one writer by design follows the writer accepted first (formation_core.provenance)
         self.writers = WriterFilter() if stream_writer(topic) is not None else None
         self.foreign: Optional[Connection] = None  #: where another writer's samples go: /_foreign<topic>
+        self.publishers = 0  #: how many publishers the topic had when their QoS was last read
 
 
 class BagRecorder(Node):
@@ -160,9 +164,13 @@ class BagRecorder(Node):
         recorded = [t for t, _ in topics if t in self.recordings]
         if recorded:
             start = self._qos_turn % len(recorded)
-            for topic in (recorded[start:] + recorded[:start])[:QOS_CHECKS_PER_PASS]:
-                self._check_qos(self.recordings[topic])
-            self._qos_turn = start + QOS_CHECKS_PER_PASS
+            for topic in (recorded[start:] + recorded[:start])[:QOS_LOOKS_PER_PASS]:
+                rec = self.recordings[topic]
+                count = self.count_publishers(topic)
+                if count != rec.publishers:  # one came or went: read their QoS
+                    rec.publishers = count
+                    self._check_qos(rec)
+            self._qos_turn = start + QOS_LOOKS_PER_PASS
         for topic, types in topics:
             if topic in self.recordings:
                 continue
@@ -198,6 +206,7 @@ class BagRecorder(Node):
             self._skip(topic, f"cannot add {msgtype} to the bag ({exc})")
             return
         rec = _Recording(topic, msgtype, connection, qos)
+        rec.publishers = len(publishers)
         rec.subscription = self._raw_subscription(msg_class, topic, rec, qos)
         self.recordings[topic] = rec
         self.get_logger().info(
