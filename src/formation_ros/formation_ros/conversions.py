@@ -87,7 +87,12 @@ def stamp_ns(stamp: Any) -> int:
 
 def stamp_s(stamp: Any) -> float:
     """Seconds of a ``builtin_interfaces/Time``, exact to the nanosecond [s]."""
-    return round(stamp_ns(stamp) / 1e9, 9)
+    return ns_s(stamp_ns(stamp))
+
+
+def ns_s(ns: int) -> float:
+    """Seconds of a stamp of ``ns`` nanoseconds (a flat message's ``*_ns`` field), exact to the nanosecond [s]."""
+    return round(int(ns) / 1e9, 9)
 
 
 def set_stamp(stamp: Any, t_s: float) -> Any:
@@ -271,7 +276,12 @@ def command_msg(uav: int, command: np.ndarray, t_s: float) -> TwistStamped:
 
 def command_of(msg: Any) -> np.ndarray:
     """``(v_c, omega_c)`` of a ``geometry_msgs/TwistStamped``; raises :class:`BadMessage` when not finite."""
-    u = np.array([msg.twist.linear.x, msg.twist.angular.z], dtype=float)
+    return command_values(msg.twist.linear.x, msg.twist.angular.z)
+
+
+def command_values(v_c: float, omega_c: float) -> np.ndarray:
+    """The command ``(v_c, omega_c)`` as an array; raises :class:`BadMessage` when not finite."""
+    u = np.array([v_c, omega_c], dtype=float)
     _finite(u.tolist(), "command")
     return u
 
@@ -303,9 +313,7 @@ class Command:
 
 def command_of_value(value: Command) -> np.ndarray:
     """``(v_c, omega_c)`` of a :class:`Command`; raises :class:`BadMessage` when not finite (as :func:`command_of`)."""
-    u = np.array([value.v_c, value.omega_c], dtype=float)
-    _finite(u.tolist(), "command")
-    return u
+    return command_values(value.v_c, value.omega_c)
 
 
 def command_msg_of(value: Command) -> TwistStamped:
@@ -351,19 +359,14 @@ def pod_answers_of(msg: Any) -> PodAnswersValue:
     a :class:`BadMessage`; each command is checked by whoever takes it (a non-finite one, a stamp off the grid)."""
     uavs = [int(u) for u in msg.uav_ids]
     monitors = [int(u) for u in msg.monitor_ids]
-    if hasattr(msg, "commands"):  # the nested form (a bag recorded before the flat one)
-        fields = {"commands": msg.commands, "monitor_stamps": msg.monitor_stamps}
-        counts = {"commands": len(uavs), "monitor_stamps": len(monitors)}
-    else:
-        fields = {"command_stamps_ns": msg.command_stamps_ns, "v_c": msg.v_c, "omega_c": msg.omega_c,
-                  "monitor_stamps_ns": msg.monitor_stamps_ns}
-        counts = {"command_stamps_ns": len(uavs), "v_c": len(uavs), "omega_c": len(uavs),
-                  "monitor_stamps_ns": len(monitors)}
-    for field, values in fields.items():
-        if len(values) != counts[field]:
-            what = "monitor_ids" if field.startswith("monitor") else "uav_ids"
-            raise BadMessage(f"{field} has {len(values)} values for {counts[field]} {what}")
-    if hasattr(msg, "commands"):
+    nested = hasattr(msg, "commands")  # the form of a bag recorded before the flat one
+    per_command = ("commands",) if nested else ("command_stamps_ns", "v_c", "omega_c")
+    per_monitor = "monitor_stamps" if nested else "monitor_stamps_ns"
+    for field, n, what in [*((f, len(uavs), "uav_ids") for f in per_command), (per_monitor, len(monitors),
+                                                                                "monitor_ids")]:
+        if len(getattr(msg, field)) != n:
+            raise BadMessage(f"{field} has {len(getattr(msg, field))} values for {n} {what}")
+    if nested:
         commands = [(u, stamp_ns(c.header.stamp), float(c.twist.linear.x), float(c.twist.angular.z))
                     for u, c in zip(uavs, msg.commands)]
         stamps = [stamp_ns(t) for t in msg.monitor_stamps]
@@ -523,7 +526,7 @@ def pod_indices_of(msg: Any) -> list[IndexArray]:
                  "receive_from_counts")
     removed = _runs([int(c) for c in per_array["removed_counts"]],
                     [(int(u), bool(f)) for u, f in zip(msg.removed_ids, msg.removed_left)], "removed_counts")
-    return [IndexArray(owner=owner, epoch=int(epoch), method=str(method), time_s=round(int(ns) / 1e9, 9),
+    return [IndexArray(owner=owner, epoch=int(epoch), method=str(method), time_s=ns_s(ns),
                        entries=tuple(ents), leaving=bool(leave), receive_from=tuple(row), removed=tuple(rem))
             for owner, ns, epoch, method, leave, ents, row, rem
             in zip(owners, per_array["stamps_ns"], per_array["epochs"], per_array["methods"], per_array["leaving"],

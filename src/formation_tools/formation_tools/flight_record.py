@@ -50,7 +50,7 @@ def _per_uav(messages, ids) -> Iterator[tuple]:
                 yield topic, mtype, t_ns, None
                 continue
             for u, ns, v_c, omega_c in answers.commands:
-                yield ((names.cmd_topic(u), mtype, t_ns, cv.Command(u, round(ns / 1e9, 9), v_c, omega_c)) if u in ids
+                yield ((names.cmd_topic(u), mtype, t_ns, cv.Command(u, cv.ns_s(ns), v_c, omega_c)) if u in ids
                        else (topic, mtype, t_ns, None))
         else:
             try:

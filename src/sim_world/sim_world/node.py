@@ -209,21 +209,19 @@ class SimNode(FormationNode):
                 self.drop("cmd", BadMessage(f"a command of UAV {uav}; allowed: UAVs {list(self.ids)}"), topic)
                 continue
             self.pods[pod].add(names.agent_name(uav))
-            try:
-                if not (math.isfinite(v_c) and math.isfinite(omega_c)):
-                    raise BadMessage(f"non-finite command [{v_c}, {omega_c}] of UAV {uav}")
-                k = cv.grid_step_s(round(ns / 1e9, 9), self.p.dt_s)
+            try:  # checked as an agent's cmd_vel (on_cmd)
+                u, k = cv.command_values(v_c, omega_c), cv.grid_step_s(cv.ns_s(ns), self.p.dt_s)
             except BadMessage as exc:
                 self.drop("cmd", exc, topic)
                 continue
-            self.on_command(uav, k, np.array([v_c, omega_c]))
+            self.on_command(uav, k, u)
         for uav, ns in answers.monitors:
             if uav not in self.monitors:
                 self.drop("fdi_index", BadMessage(f"an answer of monitor {uav}; allowed: monitors "
                                                   f"{list(self.monitors)}"), topic)
                 continue
             self.pods[pod].add(names.monitor_name(uav))
-            self.on_answered_s(uav, round(ns / 1e9, 9), topic)
+            self.on_answered_s(uav, cv.ns_s(ns), topic)
 
     def on_pod_liveliness(self, pod: str, info) -> None:
         """The liveliness of a pod's writer is that of every participant it answered for."""

@@ -358,9 +358,8 @@ class MonitorCore:
             self.ranging = {}
             return
         # asked now, solved at the first take of any monitor sharing the pool: all of a step's at once
-        # the UAVs of the graph in the broadcast, in id order (from the fewer of the two: fdi.local sees a part)
-        members = sorted(u for u in states if u in self.rows and u not in self.removed) \
-            if len(states) < len(self.rows) else [u for u in sorted(self.rows) if u not in self.removed and u in states]
+        # the UAVs of the graph in the broadcast, in id order (fdi.local: the broadcast is of those it sees)
+        members = sorted(u for u in states if u in self.rows and u not in self.removed)
         self._ranging_due = (now_s, self.offsets.ask(ranges, states, members))
 
     def settle(self) -> None:
