@@ -274,6 +274,36 @@ def test_a_simulator_whose_participants_are_another_flight_s_refuses_when_it_fin
     assert "t=0.05 s" not in log and "Traceback" not in log  # it never flew past step 0
 
 
+def test_a_node_that_stops_on_an_error_keeps_its_exit_code_however_short_its_teardown_limit(
+        ros_process, ros_node, params_file):
+    """Under the suite's load a simulator that refused to fly (exit 3) took over its 1 s teardown limit destroying its
+    node, and the limit's forced exit (1) lost the reason. A node that stops on an error leaves with its participant
+    instead of destroying it entity by entity, so with a limit no teardown meets (10 ms here) the code stays."""
+    import time
+
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    from formation_ros import names, qos
+
+    tiny = {"FORMATION_TEARDOWN_LIMIT_S": "0.01"}
+    missing = ros_process([find_executable("sim_world", "sim_world"), "--ros-args", "-p", "uav_ids:=[1,2]"], env=tiny)
+    other = Node(names.SIM_NODE, context=ros_node.node.context)  # another flight's simulator, flying
+    try:
+        other.create_publisher(ClockMsg, names.CLOCK, qos.CLOCK)
+        refused = ros_process(node_argv("sim_world", params_file, None, "-p", "wait_for_recorder:=false"), env=tiny)
+        deadline = time.monotonic() + 60
+        while refused.running and time.monotonic() < deadline:
+            ros_node.executor.spin_once(timeout_sec=0.1)
+        code = refused.wait(timeout_s=5)
+    finally:
+        other.destroy_node()
+    assert code == 3 and "another simulator publishes /clock" in refused.log_text(), refused.log_tail(20)
+    assert missing.wait(timeout_s=30) == 2 and "parameter 'slots_m' is required" in missing.log_text()
+    for proc in (refused, missing):
+        assert "Timeout" not in proc.log_text() and "Traceback" not in proc.log_text()
+
+
 def test_topic_echo_of_odometry_parses_back_to_its_fields(ros_process, ros_node):
     import sys
 

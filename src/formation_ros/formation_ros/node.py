@@ -637,10 +637,12 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     :data:`STOP_POLL_S`, and the node delivers its last samples, is destroyed and then the context
     shut down.  The whole teardown is bounded: past :func:`teardown_limit_s` faulthandler writes every
     thread's stack to the log and exits 1, so a hang says where and never outlives the flight.
-    A bad parameter exits 2 with its message.  A process of several nodes (a pod) is not destroyed
+    A bad parameter exits 2 with its message.  A process of several nodes (a pod), or one that stops on
+    an error (exit 2, or a node's ``SystemExit`` such as the simulator's 3), is not destroyed
     node by node: once its samples are delivered it shuts the context down and leaves
-    (``os._exit``), since every entity destroyed republishes the participant's entity list and 100
-    nodes took over 16 s that way (docs/design.md, "Shutdown").
+    (``os._exit``) with its code: every entity destroyed republishes the participant's entity list
+    (100 nodes took over 16 s that way), and an error's teardown cut short by the limit under load
+    exited 1 and lost its code (docs/design.md, "Shutdown").
 
     ``FORMATION_PROFILE=DIR`` profiles the process with cProfile from start to stop, timed by the CPU
     time of the Python thread (a wait, or another process running meanwhile, costs nothing: on 2
@@ -710,6 +712,9 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     except (KeyboardInterrupt, ExternalShutdownException, Stopped):
         code = 0
         return code
+    except SystemExit as exc:  # a node's decided stop (the simulator's refusal to fly, exit 3)
+        code = exc.code if isinstance(exc.code, int) else 1
+        raise
     finally:
         _stop.set()  # a signal from now on changes nothing: the teardown below always runs to its end
         if profiler is not None:
@@ -721,10 +726,12 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
         for node in nodes:
             node.flush(max(0.0, deadline - time.monotonic()))
         faulthandler.dump_traceback_later(teardown_limit_s(len(nodes)), exit=True)
-        if len(nodes) > 1 and code is not None:
+        if code is not None and (len(nodes) > 1 or code != 0):
             # a pod: its samples are delivered (flushed above); destroying its thousands of entities one by
             # one republishes the participant's whole entity list each time (16 s and more for 100 nodes),
-            # so the process leaves with its participant instead, as a crashed one would but announced
+            # so the process leaves with its participant instead, as a crashed one would but announced.
+            # A node that stops on an error (a bad parameter, 2; a simulator that will not fly, 3) leaves the
+            # same way: a teardown cut short by the limit under load exited 1 and lost the reason
             rclpy.try_shutdown()
             sys.stdout.flush()
             sys.stderr.flush()
