@@ -181,16 +181,15 @@ def test_a_foxglove_client_watches_the_flight_and_the_flight_computes_the_same(t
         msg = deserialize_message(payload, MarkerArray)
         t = stamp_s(msg.markers[0])
         assert abs(log_time * 1e-9 - t) < 1.0  # the log time is the flight's sim time, not the wall clock
-        spheres = {m.id: m for m in msg.markers if m.ns == "uav"}
-        assert sorted(spheres) == [1, 2, 3, 4, 5, 6]
-        for u, m in spheres.items():
-            assert m.header.frame_id == "world"
+        (spheres,) = [m for m in msg.markers if m.ns == "uav"]  # one SPHERE_LIST: a point a UAV, in id order
+        assert spheres.header.frame_id == "world" and len(spheres.points) == len(spheres.colors) == 6
+        for u, p, c in zip([1, 2, 3, 4, 5, 6], spheres.points, spheres.colors):
             x, y = states[(t, u)]
-            assert abs(m.pose.position.x - x) < 1e-9 and abs(m.pose.position.y - y) < 1e-9, (t, u)
+            assert abs(p.x - x) < 1e-9 and abs(p.y - y) < 1e-9, (t, u)
             # grey once sim_world has the monitors' new adjacency: a step or two after the decision
             want = {"healthy"} if u != 2 or t < 1.0 else {"failed"} if t <= isolated_at else \
                 {"isolated"} if t > isolated_at + 0.5 else {"failed", "isolated"}
-            got = tuple(round(c, 3) for c in (m.color.r, m.color.g, m.color.b, m.color.a))
+            got = tuple(round(v, 3) for v in (c.r, c.g, c.b, c.a))
             assert got in {colour[w] for w in want}, (t, u, got)
     # the re-forming is on the picture too
     assert any(stamp_s(deserialize_message(p, MarkerArray).markers[0]) >= isolated_at for _t, p in markers)

@@ -25,6 +25,7 @@ attributes, so they work on rclpy messages and on the messages the ``rosbags`` r
 
 from __future__ import annotations
 
+import functools
 import importlib
 import math
 from array import array
@@ -116,8 +117,12 @@ def grid_step(stamp: Any, dt_s: float) -> int:
     return grid_step_s(stamp_s(stamp), dt_s)
 
 
+@functools.lru_cache(maxsize=4096)
 def grid_step_s(t: float, dt_s: float) -> int:
-    """The control step of time ``t`` [s]; raises :class:`BadMessage` for a time off the grid of ``dt_s``."""
+    """The control step of time ``t`` [s]; raises :class:`BadMessage` for a time off the grid of ``dt_s``.
+
+    Kept for the last 4096 times: in a pod every monitor reads each array heard (about 480 a step at 100 UAVs),
+    and the check was 2.6 % of a pod's CPU (an exception is not kept: a bad time is checked again)."""
     if not math.isfinite(t):
         raise BadMessage(f"time {t} is not finite")
     k = step_index(t, dt_s)

@@ -310,7 +310,7 @@ def _world(context, dt_s: float, ids: Sequence[int], steps: int, markers_every: 
     for u, msg in odom.items():
         msg.header.frame_id, msg.child_frame_id = names.WORLD_FRAME, names.body_frame(u)
         msg.pose.pose.orientation.w = 1.0
-    markers = MarkerArray(markers=[Marker(id=i) for i in range(3 * len(ids))])
+    markers = MarkerArray(markers=[Marker(id=i) for i in range(len(ids) + 6)])  # as many as a picture (markers.py)
     clock = Clock()
     states = FormationStates(uav_ids=list(ids), x_m=[0.0] * len(ids), y_m=[0.0] * len(ids),
                              psi_rad=[0.0] * len(ids), v_m_s=[0.0] * len(ids), omega_rad_s=[0.0] * len(ids))

@@ -47,10 +47,11 @@ class Persistence:
             self._last[key] = now_s
             return now_s - self._since.setdefault(key, now_s)
         start = self._since.get(key)
-        if start is not None and now_s - self._last[key] <= bridge_s + _EPS:
+        if start is None:  # under, and no timer runs (the common case: a monitor updates 30 or more a step)
+            return 0.0
+        if now_s - self._last[key] <= bridge_s + _EPS:
             return now_s - start
-        self._since.pop(key, None)
-        self._last.pop(key, None)
+        del self._since[key], self._last[key]  # kept together (update, seed, reset)
         return 0.0
 
     def reset(self, keep: Optional[Callable[[Hashable], bool]] = None) -> None:
