@@ -7,9 +7,18 @@ on localhost, so parallel runs, flights and other users' nodes never see each ot
 processes started by the tests inherit both variables through ``os.environ``.
 """
 
+import json
+import os
+from pathlib import Path
+
+import pytest
 from hypothesis import settings
 
 from formation_tools import domains, shm
+
+#: the seconds each test file took in a measured run of the suite's first part (scripts/test), to hand the
+#: longest out first (pytest_collection_modifyitems)
+DURATIONS = Path(__file__).parent / "test" / "durations.json"
 
 # Property tests assert what holds, not how fast: on a loaded 2-core machine the first example of a
 # test (imports, first calls) can take longer than hypothesis's default 200 ms deadline.
@@ -30,3 +39,27 @@ def pytest_report_header(config):
 
 def pytest_unconfigure(config):
     domains.release(ROS_DOMAIN_ID)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(session, config, items):
+    """Under pytest-xdist (``scripts/test``'s first part, ``--dist loadfile --no-loadscope-reorder``): the test
+    files in the order of the seconds they took in the last measured run (``test/durations.json``), the longest
+    first, each file's tests together and in their order; a file not measured goes after them, in collection
+    order.  xdist's own order, by the number of tests in a file, handed the detection grid (3 tests, 7 minutes)
+    out near the end, where it ran alone.  Every worker sorts the same collection the same way."""
+    if not os.environ.get("PYTEST_XDIST_WORKER") or not DURATIONS.is_file():
+        return
+    seconds = json.loads(DURATIONS.read_text())["seconds"]
+    root = Path(config.rootpath)
+    first: dict[str, int] = {}
+    for i, item in enumerate(items):
+        first.setdefault(_file_of(item, root), i)
+    items.sort(key=lambda item: (-float(seconds.get(_file_of(item, root), 0.0)), first[_file_of(item, root)]))
+
+
+def _file_of(item, root: Path) -> str:
+    try:
+        return Path(item.path).relative_to(root).as_posix()
+    except ValueError:
+        return str(item.path)

@@ -111,3 +111,61 @@ def test_the_nodes_of_a_process_share_one_reader_and_each_gets_every_sample_in_o
         for n in nodes:
             n.destroy_node()
         context.try_shutdown()
+
+
+CLOCK_WRITER = """
+import time, rclpy
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from formation_ros import qos
+rclpy.init()
+node = Node("clock_test_writer")
+pub = node.create_publisher(Clock, "/clock", qos.CLOCK)
+k = 0
+while rclpy.ok():
+    k += 1
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = divmod(k * 50_000_000, 1_000_000_000)
+    pub.publish(msg)
+    print(pub.get_subscription_count(), flush=True)
+    time.sleep(0.02)
+"""
+
+
+@pytest.mark.lockstep
+def test_the_nodes_of_a_process_read_one_clock_and_each_node_s_time_follows_it(ros_process):
+    """A pod's nodes on sim time had a /clock reader each (100 samples a step at 100 UAVs); after share_clock
+    one node's time source reads it and sets every clock, and each node's time and timers on its clock follow."""
+    from rclpy.parameter import Parameter
+
+    from formation_ros.node import share_clock
+
+    writer = ros_process([sys.executable, "-c", CLOCK_WRITER], log_name="clock_writer")
+    context = Context()
+    rclpy.init(context=context)
+    executor = LeanExecutor(context=context)
+    on_sim_time = [Parameter("use_sim_time", value=True)]
+    nodes = [FormationNode(f"clock_probe_{i}", context=context, parameter_overrides=on_sim_time) for i in range(3)]
+    wall = FormationNode("clock_probe_wall", context=context)  # on the wall clock: left as it is
+    try:
+        assert share_clock([*nodes, wall]) == 2
+        assert [len(list(n.subscriptions)) for n in [*nodes, wall]] == [1, 0, 0, 0]  # the first node's reader
+        ticks = []
+        nodes[2].create_timer(0.2, lambda: ticks.append(nodes[2].get_clock().now().nanoseconds))
+        for n in [*nodes, wall]:
+            executor.add_node(n)
+        deadline = time.monotonic() + 30
+        while len(ticks) < 3:
+            writer.check_alive()
+            assert time.monotonic() < deadline, "no tick of a timer on the sim clock of a node that gave its reader up"
+            executor.spin_once(timeout_sec=0.05)
+        times = [n.get_clock().now().nanoseconds for n in nodes]
+        assert times[0] > 0 and times == [times[0]] * 3 and times[0] % 50_000_000 == 0
+        assert wall.get_clock().now().nanoseconds > 1_000_000_000 * 1_000_000  # the wall clock, not /clock
+        assert ticks == sorted(ticks) and all(t % 50_000_000 == 0 for t in ticks)
+        assert writer.log_text().split()[-1] == "1"  # the writer sees one reader of the process
+    finally:
+        executor.shutdown()
+        for n in [*nodes, wall]:
+            n.destroy_node()
+        context.try_shutdown()

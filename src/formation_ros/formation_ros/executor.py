@@ -11,9 +11,10 @@ are ready are visited (looked up by their pointer), every ready subscription is 
 until empty) and its callback called directly; timers, services, guard conditions and waitables
 (the QoS event handlers: the simulator follows its participants' liveliness) are handled as the
 stock executor does, without tasks.  Services and waitables are polled apart, without waiting, every
-:data:`SLOW_POLL_S` at most: no step waits on them, and they were most of every wait set (a pod of 50
-UAVs has about 750 services, the 7 that rclpy gives each of its 100 nodes for its parameters and
-type descriptions and the monitors' ``leave``, against about 250 subscriptions).  It supports what
+:data:`SLOW_POLL_S` at most (:func:`slow_poll_s`: less often in a process of many services): no step
+waits on them, and they were most of every wait set (a pod of 50 UAVs has about 750 services, the 7
+that rclpy gives each of its 100 nodes for its parameters and type descriptions and the monitors'
+``leave``, against about 250 subscriptions).  It supports what
 the formation nodes use: plain (not coroutine) callbacks, one thread, no callback groups beyond the
 default.  It is the nodes' default; rclpy's executor stays the reference
 (``FORMATION_EXECUTOR=single``; docs/design.md, "Speed", has the bench figures).
@@ -35,6 +36,15 @@ _WITH_INFO = Subscription.CallbackType.WithMessageInfo
 #: how often the services and the QoS event handlers are polled at most [s] (LeanExecutor.spin_once): a
 #: parameter request or a liveliness change waits that long at most
 SLOW_POLL_S = 0.2
+#: a process with more services than this polls them less often, in proportion, up to :data:`SLOW_POLL_MAX_S`: a
+#: pod of a 100-UAV flight (about 650 services and 400 event handlers, one poll about 3 ms) polled 5 times a second
+SLOW_POLL_SERVICES = 150
+SLOW_POLL_MAX_S = 1.0
+
+
+def slow_poll_s(n_services: int) -> float:
+    """How often services and QoS event handlers are polled in a process with ``n_services`` services [s]."""
+    return min(SLOW_POLL_MAX_S, max(SLOW_POLL_S, SLOW_POLL_S * n_services / SLOW_POLL_SERVICES))
 
 
 def _run(coroutine) -> None:
@@ -138,14 +148,14 @@ class LeanExecutor:
         most) and handle everything that is ready.
 
         The services and the waitables are not in the wait: they are polled, without waiting, at most
-        every :data:`SLOW_POLL_S` (and the wait lasts no longer than the next poll).  In every wait they
+        every :func:`slow_poll_s` (and the wait lasts no longer than the next poll).  In every wait they
         cost more than the callbacks: the simulator wakes at every answer, 60 times a step at 50 UAVs,
         and walked its 200 liveliness handlers each time."""
         _subs, _timers, services, _clients, _guards, waitables = self._gather()
         if services or waitables:
             now = time.monotonic()
             if now >= self._slow_due:
-                self._slow_due = now + SLOW_POLL_S
+                self._slow_due = now + slow_poll_s(len(services))
                 self._poll_slow(waitables)
                 self._gather()  # a service's or a handler's callback may have made or destroyed entities
             cap = max(0.0, self._slow_due - now)

@@ -692,6 +692,7 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
         podlink.install(None)
         if hub is not None and hub.node is not None:
             nodes.append(hub.node)  # spun, flushed and destroyed with the others, last
+        share_clock(nodes)
         # what exists now (modules, nodes, the scenario) lives as long as the process: out of the cyclic
         # collector's sight, so its full collections walk only what the flight makes (a 100-UAV pod
         # spent 5.6 % of its CPU in gc_collect_main). What is frozen and later dropped is still freed when its
@@ -740,6 +741,27 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
             node.destroy_node()
         rclpy.try_shutdown()
         faulthandler.cancel_dump_traceback_later()
+
+
+def share_clock(nodes: Sequence[Node]) -> int:
+    """One ``/clock`` reader for the nodes of a process: every node on sim time but the first gives up its time
+    source's subscription, and its clock is set by the first one's (rclpy's ``TimeSource.attach_clock``, as a node
+    drives its own clock).  Each node had its own reader: in a pod of a 100-UAV flight that was 100 samples a
+    step taken, converted and handed to a callback, for one time.  ``use_sim_time`` cannot change during a flight
+    (:meth:`FormationNode.fixed_reason`), so no time source subscribes again.  Returns how many gave theirs up."""
+    source, shared_with = None, 0
+    for node in nodes:
+        ts = node._time_source  # rclpy's own: the attributes of the pinned rclpy (requirements.txt)
+        if not ts.ros_time_is_active or ts._clock_sub is None:
+            continue
+        if source is None:
+            source = ts
+            continue
+        node.destroy_subscription(ts._clock_sub)
+        ts._clock_sub = None
+        source.attach_clock(node.get_clock())
+        shared_with += 1
+    return shared_with
 
 
 def teardown_limit_s(n_nodes: int) -> float:
