@@ -204,8 +204,11 @@ class Conformance:
         for j in judged:
             row = tuple(sorted(rows.get(j, ())))
             needed = self._inputs(j, row, states, then)
-            flags = self._valid.get(j, deque()) if j in self._tracks else deque()
-            valid[j] = deque([*flags, seen][-self.window:])
+            flags = self._valid.get(j) if j in self._tracks else None
+            if flags is None:
+                flags = deque(maxlen=self.window)  # the last W flags, appended in place (no copy a step)
+            flags.append(seen)
+            valid[j] = flags
             asks[j] = (row, seen, states[j])
             key = keys[j] = (id(self._tracks.get(j)), k, self.window, row, seen, m, needed.tobytes())
             if not self.pool.has(key):
