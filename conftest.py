@@ -46,16 +46,18 @@ def pytest_collection_modifyitems(session, config, items):
     """Under pytest-xdist (``scripts/test``'s first part, ``--dist loadfile --no-loadscope-reorder``): the test
     files in the order of the seconds they took in the last measured run (``test/durations.json``), the longest
     first, each file's tests together and in their order; a file not measured goes after them, in collection
-    order.  xdist's own order, by the number of tests in a file, handed the detection grid (3 tests, 7 minutes)
-    out near the end, where it ran alone.  Every worker sorts the same collection the same way."""
+    order.  xdist's own order, by the number of tests in a file, handed the detection grid (3 tests, about 6
+    minutes) out at the end.  Every worker sorts the same collection the same way."""
     if not os.environ.get("PYTEST_XDIST_WORKER") or not DURATIONS.is_file():
         return
     seconds = json.loads(DURATIONS.read_text())["seconds"]
     root = Path(config.rootpath)
+    files = [_file_of(item, root) for item in items]
     first: dict[str, int] = {}
-    for i, item in enumerate(items):
-        first.setdefault(_file_of(item, root), i)
-    items.sort(key=lambda item: (-float(seconds.get(_file_of(item, root), 0.0)), first[_file_of(item, root)]))
+    for i, f in enumerate(files):
+        first.setdefault(f, i)
+    order = sorted(range(len(items)), key=lambda i: (-float(seconds.get(files[i], 0.0)), first[files[i]]))
+    items[:] = [items[i] for i in order]
 
 
 def _file_of(item, root: Path) -> str:

@@ -10,8 +10,8 @@
 - ``label``: the UAV's id above its sphere (a ``TEXT_VIEW_FACING`` per UAV, id the UAV's).
 
 A picture is ``N + 6`` markers whatever the number of links.  It was a marker per UAV, slot and link
-(``3 N + 1 + N K``): at 100 UAVs about 500, whose conversion in ``publish`` cost the simulator 75 ms of
-CPU a picture, a quarter of its time on the lockstep's critical path (docs/design.md, "Speed: the levers").
+(``3 N + 1 + N K``): at 100 UAVs about 500, whose conversion in ``publish`` was 28 % of the simulator's CPU
+under cProfile, on the lockstep's critical path (docs/design.md, "Speed: the levers").
 """
 
 from __future__ import annotations
