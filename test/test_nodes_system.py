@@ -291,7 +291,9 @@ def test_a_node_that_stops_on_an_error_keeps_its_exit_code_however_short_its_tea
     other = Node(names.SIM_NODE, context=ros_node.node.context)  # another flight's simulator, flying
     try:
         other.create_publisher(ClockMsg, names.CLOCK, qos.CLOCK)
-        refused = ros_process(node_argv("sim_world", params_file, None, "-p", "wait_for_recorder:=false"), env=tiny)
+        # no participant comes: it looks for another simulator once its start timeout (2 s here) is over
+        refused = ros_process(node_argv("sim_world", params_file, None, "-p", "wait_for_recorder:=false",
+                                        "-p", "start_timeout_s:=2.0"), env=tiny)
         deadline = time.monotonic() + 60
         while refused.running and time.monotonic() < deadline:
             ros_node.executor.spin_once(timeout_sec=0.1)
