@@ -306,6 +306,47 @@ def test_a_node_that_stops_on_an_error_keeps_its_exit_code_however_short_its_tea
         assert "Timeout" not in proc.log_text() and "Traceback" not in proc.log_text()
 
 
+def test_a_real_time_simulator_behind_the_wall_clock_still_takes_the_commands_that_come(
+        ros_process, ros_node, tmp_path):
+    """A real-time simulator flies each step at its wall time; behind it, it used to fly the step at once without
+    looking at what had come, so while it caught up every UAV flew the commands it had (3 s of a CI flight under
+    load, its formation not re-formed). At a 1 ms control period this simulator is behind at almost every step
+    (it counts them, steps_late); UAV 1's agent (this test) commands 4 m/s, and the UAV speeds up."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import TwistStamped
+
+    from formation_msgs.msg import FormationStates, LockstepAck
+    from formation_ros import conversions as cv
+    from formation_ros import names, qos
+
+    sc = S.load("paper")
+    params = write_parameter_file(tmp_path / "params.yaml", parameter_file(sc, "realtime", sc.thresholds_path))
+    ready = ros_node.node.create_publisher(LockstepAck, names.LOCKSTEP_READY, qos.EVENTS)
+    ready.publish(cv.ack_msg(names.agent_name(1), 0))  # the one participant: UAV 1's agent
+    cmd = ros_node.node.create_publisher(TwistStamped, names.cmd_topic(1), qos.STREAM)
+    speeds, status = [], {}
+
+    def on_states(msg):
+        t = cv.stamp_s(msg.header.stamp)
+        speeds.append(cv.states_of(msg)[1][3])
+        cmd.publish(cv.command_msg(1, (4.0, 0.0), t))  # UAV 1's command of this step
+
+    def on_diag(arr):
+        status.update(cv.diagnostic_values(arr).get(names.SIM_NODE, {}))
+
+    ros_node.node.create_subscription(FormationStates, names.STATES, on_states, qos.STREAM)
+    ros_node.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, on_diag, 10)
+    proc = ros_process(node_argv("sim_world", params, None, "-p", "wait_for_recorder:=false", "-p", "agents:='1'",
+                                 "-p", "monitors:=''", "-p", "control_period_s:=0.001", "-p", "duration_s:=2.5"))
+    ros_node.spin_until(lambda: len(speeds) > 100 and int(status.get("steps_late", 0)) > 100, 60,
+                        "the simulator flying behind the wall clock (steps_late)", [proc])
+    ros_node.spin_until(lambda: speeds[-1] > 3.0, 30, f"UAV 1 speeding up (at {speeds[-1]:.2f} m/s)", [proc])
+    assert speeds[0] == pytest.approx(2.0)  # the paper's initial speed
+    assert proc.wait(timeout_s=60) == 0
+    log = proc.log_text()
+    assert "flight done" in log and "receives no commands" not in log and "Traceback" not in log, proc.log_tail(20)
+
+
 def test_topic_echo_of_odometry_parses_back_to_its_fields(ros_process, ros_node):
     import sys
 

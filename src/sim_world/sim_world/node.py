@@ -347,13 +347,19 @@ class SimNode(FormationNode):
         self.commands.prune(k + 1)
 
     def spin_until(self, executor, done, timeout_s: float) -> bool:
+        """Spin until ``done()`` or ``timeout_s``; what has arrived is taken at least once, however late: a
+        real-time simulator behind the wall clock had ``timeout_s`` 0 at every step, took no input while it
+        caught up, and flew every UAV on the commands it had (3 s of a flight under load in CI)."""
         deadline = time.monotonic() + timeout_s
+        spun = False
         while not done():
-            if time.monotonic() > deadline:
+            left = deadline - time.monotonic()
+            if left < 0 and spun:
                 return False
             if stop_requested():
                 raise Stopped
-            executor.spin_once(timeout_sec=min(WAIT_S, max(0.0, deadline - time.monotonic())))
+            executor.spin_once(timeout_sec=min(WAIT_S, max(0.0, left)))
+            spun = True
         return True
 
     def run(self) -> None:
@@ -448,7 +454,10 @@ class SimNode(FormationNode):
             self.publish_step(k)
             if k == self.n_steps:
                 break
-            self.spin_until(executor, lambda: False, max(0.0, t0 + (k + 1) * self.p.dt_s - time.monotonic()))
+            left = t0 + (k + 1) * self.p.dt_s - time.monotonic()
+            if left < 0:  # behind the wall clock: the step is flown at once, on the inputs that came
+                self.health.count("steps_late")
+            self.spin_until(executor, lambda: False, max(0.0, left))
             self.integrate(k, np.array([self.latest_cmd[u] for u in self.ids]),
                            [self.commands.latest[u][0] if u in self.commands.latest else None for u in self.ids])
 
