@@ -44,16 +44,22 @@ from formation_ros.params import declare_monitor
 
 #: broadcasts whose ranges wait for their step at most (a flood of future stamps cannot grow the node)
 MAX_PENDING_RANGES = 100
-#: the twins and predictions the lockstep monitors of this process share (a pod's), by what they are built
-#: from: each judged UAV's next predictions are flown once for all its judges here, and all of them in one
-#: vectorised call a step, as in the in-process run (formation_core.fdi.conformance.PredictionPool)
+#: the twins and predictions the monitors of this process share (a pod's), by what they are built from: each
+#: judged UAV's next predictions are flown once for all its judges here, and all of them in one vectorised call
+#: a step, as in the in-process run (formation_core.fdi.conformance.PredictionPool)
 _POOLS: dict[tuple, TwinPool] = {}
+#: real time: how long the shared predictions of a step are kept [s].  Each monitor is at the newest broadcast it
+#: has, so a pod's monitors are a step or two apart under load; one that comes back later flies its own
+REALTIME_KEEP_S = 1.0
 
 
-def process_pool(reference, gains, vehicle, dt_s: float, substeps: int) -> TwinPool:
-    """The :class:`TwinPool` of this process for these parameters (made on first use)."""
+def process_pool(reference, gains, vehicle, dt_s: float, substeps: int, keep_steps: int = 1) -> TwinPool:
+    """The :class:`TwinPool` of this process for these parameters (made on first use), its predictions kept
+    ``keep_steps`` steps (the most any of its monitors asked)."""
     pool = TwinPool(reference, gains, vehicle, dt_s, substeps)
-    return _POOLS.setdefault(pool.signature(), pool)
+    pool = _POOLS.setdefault(pool.signature(), pool)
+    pool.predictions.keep_steps = max(pool.predictions.keep_steps, keep_steps)
+    return pool
 
 
 class MonitorNode(FormationNode):
@@ -70,10 +76,11 @@ class MonitorNode(FormationNode):
             # spreads through the index arrays. With fdi.local: false it hears every monitor and settles
             # on one history from their announcements (formation_core.fdi.agreement)
             fdi = replace(fdi, floor_never_under_calibration=True, horizon_s=0.0)
-        # in lockstep every monitor of the process is at the same step (the pool keeps only the last two);
-        # in real time each keeps its own
-        twins = (process_pool(self.p.reference, self.p.gains, self.p.vehicle, self.p.dt_s, self.p.substeps)
-                 if self.p.mode == "lockstep" else None)
+        # in lockstep every monitor of the process is at the same step (the pool keeps only the last two); in
+        # real time each is at its own, and the pool keeps REALTIME_KEEP_S of steps (once each monitor kept its
+        # own: the pod flew every judged UAV's predictions once per judge, 40 % of its CPU at 12 UAVs)
+        keep = 1 if self.p.mode == "lockstep" else max(1, int(round(REALTIME_KEEP_S / self.p.dt_s)))
+        twins = process_pool(self.p.reference, self.p.gains, self.p.vehicle, self.p.dt_s, self.p.substeps, keep)
         self.core = MonitorCore(self.uav, m.graph, self.p.reference, fdi, self.p.vehicle, self.p.gains,
                                 self.p.dt_s, self.p.substeps, twins=twins, delay_steps=m.delay_steps)
         self.core.leave_s = m.leave_s

@@ -208,17 +208,18 @@ def commands_together(agents: Sequence[AgentCore], t_s: float, states: Mapping[i
     return out
 
 
-def laws_together(laws: Sequence[tuple[float, Sequence[int], np.ndarray]], reference: FormationReference,
+def laws_together(laws: Sequence[tuple], reference: FormationReference,
                   gains: Gains, vehicle: VehicleParams) -> np.ndarray:
-    """The commands (n, 2) of ``laws``, each ``(t_s, order, states)`` as :func:`law_commands` takes one agent's:
-    one call of it per time (the agents of ``sim``, of a pod, and a monitor's recomputed ones)."""
+    """The commands (n, 2) of ``laws``, each ``(t_s, order, states)`` as :func:`law_commands` takes one agent's,
+    or ``(t_s, order, states, sampled_s)`` for one whose neighbours' states are samples of ``sampled_s``: one
+    call of it per time (the agents of ``sim``, of a pod, and a monitor's recomputed ones)."""
     out = np.empty((len(laws), 2))
-    at: dict[float, list[int]] = {}
+    at: dict[tuple, list[int]] = {}
     for i, law in enumerate(laws):
-        at.setdefault(law[0], []).append(i)
-    for t_s, rows in at.items():
+        at.setdefault((law[0], law[3] if len(law) > 3 else None), []).append(i)
+    for (t_s, sampled_s), rows in at.items():
         out[rows] = law_commands(t_s, [laws[i][1] for i in rows], np.concatenate([laws[i][2] for i in rows]),
-                                 reference, gains, vehicle)
+                                 reference, gains, vehicle, sampled_s)
     return out
 
 
@@ -241,16 +242,26 @@ def agent_command(t_s: float, order: Sequence[int], stack: np.ndarray, reference
 
 
 def law_commands(t_s: float, orders: Sequence[Sequence[int]], stacks: np.ndarray, reference: FormationReference,
-                 gains: Gains, vehicle: VehicleParams) -> np.ndarray:
+                 gains: Gains, vehicle: VehicleParams, sampled_s: Optional[float] = None) -> np.ndarray:
     """The commands (n, 2) of the agents ``orders[i][0]`` at ``t_s`` (Eq. 5, 6, 13), saturated, each computed on
     its own states: ``stacks`` holds, one order after another, the states of each ``orders[i]`` (the agent,
     then its receive-from set).  Every operation is row by row (:func:`row_coupling`), so an agent's command is
-    the same to the bit whether computed alone (:func:`agent_command`) or with others."""
+    the same to the bit whether computed alone (:func:`agent_command`) or with others.  ``sampled_s``: every
+    neighbour's state is its sample of that time (``links.delay_steps``), its errors taken against the
+    reference of then, as :func:`agent_command` with every neighbour's sample time ``sampled_s``."""
     sizes = [len(o) for o in orders]
     if len(orders) == 1:
         flat, starts = orders[0], slice(0, 1)
     else:
         flat, starts = [u for o in orders for u in o], np.cumsum(sizes) - sizes
     e, ed, acc = tracking_errors(flat, stacks, reference.sample(t_s), vehicle.d_m)
+    if sampled_s is not None and sampled_s != t_s:
+        own = np.zeros(len(flat), dtype=bool)
+        own[starts] = True
+        if not own.all():
+            nb = np.flatnonzero(~own)
+            e_then, ed_then, _ = tracking_errors([flat[i] for i in nb], stacks[nb], reference.sample(sampled_s),
+                                                 vehicle.d_m)
+            e[nb], ed[nb] = e_then, ed_then
     mu = virtual_input(e[starts], ed[starts], acc[starts], row_coupling(e + gains.gamma * ed, sizes), gains)
     return linearising_command(stacks[starts], mu, vehicle)

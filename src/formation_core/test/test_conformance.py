@@ -184,11 +184,12 @@ def test_steps_a_late_monitor_did_not_see_are_flown_on_held_commands_and_never_j
     assert max(np.linalg.norm(v[u]) for k, v in judged.items() if k > 140 for u in v if u != 1) < 0.05
 
 
-def fly_late(seed: int, report: bool, failures=(), hang_s=None, steps=200):
+def fly_late(seed: int, report: bool, failures=(), hang_s=None, steps=200, broadcasts: list | None = None):
     """Real time: each agent's command of a step comes late at random (a step or two, one in three), and the
     vehicle flies the newest that has come, as the simulator does; the monitor is told the step of the command
     each UAV flew (``command_stamp_s``) when ``report``.  ``hang_s``: UAV 2's agent sends nothing from then on
-    (the vehicle holds its last command).  The residual norms (steps, 4)."""
+    (the vehicle holds its last command).  The residual norms (steps, 4); ``broadcasts``: where each step's
+    ``(states, flown)`` goes."""
     rng = np.random.default_rng(seed)
     pts = np.array([SLOTS[u] for u in IDS])
     world = World(IDS, initial_states(IDS, pts, math.pi / 2, 2.0, V.d_m), V, failures)
@@ -202,6 +203,8 @@ def fly_late(seed: int, report: bool, failures=(), hang_s=None, steps=200):
         t = step_time(k, DT)
         obs = world.state_map()
         vec = conf.step(k, t, obs, RF, IDS, flown if report else None)
+        if broadcasts is not None:
+            broadcasts.append((obs, dict(flown)))
         out[k] = [np.linalg.norm(vec[u]) if u in vec else np.nan for u in IDS]
         for u in IDS:
             if not (u == 2 and hang_s is not None and t >= hang_s):
@@ -221,6 +224,37 @@ def test_in_real_time_a_uav_flying_a_late_command_obeys_the_law_of_the_step_it_r
     assert np.nanmax(fly_late(seed, report=True)) < 1e-9
     # not told, the monitor predicts each UAV under the command of the step before, and the turn at 3 s shows it
     assert np.nanmax(fly_late(seed, report=False)) > 0.02
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_real_time_monitors_sharing_a_pool_each_at_its_own_steps_compute_what_each_computes_alone(seed):
+    """Real time: a pod's monitors share one pool, each at the newest broadcast it has. They skip steps at random,
+    are some steps apart, and one falls behind for a stretch by more than the pool keeps (keep_steps 2), so it
+    comes back for predictions the pool has dropped and flies its own. Every residual is the one the monitor
+    computes with a pool of its own, to the bit, late commands (``flown``) and a failure included."""
+    rng = np.random.default_rng(seed)
+    broadcasts: list = []
+    fly_late(seed, report=True, failures=[Failure(3, 4.0, "stop")], steps=160, broadcasts=broadcasts)
+    judged = [[1, 2, 3], [2, 4], IDS]
+    shared = PredictionPool(keep_steps=2)
+    together = [Conformance(REF, G, V, DT, SUB, 1.0, pool=shared) for _ in judged]
+    alone = [Conformance(REF, G, V, DT, SUB, 1.0, pool=PredictionPool(keep_steps=2)) for _ in judged]
+    events = []  # (when it is processed, monitor, step): each monitor's steps in order, at its own lag
+    for i in range(len(judged)):
+        steps = [k for k in range(len(broadcasts)) if k == 0 or rng.random() < 0.75]
+        lags = rng.integers(0, 3, len(steps)) + np.where((np.array(steps) > 60) & (np.array(steps) < 90), 6 * i, 0)
+        when = np.maximum.accumulate(np.array(steps) + lags)
+        events += [(int(w), i, k) for w, k in zip(when, steps)]
+    judged_any = 0
+    for _, i, k in sorted(events):
+        states, flown = broadcasts[k]
+        va = together[i].step(k, step_time(k, DT), states, RF, judged[i], flown)
+        vb = alone[i].step(k, step_time(k, DT), states, RF, judged[i], flown)
+        assert va.keys() == vb.keys()
+        for u in va:
+            np.testing.assert_array_equal(va[u], vb[u])
+        judged_any += len(va)
+    assert judged_any > 300 and shared.flown_alone > 0  # the test reached both paths
 
 
 def test_in_real_time_a_stopped_uav_and_one_whose_agent_hung_still_disobey():

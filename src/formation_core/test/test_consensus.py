@@ -146,3 +146,29 @@ def test_a_pod_s_worth_of_laws_at_once_are_each_agent_s_own_command_to_the_bit(s
     assert sum(len(o) for o in orders) > 60
     for i, (order, stack) in enumerate(zip(orders, stacks)):
         assert np.array_equal(together[i], agent_command(t, order, stack, REF, G, VEH))
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(1, 4))
+def test_delayed_laws_at_once_are_each_agent_s_own_command_to_the_bit(seed, delay):
+    """links.delay_steps: every neighbour sampled ``delay`` steps before the agent's time (the conformance index
+    recomputes a pod's worth of such laws a step). Together (law_commands' sampled_s, laws_together mixing them
+    with plain ones) each is agent_command with its sample times, to the bit; and the delay does change them."""
+    from formation_core.consensus import agent_command, law_commands, laws_together
+
+    rng = np.random.default_rng(seed)
+    t = float(rng.uniform(1.0, 30.0))
+    then = t - 0.05 * delay
+    base = on_slot_states(t)
+    orders = [tuple(int(u) for u in rng.permutation([1, 2, 3])[:rng.integers(1, 4)]) for _ in range(60)]
+    stacks = [np.array([base[u] + rng.normal(scale=[1.0, 1.0, 0.3, 0.5, 0.2]) for u in o]) for o in orders]
+    together = law_commands(t, orders, np.concatenate(stacks), REF, G, VEH, sampled_s=then)
+    mixed = laws_together([(t, o, s, then) if i % 2 else (t, o, s) for i, (o, s) in enumerate(zip(orders, stacks))],
+                          REF, G, VEH)
+    changed = 0
+    for i, (order, stack) in enumerate(zip(orders, stacks)):
+        alone = agent_command(t, order, stack, REF, G, VEH, {u: then for u in order[1:]})
+        assert np.array_equal(together[i], alone)
+        plain = agent_command(t, order, stack, REF, G, VEH)
+        assert np.array_equal(mixed[i], alone if i % 2 else plain)
+        changed += len(order) > 1 and not np.array_equal(alone, plain)
+    assert changed > 0

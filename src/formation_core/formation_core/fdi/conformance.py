@@ -97,6 +97,9 @@ class Conformance:
         self._k: Optional[int] = None
         #: UAV -> the last ``W + 1`` (step, fix, accumulated air displacement) of every UAV in view
         self._fixes: dict[int, deque] = {}
+        #: UAV -> (track, command) of what it asked of the pool last step, to fly alone should the pool have
+        #: dropped it (real time: this monitor came back later than the pool keeps a step)
+        self._mine: dict[int, tuple] = {}
 
     def step(self, k: int, t_s: float, states: Mapping[int, np.ndarray], rows: ReceiveFrom,
              judged: Sequence[int], flown: Optional[Mapping[int, int]] = None) -> dict[int, np.ndarray]:
@@ -148,10 +151,10 @@ class Conformance:
             needed = self._inputs(j, row, at_m, then)
             again = (key[0], last, self.window, row, seen, m_then, needed.tobytes(), m)
             self._keys[j] = again
+            times = {u: step_time(m_then, self.dt_s) for u in row} if m_then != m else None
+            mine = self._mine[j] = (self._restarted(j, fix), Law(step_time(m, self.dt_s), (j, *row), needed, times))
             if not self.pool.has(again):
-                times = {u: step_time(m_then, self.dt_s) for u in row} if m_then != m else None
-                self.pool.ask(last, again, self._restarted(j, fix),
-                              Law(step_time(m, self.dt_s), (j, *row), needed, times))
+                self.pool.ask(last, again, *mine, continues=self._tracks.get(j))
 
     def _then(self, m: int, at_m: Mapping[int, np.ndarray]) -> tuple[int, Mapping[int, np.ndarray]]:
         """The step of the neighbours' states an agent commands on at step ``m`` (``links.delay_steps`` older;
@@ -169,7 +172,7 @@ class Conformance:
                  judged: Sequence[int], seen: bool = True) -> dict[int, np.ndarray]:
         """One step; not ``seen``: a step between two broadcasts, on interpolated states, judging nothing."""
         self._k = k
-        self._tracks = {j: self.pool.get(key, self) for j, key in self._keys.items()}
+        self._tracks = {j: self.pool.get(key, self, self._mine[j]) for j, key in self._keys.items()}
         judged = [j for j in judged if j in states and all(n in states for n in rows.get(j, ()))]
         out: dict[int, np.ndarray] = {}
         if seen:
@@ -198,7 +201,7 @@ class Conformance:
                 ring.append((k, float(vec[0]), float(vec[1])))
         # the next predictions are a function of the last ones and of this broadcast: a pool shares them,
         # and flies all it was asked for at once when the next step first needs them
-        keys, valid, asks = {}, {}, {}
+        keys, valid, asks, mine = {}, {}, {}, {}
         self._history.append((k, states))
         m, then = self._then(k, states)
         for j in judged:
@@ -210,14 +213,15 @@ class Conformance:
             flags.append(seen)
             valid[j] = flags
             asks[j] = (row, seen, states[j])
-            key = keys[j] = (id(self._tracks.get(j)), k, self.window, row, seen, m, needed.tobytes())
+            previous = self._tracks.get(j)
+            key = keys[j] = (id(previous), k, self.window, row, seen, m, needed.tobytes())
+            times = {u: step_time(m, self.dt_s) for u in row} if m != k else None
+            # made when the pool flies them, which a node does once its answer is out (settle): the laws of
+            # a step all in one call (law_commands)
+            mine[j] = (partial(restarted, previous, states[j], self.window), Law(t_s, (j, *row), needed, times))
             if not self.pool.has(key):
-                times = {u: step_time(m, self.dt_s) for u in row} if m != k else None
-                # made when the pool flies them, which a node does once its answer is out (settle): the laws of
-                # a step all in one call (law_commands)
-                self.pool.ask(k, key, partial(restarted, self._tracks.get(j), states[j], self.window),
-                              Law(t_s, (j, *row), needed, times))
-        self._keys, self._valid, self._asks = keys, valid, asks
+                self.pool.ask(k, key, *mine[j], continues=previous)
+        self._keys, self._valid, self._asks, self._mine = keys, valid, asks, mine
         return out
 
     def smoothed(self, j: int) -> tuple[tuple[float, float], int]:
@@ -242,15 +246,24 @@ class Conformance:
         :func:`formation_core.consensus.law_commands` per time, the others one by one
         (:func:`formation_core.consensus.agent_command`); the same numbers either way."""
         out = np.empty((len(laws), 2))
-        plain = []
+        together, batched = [], []
         for i, law in enumerate(laws):
             if law.sample_times is None:
-                plain.append(i)
+                together.append(i)
+                batched.append(law[:3])
+                continue
+            # links.delay_steps: every neighbour sampled at one older time, as the agents (the usual case), goes
+            # with the others of that time (law_commands' sampled_s); any other mix is computed alone
+            neighbours = law.order[1:]
+            times = {law.sample_times.get(u, law.t_s) for u in neighbours}
+            if len(times) == 1 and all(u in law.sample_times for u in neighbours):
+                together.append(i)
+                batched.append((*law[:3], times.pop()))
             else:
                 out[i] = agent_command(law.t_s, law.order, law.states, self.reference, self.gains, self.vehicle,
                                        law.sample_times)
-        if plain:
-            out[plain] = laws_together([laws[i][:3] for i in plain], self.reference, self.gains, self.vehicle)
+        if together:
+            out[together] = laws_together(batched, self.reference, self.gains, self.vehicle)
         return out
 
     def fly(self, tracks: Sequence[np.ndarray], commands: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -327,33 +340,54 @@ class PredictionPool:
     Two monitors that judge the same UAV from the same predictions and the same broadcast fly the same
     next predictions; the pool flies them once, and all that the monitors of a step asked for in one
     vectorised call when the next step first needs one.  A prediction is keyed by the one it continues
-    (kept alive here for a step, so its ``id`` is unique), the step, the window, the UAV's receive-from
+    (held here as long as the key, so its ``id`` is unique), the step, the window, the UAV's receive-from
     row and the exact states its command is computed from.  A node keeps a pool of its own: the numbers
     are the same either way.
+
+    ``keep_steps``: how many steps before the one asked for the pool keeps.  In lockstep every monitor of a
+    process is at the same step, and one is enough; in real time each is at its own (the newest broadcast it
+    has), and a monitor that comes back for its predictions after the pool dropped them flies its own
+    (:meth:`get`): the same numbers, flown once more.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, keep_steps: int = 1) -> None:
+        self.keep_steps = keep_steps
         self.tracks: dict[tuple, np.ndarray] = {}
         self._asked: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self._steps: dict[int, list[tuple]] = {}
+        self._continued: dict[tuple, Optional[np.ndarray]] = {}  #: key -> the predictions its id names
+        self._pruned_at: Optional[int] = None
+        self.flown_alone = 0  #: predictions a caller flew alone, the pool having dropped them (:meth:`get`)
 
     def has(self, key: tuple) -> bool:
         return key in self.tracks or key in self._asked
 
-    def ask(self, k: int, key: tuple, track, command) -> None:
+    def ask(self, k: int, key: tuple, track, command, continues: Optional[np.ndarray] = None) -> None:
         """Fly ``track`` one period under ``command`` (at step ``k``) before it is next asked for: each may be a
         function of nothing that gives it, and ``command`` a :class:`Law` to recompute (all of a step's in one
-        call), all made when the pool flies (after the lockstep answer, in a node)."""
+        call), all made when the pool flies (after the lockstep answer, in a node).  ``continues``: the
+        predictions whose ``id`` the key holds, kept alive with it (no later array can take that id and match a
+        key it has no part in, which a real-time monitor asking late for an older step could otherwise do)."""
         self._asked[key] = (track, command)
+        self._continued[key] = continues
         self._steps.setdefault(k, []).append(key)
-        for old in [s for s in self._steps if s < k - 1]:
-            for gone in self._steps.pop(old):
-                self.tracks.pop(gone, None)
-                self._asked.pop(gone, None)
+        if k != self._pruned_at:  # once a step: the steps more than keep_steps before it go
+            self._pruned_at = k
+            for old in [s for s in self._steps if s < k - self.keep_steps]:
+                for gone in self._steps.pop(old):
+                    self.tracks.pop(gone, None)
+                    self._asked.pop(gone, None)
+                    self._continued.pop(gone, None)
 
-    def get(self, key: tuple, flyer: Conformance) -> np.ndarray:
-        """The predictions of ``key``, flown (with everything else asked) by ``flyer`` if not yet."""
+    def get(self, key: tuple, flyer: Conformance, mine: Optional[tuple] = None) -> np.ndarray:
+        """The predictions of ``key``, flown (with everything else asked) by ``flyer`` if not yet; ``mine``: the
+        ``(track, command)`` the caller asked under ``key``, flown alone if the pool no longer holds it."""
         if key not in self.tracks:
+            if key not in self._asked and mine is not None:  # dropped: the caller is more than keep_steps behind
+                track, command = mine
+                self.flown_alone += 1
+                u = flyer.commands([command]) if isinstance(command, Law) else [_made(command)]
+                return flyer.fly([_made(track)], u)[0]
             self.fly_asked(flyer)
         return self.tracks[key]
 
