@@ -374,6 +374,7 @@ def test_a_node_held_for_release_joins_the_domain_only_when_released_and_says_so
                                                                                  params_file, tmp_path):
     """fly starts every process at once, held before it joins the domain (formation_ros.node.RELEASE_ENV):
     until the launcher creates the release file it makes no participant, then it writes ``<file>.up``."""
+    import sys
     import time
 
     from formation_ros.node import RELEASE_ENV
@@ -393,11 +394,21 @@ def test_a_node_held_for_release_joins_the_domain_only_when_released_and_says_so
     ros_node.spin_until(lambda: seen() and (tmp_path / "release-uav2.up").exists(), 30,
                         "the released monitor in the graph, and its .up file", [proc])
     assert proc.stop() == 0
-    held = ros_process(node_argv("uav_agent", params_file, "/uav3"), env={RELEASE_ENV: str(tmp_path / "never")})
-    deadline = time.monotonic() + 60  # its imports first: a SIGINT before its handler exists is not this claim
-    while "held until the launcher releases" not in held.log_text() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert held.stop() == 130 and "Traceback" not in held.log_text()  # Ctrl-C while held: no stack, exit 130
+    # Ctrl-C while held: no stack, exit 130; also when SIGINT came ignored from its parent, as it does to every
+    # process started from a shell script's background job (`fly ... &`): the held agent then heard no stop
+    # until the SIGTERM 10 s later (this test, in a suite started that way)
+    for ignored in (False, True):
+        argv = node_argv("uav_agent", params_file, "/uav3")
+        if ignored:
+            argv = [sys.executable, "-c", "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                    "os.execv(sys.argv[1], sys.argv[1:])", *argv]
+        held = ros_process(argv, env={RELEASE_ENV: str(tmp_path / f"never-{ignored}")})
+        deadline = time.monotonic() + 60  # its imports first: a SIGINT before its handler exists is not this claim
+        while "held until the launcher releases" not in held.log_text() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        t0 = time.monotonic()
+        assert held.stop() == 130 and "Traceback" not in held.log_text(), (ignored, held.log_tail(10))
+        assert time.monotonic() - t0 < 5.0, ignored  # the SIGINT itself, not the SIGTERM 10 s after it
 
 
 BURST_SCRIPT = """

@@ -119,11 +119,15 @@ _health_batch: list[HealthBatch] = []
 
 def wait_for_release() -> None:
     """Wait for the file :data:`RELEASE_ENV` names, if it is set (before ``rclpy.init``: no DDS participant
-    exists yet, so a process the launcher never releases has touched nothing).  A SIGINT meanwhile exits 130."""
+    exists yet, so a process the launcher never releases has touched nothing).  A SIGINT meanwhile exits 130,
+    whatever SIGINT's disposition was at the start: a process started from a shell's background job (``fly ...
+    &`` in a script) inherits SIGINT ignored, Python then leaves it ignored, and the launcher's stop went
+    unheard until its SIGTERM 10 s later."""
     path = os.environ.pop(RELEASE_ENV, None)
     if not path:
         return
     _release.append(path)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # run_node sets its own once released
     try:
         # said once the imports are done: a slow start shows which processes were still importing
         print(f"held until the launcher releases this process ({path})", file=sys.stderr, flush=True)
