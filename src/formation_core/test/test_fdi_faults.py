@@ -10,8 +10,10 @@ from formation_core.graph import stability
 
 pytestmark = pytest.mark.slow
 
-SEVERAL = [((2, 52.0), (6, 52.0)), ((1, 85.0), (5, 85.0)), ((1, 85.0), (2, 85.0)), ((1, 85.0), (2, 87.0)),
-           ((3, 52.0), (6, 54.0)), ((1, 85.0), (4, 86.0), (6, 87.0)), ((1, 85.0), (2, 86.0), (3, 87.0))]
+# In the first turn (50 to 61 s), and in straight flight at 20 s (the paper's failures are at 85 s, also in straight
+# flight, after the turn: they were flown there once, 65 s more of shared prefix in each of ten cases)
+SEVERAL = [((2, 52.0), (6, 52.0)), ((1, 20.0), (5, 20.0)), ((1, 20.0), (2, 20.0)), ((1, 20.0), (2, 22.0)),
+           ((3, 52.0), (6, 54.0)), ((1, 20.0), (4, 21.0), (6, 22.0)), ((1, 20.0), (2, 21.0), (3, 22.0))]
 
 
 def _shares(sets, a, b):

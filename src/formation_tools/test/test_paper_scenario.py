@@ -6,6 +6,7 @@ from reference_runs import reference_run
 
 from formation_core import batch
 from formation_core import scenario as S
+from formation_core.dynamics import Failure
 from formation_tools import results
 
 pytestmark = pytest.mark.slow
@@ -66,9 +67,12 @@ def test_without_detection_the_neighbours_are_dragged_away(without_fdi, with_fdi
 
 
 def test_runs_are_deterministic_and_the_seed_matters():
-    sc = S.load("paper").with_overrides(noise_sigma_m=0.1, duration_s=95.0)  # UAV 1 fails at 85 s
+    # through a failure and its isolation, with noise (UAV 1 at 20 s: the paper's 85 s, in straight flight too, cost
+    # three flights 65 s more each)
+    sc = S.load("paper").with_overrides(noise_sigma_m=0.1, failures=[Failure(1, 20.0)], duration_s=30.0)
     a, b = batch.run(sc), batch.run(sc)
-    assert np.array_equal(a.states, b.states)
+    assert [i.failed for i in a.isolations] == [1]
+    assert np.array_equal(a.states, b.states) and a.isolations == b.isolations
     c = batch.run(sc.with_overrides(seed=2))
     assert not np.array_equal(a.states, c.states)
 
