@@ -754,8 +754,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def hear_sigint() -> None:
+    """Stop on SIGINT (``KeyboardInterrupt``, exit 130) even when it came ignored: a command started from a shell
+    script's background job (``scripts/formation fly ... &``) inherits SIGINT ignored, and Python leaves it so; a
+    ``kill -INT`` of a flight still starting its nodes was lost (the flight itself sets its own handler)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    hear_sigint()
     if argv[:2] == ["bag", "record"]:  # the recorder parses its own options (--help included)
         from formation_tools.bags.record import record_main
 

@@ -167,3 +167,28 @@ def test_evaluate_flies_a_table_per_link_condition_and_names_a_bad_one(capsys):
     assert "6 / 6 flights flown" in err  # progress
     assert cli.main([*args, "--delay", "51"]) == 2
     assert "--delay (links.delay_steps): got 51; allowed:" in capsys.readouterr().err
+
+
+def test_a_command_started_with_sigint_ignored_still_stops_on_it(tmp_path):
+    """A shell script's background job (``scripts/formation fly ... &``) starts with SIGINT ignored, and Python
+    leaves it so: a ``kill -INT`` of a flight still starting its nodes was lost. The commands hear it whatever it
+    came as (here a 220 s ``sim``, which takes far longer than the wait below)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+            "os.execv(sys.executable, [sys.executable, '-m', 'formation_tools.cli', *sys.argv[1:]])")
+    argv = [sys.executable, "-c", code, "sim", "paper", "--no-figures", "--out", str(tmp_path / "run")]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        first = proc.stdout.readline()  # said once the command runs (its handler set before it)
+        assert first.startswith("sim: paper"), first
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130 and "interrupted" in out, out
+    assert time.monotonic() - t0 < 15.0
