@@ -21,8 +21,12 @@ from formation_tools import domains, shm
 DURATIONS = Path(__file__).parent / "test" / "durations.json"
 
 # Property tests assert what holds, not how fast: on a loaded 2-core machine the first example of a
-# test (imports, first calls) can take longer than hypothesis's default 200 ms deadline.
-settings.register_profile("formation", deadline=None)
+# test (imports, first calls) can take longer than hypothesis's default 200 ms deadline. And they draw the same
+# examples every run (derandomize): a clean clone has no example database, so each CI run drew new ones, and a
+# run could fail on an example no earlier run had met (a ranging tolerance, 2026-12-22). `scripts/test
+# --hypothesis-profile explore` draws new ones, as a search for such cases.
+settings.register_profile("formation", deadline=None, derandomize=True)
+settings.register_profile("explore", deadline=None)
 settings.load_profile("formation")
 
 ROS_DOMAIN_ID = domains.claim()

@@ -208,7 +208,9 @@ def test_ranges_that_leave_a_uav_free_are_declined_by_the_fast_solve(n, seed):
 @given(n=st.integers(3, 14), seed=st.integers(0, 10_000), keep=st.floats(0.2, 1.0))
 def test_the_estimate_is_the_least_norm_solution_of_the_linearised_ranges(n, seed, keep):
     """gelsy's least-norm solution equals the SVD's (the pseudo-inverse), also where the ranges leave a
-    UAV free to move (one range only, or a UAV left out): the same estimates to 1e-9 m."""
+    UAV free to move (one range only, or a UAV left out): the same estimates to 1e-9 m, and to what the
+    conditioning allows beyond it (n=9, seed=594, keep=0.4375, drawn in a CI run, has a singular value of 9e-4
+    next to ones of 2, offsets of 27 m from 0.5 m of error, and the two differ by 1.5e-9 m)."""
     rng = np.random.default_rng(seed)
     ids = list(range(1, n + 1))
     xy = rng.uniform(-20, 20, size=(n, 2))
@@ -228,10 +230,14 @@ def test_the_estimate_is_the_least_norm_solution_of_the_linearised_ranges(n, see
         unit = d / np.hypot(*d)
         A[k, 2 * (a - 1):2 * a], A[k, 2 * (b - 1):2 * b] = -unit, unit
         rhs[k] = r[k] - np.hypot(*d)
-    want = (np.linalg.pinv(A) @ rhs).reshape(-1, 2)
+    x = np.linalg.pinv(A) @ rhs
+    want = x.reshape(-1, 2)
+    sv = np.linalg.svd(A, compute_uv=False)
+    sv = sv[sv > 1e-10 * sv[0]]
+    tol = 1e-9 + 1e-12 * (sv[0] / sv[-1]) * float(np.linalg.norm(x))  # about 5,000 eps of the conditioning
     assert sorted(got) == cols
     for u in cols:
-        assert got[u] == pytest.approx(float(np.hypot(*want[u - 1])), abs=1e-9)
+        assert got[u] == pytest.approx(float(np.hypot(*want[u - 1])), abs=tol)
 
 
 def test_a_common_shift_of_every_fix_is_invisible_to_ranges():
