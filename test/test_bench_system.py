@@ -13,18 +13,15 @@ import sys
 
 import pytest
 
-# No figure is asserted, only what the bench measured and the lockstep counts (callbacks a step, processes), which
-# hold whatever the load: it runs beside the other tests (marked lockstep), not alone; its figures then say
-# nothing, and `scripts/formation bench` is where they are measured.
-pytestmark = [pytest.mark.system, pytest.mark.slow, pytest.mark.lockstep]
+pytestmark = [pytest.mark.system, pytest.mark.slow]
 
 
-@pytest.mark.timeout(600)
+@pytest.mark.timeout(300)
 def test_the_quick_bench_measures_the_round_trip_the_sim_and_every_layout(tmp_path):
     out = tmp_path / "bench"
     proc = subprocess.run([sys.executable, "-m", "formation_tools.cli", "bench", "--quick", "--executors", "single",
                            "lean", "--layouts", "processes", "pods", "--out", str(out)],
-                          capture_output=True, text=True, timeout=560)
+                          capture_output=True, text=True, timeout=280)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     b = json.loads((out / "bench.json").read_text())
     assert b["nproc"] >= 1 and b["quick"] is True and b["date"]
