@@ -152,7 +152,8 @@ class Conformance:
             again = (key[0], last, self.window, row, seen, m_then, needed.tobytes(), m)
             self._keys[j] = again
             times = {u: step_time(m_then, self.dt_s) for u in row} if m_then != m else None
-            mine = self._mine[j] = (self._restarted(j, fix), Law(step_time(m, self.dt_s), (j, *row), needed, times))
+            mine = self._mine[j] = (partial(restarted, self._tracks.get(j), fix, self.window),
+                                    Law(step_time(m, self.dt_s), (j, *row), needed, times))
             if not self.pool.has(again):
                 self.pool.ask(last, again, *mine, continues=self._tracks.get(j))
 
@@ -231,10 +232,6 @@ class Conformance:
         _, xs, ys = zip(*ring)  # summed in order, as floats: the same sums as of the vectors' components
         return (sum(xs) / n, sum(ys) / n), n
 
-    def _restarted(self, j: int, fix: np.ndarray) -> np.ndarray:
-        """``j``'s predictions, the oldest dropped once ``W`` old, and a new one from its ``fix``."""
-        return restarted(self._tracks.get(j), fix, self.window)
-
     def settle(self) -> None:
         """Fly the predictions asked of the pool this step, if no monitor of the pool has (the next step flies
         them otherwise): a node calls it once its answer is out (formation_core.fdi.monitor.MonitorCore.settle)."""
@@ -254,9 +251,8 @@ class Conformance:
                 continue
             # links.delay_steps: every neighbour sampled at one older time, as the agents (the usual case), goes
             # with the others of that time (law_commands' sampled_s); any other mix is computed alone
-            neighbours = law.order[1:]
-            times = {law.sample_times.get(u, law.t_s) for u in neighbours}
-            if len(times) == 1 and all(u in law.sample_times for u in neighbours):
+            times = {law.sample_times.get(u) for u in law.order[1:]}
+            if len(times) == 1 and None not in times:
                 together.append(i)
                 batched.append((*law[:3], times.pop()))
             else:
@@ -384,10 +380,8 @@ class PredictionPool:
         ``(track, command)`` the caller asked under ``key``, flown alone if the pool no longer holds it."""
         if key not in self.tracks:
             if key not in self._asked and mine is not None:  # dropped: the caller is more than keep_steps behind
-                track, command = mine
                 self.flown_alone += 1
-                u = flyer.commands([command]) if isinstance(command, Law) else [_made(command)]
-                return flyer.fly([_made(track)], u)[0]
+                return _fly_all([mine], flyer)[0]
             self.fly_asked(flyer)
         return self.tracks[key]
 
@@ -395,16 +389,19 @@ class PredictionPool:
         """Fly everything asked and not yet flown, in one call of ``flyer.fly``."""
         if not self._asked:
             return
-        keys = list(self._asked)
-        asked = [self._asked[q] for q in keys]
-        laws = [(i, command) for i, (_, command) in enumerate(asked) if isinstance(command, Law)]
-        commands = [None if isinstance(command, Law) else _made(command) for _, command in asked]
-        if laws:
-            for (i, _), u in zip(laws, flyer.commands([law for _, law in laws])):
-                commands[i] = u
-        flown = flyer.fly([_made(track) for track, _ in asked], commands)
-        self.tracks.update(zip(keys, flown))
+        self.tracks.update(zip(self._asked, _fly_all(list(self._asked.values()), flyer)))
         self._asked.clear()
+
+
+def _fly_all(asked: Sequence[tuple], flyer: Conformance) -> list[np.ndarray]:
+    """Each ``(track, command)`` of ``asked`` (:meth:`PredictionPool.ask`'s) flown one period by ``flyer``: the
+    :class:`Law` commands recomputed in one call, then every track in one ``fly``."""
+    laws = [(i, command) for i, (_, command) in enumerate(asked) if isinstance(command, Law)]
+    commands = [None if isinstance(command, Law) else _made(command) for _, command in asked]
+    if laws:
+        for (i, _), u in zip(laws, flyer.commands([law for _, law in laws])):
+            commands[i] = u
+    return flyer.fly([_made(track) for track, _ in asked], commands)
 
 
 def _made(value):
