@@ -266,17 +266,43 @@ def over_spans(t: np.ndarray, over: np.ndarray) -> list[tuple[float, float]]:
     return spans
 
 
+#: at most this many panels in ``indices.png``; a larger formation shows those that matter (:func:`index_uavs`)
+INDEX_PANELS = 12
+
+
+def index_uavs(run: Run) -> list[int]:
+    """The UAVs ``indices.png`` shows: all of them up to :data:`INDEX_PANELS`; of a larger formation, the UAVs
+    that failed or were isolated (truly or falsely), then the monitors that convicted them, then those whose
+    index came closest to its threshold (the largest ``normalised / threshold``), :data:`INDEX_PANELS` in all, in
+    id order.  One panel per UAV of a 100-UAV flight took 35 s to draw and could not be read; ``fdi.csv`` holds
+    every index."""
+    if len(run.ids) <= INDEX_PANELS:
+        return list(run.ids)
+    s = run.summary
+    events = {e["uav"] for key in ("failures", "detections", "false_alarms") for e in s.get(key, ())}
+    judges = {u for key in ("detections", "false_alarms") for e in s.get(key, ()) for u in e.get("by", ())}
+
+    def peak(u: int) -> float:
+        ratios = [float(np.nanmax(v / np.maximum(thr, 1e-12))) for _k, (_t, v, thr, _o) in _key_series(run, u)
+                  if len(v)]
+        return max(ratios, default=0.0)
+    ranked = sorted(run.ids, key=lambda u: (u not in events, u not in judges, -peak(u), u))
+    return sorted(ranked[:INDEX_PANELS])
+
+
 def indices(fig, run: Run) -> list:
-    """Fig. 9: index (normalised, Eq. 27) and threshold of every UAV over time; the time an index is
-    over its threshold is shaded (an isolation follows after T_buffer of it). The y axis is linear
-    under 1 cm (zero included) and logarithmic above, so a 0.3 m threshold and 100 m both read."""
-    n = len(run.ids)
+    """Fig. 9: index (normalised, Eq. 27) and threshold of every UAV over time (of a large formation, those of
+    :func:`index_uavs`); the time an index is over its threshold is shaded (an isolation follows after
+    T_buffer of it). The y axis is linear under 1 cm (zero included) and logarithmic above, so a 0.3 m
+    threshold and 100 m both read.  Returns one axes per UAV shown, in :func:`index_uavs`' order."""
+    shown = index_uavs(run)
+    n = len(shown)
     cols = 2 if n > 3 else 1
     rows = int(np.ceil(n / cols))
     axes = fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False).ravel()
     buffer_s = run.summary.get("fdi_buffer_s", 5.0)
     top = FLOOR
-    for ax, u in zip(axes, run.ids):
+    for ax, u in zip(axes, shown):
         for (_owner, members), (t, v, thr, over) in _key_series(run, u):
             ax.plot(t, v, lw=1.0, label=f"index {{{members.replace(' ', ',')}}}")
             ax.plot(t, thr, lw=0.9, ls="--", color="gray", label="threshold")
@@ -297,10 +323,12 @@ def indices(fig, run: Run) -> list:
         ax.set_visible(False)
     for ax in axes[-cols:]:
         ax.set_xlabel("time [s]")
-    fig.suptitle(f"Index and threshold per UAV (Eq. 27), {run.label}\n"
+    which = "" if n == len(run.ids) else (f"\n{n} of {len(run.ids)} UAVs: the failed, the isolated, their judges "
+                                          "and those nearest their thresholds (fdi.csv has every index)")
+    fig.suptitle(f"Index and threshold per UAV (Eq. 27), {run.label}{which}\n"
                  f"(shaded: over threshold, isolated after T_buffer = {buffer_s:g} s of it; red dashed failure, "
                  f"black dotted isolation; linear under {LINEAR_BELOW_M:g} m, log above)", fontsize=9)
-    return list(axes)
+    return list(axes[:n])
 
 
 def detection(ax, run: Run) -> None:

@@ -29,7 +29,7 @@ from formation_core.links import separate_ground_truth
 from formation_core.scenario import Scenario
 from formation_ros import conversions as cv
 from formation_ros import names
-from formation_tools.bags.read import open_reader, read_messages
+from formation_tools.bags.read import BagReader, open_reader
 from formation_tools.bags.record import FOREIGN_PREFIX
 
 
@@ -64,7 +64,15 @@ def _per_uav(messages, ids) -> Iterator[tuple]:
 
 
 def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -> RunRecord:
-    """The run recorded in ``bag_dir`` of scenario ``sc`` (its failures replaced by the bag's fault events)."""
+    """The run recorded in ``bag_dir`` of scenario ``sc`` (its failures replaced by the bag's fault events).
+    The bag is opened once: opening it parses every topic's QoS profiles (YAML), 6 s for the 428 topics of a
+    100-UAV flight."""
+    with open_reader(bag_dir) as reader:
+        return _from_reader(reader, sc, mode, wall_time_s)
+
+
+def _from_reader(reader: BagReader, sc: Scenario, mode: str, wall_time_s: float) -> RunRecord:
+    """:func:`from_bag` of a bag open in ``reader``."""
     ids = sc.ids
     # the true states: /uavN/ground_truth when the flight had noise or a radio loss, else the odometry itself
     truth_topic = (names.ground_truth_topic if separate_ground_truth(sc.noise_sigma_m, [f.kind for f in sc.failures])
@@ -94,16 +102,16 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
     leaves: dict[int, Leave] = {}
     notes = []
     dropped: Counter = Counter()  # topic -> samples not taken: malformed, or a second one of a step
-    with open_reader(bag_dir) as reader:  # the pod transport's messages (fly --transport pod), by pod
-        pod_topics = [c.topic for c in reader.connections if names.pod_of_topic(c.topic) is not None]
-        recorded = {c.topic for c in reader.connections}
+    # the pod transport's messages (fly --transport pod), by pod
+    pod_topics = [c.topic for c in reader.connections if names.pod_of_topic(c.topic) is not None]
+    recorded = {c.topic for c in reader.connections}
     if truth_topic is names.odom_topic and names.STATES in recorded \
             and not any(names.odom_topic(u) in recorded for u in ids):
         # a flight with the pod transport records no odometry (fly.ODOMETRY_REGEX): the broadcast carries its values
         for u in ids:
             del by_topic[names.odom_topic(u)]
         by_topic[names.STATES] = ("states", 0)
-    for topic, _type, _t_ns, msg in _per_uav(read_messages(bag_dir, topics=list(by_topic) + pod_topics), ids):
+    for topic, _type, _t_ns, msg in _per_uav(reader.messages(topics=list(by_topic) + pod_topics), ids):
         if msg is None:  # a malformed pod message, or an entry of a UAV not of the flight
             dropped[topic] += 1
             continue
@@ -182,7 +190,7 @@ def from_bag(bag_dir: Path, sc: Scenario, mode: str, wall_time_s: float = 0.0) -
               for topic, n in sorted(dropped.items())]
     steps = sorted(k for k, v in truth.items() if len(v) == len(ids))
     if not steps:
-        raise ValueError(f"{bag_dir}: no complete ground-truth step of UAVs {list(ids)}")
+        raise ValueError(f"{reader.path}: no complete ground-truth step of UAVs {list(ids)}")
     states = np.array([[truth[k][u] for u in ids] for k in steps])
     commands = np.array([[cmds.get((k, u), np.full(2, np.nan)) for u in ids] for k in steps])
     times = np.array([round(k * sc.dt_s, 9) for k in steps])

@@ -59,3 +59,34 @@ def test_the_curve_names_the_layout_its_flights_flew_in():
     assert scale_labels("processes")[0].startswith("fly, lockstep, one process per node")
     assert scale_labels("pods")[1] == "per UAV (its share of its pod)"
     assert "layout mystery" in scale_labels("mystery")[0]
+
+
+def test_the_index_figure_of_a_large_formation_shows_the_failed_the_isolated_and_the_nearest_to_a_threshold():
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from formation_tools.figures import INDEX_PANELS, Run, index_uavs, indices
+
+    n, t = 30, np.linspace(0.0, 10.0, 21)
+    thr = np.full_like(t, 0.3)
+    # UAV u's own index peaks at u / 100 of its threshold; UAV 7 failed and was isolated (by the monitors of UAVs 3
+    # and 7), UAV 9 falsely
+    fdi = {(u, str(u)): (t, thr * u / 100.0 * np.sin(t) ** 2, thr, np.zeros_like(t)) for u in range(1, n + 1)}
+    summary = {"scenario": "s", "fdi": True, "method": "conformance", "failures": [{"uav": 7, "time_s": 2.0}],
+               "detections": [{"uav": 7, "time_s": 7.0, "delay_s": 5.0, "by": [3, 7]}],
+               "false_alarms": [{"uav": 9, "time_s": 8.0}]}
+    run = Run(path=Path("."), summary=summary, t=t, ids=list(range(1, n + 1)), states=np.zeros((len(t), n, 5)),
+              fdi=fdi)
+    shown = index_uavs(run)
+    # the two events, UAV 7's other judge, then the nine indices nearest their thresholds, in id order
+    assert shown == [3, 7, 9, *range(n - INDEX_PANELS + 4, n + 1)]
+    fig = plt.figure()
+    axes = indices(fig, run)
+    assert [ax.get_title() for ax in axes] == [f"UAV {u}" for u in shown]
+    assert f"{INDEX_PANELS} of {n}" in fig.texts[0].get_text()
+    plt.close(fig)
+    small = Run(path=Path("."), summary=summary, t=t, ids=list(range(1, 7)), states=np.zeros((len(t), 6, 5)),
+                fdi={k: v for k, v in fdi.items() if k[0] <= 6})
+    assert index_uavs(small) == [1, 2, 3, 4, 5, 6]  # a formation that fits: every UAV
