@@ -118,6 +118,26 @@ def stability(receive_from: ReceiveFrom, ids: Sequence[int], alpha: float, beta:
     without UAVs is no formation: it is never stable, and its margin is NaN (not the ``-inf`` of
     the largest of no eigenvalues).
     """
+    ids = tuple(ids)
+    key = (ids, tuple((u, tuple(row)) for u, row in receive_from.items()), float(alpha), float(beta), float(gamma))
+    report = _STABILITY.get(key)
+    if report is None:
+        if len(_STABILITY) >= _STABILITY_KEPT:
+            _STABILITY.pop(next(iter(_STABILITY)))
+        report = _STABILITY[key] = _stability(receive_from, ids, alpha, beta, gamma)
+    return report
+
+
+#: the last reports of :func:`stability`, by graph and gains: every monitor of a process (a pod of 50, ``sim``) checks
+#: the same new graph after an isolation, 10 ms each at 100 UAVs, at the step it is decided.  A report is frozen
+#: and a function of the key alone (the graph as given, and the gains); a graph refused raises each time.
+_STABILITY: dict[tuple, StabilityReport] = {}
+_STABILITY_KEPT = 64
+
+
+def _stability(receive_from: ReceiveFrom, ids: Sequence[int], alpha: float, beta: float,
+               gamma: float) -> StabilityReport:
+    """:func:`stability`, computed."""
     if not len(ids):
         return StabilityReport(stable=False, margin=float("nan"), spanning_tree=False)
     mus = np.linalg.eigvals(laplacian(receive_from, ids)) if len(ids) else np.zeros(0)

@@ -34,6 +34,7 @@ SLOW_STEP_S = 1.0
 T = TypeVar("T")
 
 KEPT, OLD, DUPLICATE = "kept", "old", "duplicate"
+_ABSENT = object()  #: no input of that source and step (an input may be any value, None too)
 
 
 class StepInbox(Generic[T]):
@@ -100,10 +101,17 @@ class StepInbox(Generic[T]):
         return [s for s in sources if s not in self.lost and (s, k) not in self.by_step]
 
     def step(self, sources: Sequence[Hashable], k: int) -> Optional[dict]:
-        """The inputs of step ``k`` of every source not lost, or None while one is missing."""
-        if self.missing(sources, k):
-            return None
-        return {s: self.by_step[(s, k)] for s in sources if s not in self.lost}
+        """The inputs of step ``k`` of every source not lost, or None while one is missing (one pass, ended at the
+        first missing: a pod's monitors ask at every delivery, about 4 times a step each)."""
+        by_step, lost = self.by_step, self.lost
+        out = {}
+        for s in sources:
+            if s not in lost:
+                value = by_step.get((s, k), _ABSENT)
+                if value is _ABSENT:
+                    return None
+                out[s] = value
+        return out
 
     def prune(self, next_step: int) -> None:
         """Forget the steps before ``next_step``."""
@@ -411,14 +419,14 @@ class MonitorSteps:
             k = self.k
             if self.own is not None and self.silent(self.own, k):
                 return  # its own radio is lost: it hears nothing and shares nothing
-            states = self.odometry.step(self._present(k), k)
-            if states is None:
-                return
             shared = {}
-            if k > 0:
+            if k > 0:  # first: the peers' indices come after the broadcast, so it is what a step waits for
                 shared = self.shared.step(self._sharing(k - 1), k - 1)
                 if shared is None:
                     return
+            states = self.odometry.step(self._present(k), k)
+            if states is None:
+                return
             yield k, states, shared
             self.k = k + 1
             self.odometry.prune(self.k)

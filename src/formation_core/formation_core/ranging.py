@@ -200,6 +200,8 @@ def _estimates(layout: "RangingLayout", used: np.ndarray, ja: np.ndarray, jb: np
 
 def _norms(layout: "RangingLayout", used: np.ndarray, found: np.ndarray) -> dict[int, float]:
     """Each ranged member's offset estimate [m] from the solution ``found`` over the ``used`` members."""
+    if used is layout.used:  # the ranged members are the used ones, in order: ``found`` holds their (x, y)
+        return dict(zip((u for _k, u in layout.ranged), np.hypot(found[0::2], found[1::2]).tolist()))
     sol = np.zeros((len(layout.members), 2))
     sol[used] = found.reshape(-1, 2)
     norms = np.hypot(sol[:, 0], sol[:, 1]).tolist()
@@ -388,7 +390,8 @@ def offsets_together(asks: Sequence[_Ask], batch: Optional[RangingBatch] = None)
     layouts = [a.layout for a in asks]
     if batch is None or not batch.fits(layouts):
         batch = RangingBatch(layouts)
-    xy = np.concatenate([np.array([a.positions[u][:2] for u in a.members], dtype=float) for a in asks])
+    # whole states gathered, then their (x, y): a slice per member cost twice as much (concatenate copies them)
+    xy = np.concatenate([np.array([a.positions[u] for u in a.members], dtype=float)[:, :2] for a in asks])
     r = np.concatenate([a.ranges.arrays()[2][a.layout.pairs] for a in asks])
     diff = xy[batch.ia] - xy[batch.ib]
     dist = np.hypot(diff[:, 0], diff[:, 1])

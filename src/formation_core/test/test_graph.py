@@ -101,6 +101,25 @@ def test_bad_graphs_are_rejected_with_the_offending_id(rf, match):
         validate_receive_from(rf, [1, 2])
 
 
+@given(digraphs(), st.floats(0.1, 5), st.floats(0.1, 5), st.floats(0, 5))
+def test_a_stability_report_kept_for_a_graph_is_the_one_computed_afresh(g, alpha, beta, gamma):
+    from formation_core import graph
+
+    ids, rf = g
+    first = stability(rf, ids, alpha, beta, gamma)
+    again = stability({u: list(row) for u, row in rf.items()}, list(ids), alpha, beta, gamma)  # equal, not the same
+    graph._STABILITY.clear()
+    assert again == first == stability(rf, ids, alpha, beta, gamma)
+    changed = {**rf, ids[0]: [j for j in ids if j != ids[0]]}
+    assert stability(changed, ids, alpha, beta, gamma) == graph._stability(changed, ids, alpha, beta, gamma)
+
+
+def test_a_graph_refused_is_refused_every_time_it_is_checked():
+    for _ in range(2):
+        with pytest.raises(GraphError, match="unknown UAV 7"):
+            stability({1: [7], 2: []}, [1, 2], 1.0, 1.0, 1.0)
+
+
 coefficients = st.complex_numbers(max_magnitude=50, allow_nan=False, allow_infinity=False).filter(
     lambda z: z == 0 or abs(z) > 1e-100)  # no subnormals: a complex division of them overflows
 
