@@ -442,6 +442,21 @@ def test_a_flight_cut_short_by_the_simulator_dying_says_so(tmp_path, ros_node):
 
 
 @pytest.mark.lockstep
+def test_a_flight_whose_bag_recorder_dies_stops_at_once_and_says_why(tmp_path, ros_node):
+    # a flight's results come from its bag: without the recorder the simulator waited its start timeout (600 s) for
+    # the recorder's subscriptions, or flew on unrecorded, and the results were read from whatever bag was there
+    fly, run_dir = start_fly(tmp_path, "--fail", "none", "--duration", "60")
+    wait_for_sim_time(ros_node, 3.0, 120, [fly])
+    kill_node(f"bag_recorder -a.* -o {run_dir}/bag")
+    killed_at = time.monotonic()
+    assert fly.wait(timeout_s=60) == 1, fly.log_tail(40)
+    assert time.monotonic() - killed_at < 30.0  # stopped, not flown to the end (60 s of flight: over 40 s here)
+    log = fly.log_text()
+    assert "the bag recorder exited (code -9) before the flight's end: stopping the flight" in log, log[-3000:]
+    assert f"error: no bag was written to {run_dir / 'bag'}" in log and "Traceback" not in log
+
+
+@pytest.mark.lockstep
 def test_two_flights_at_once_each_fly_their_own_domain_and_a_third_on_a_taken_one_is_refused(tmp_path):
     # ROS_DOMAIN_ID unset, as in a user's shell: each flight claims a free domain of its own
     unset = {"ROS_DOMAIN_ID": ""}

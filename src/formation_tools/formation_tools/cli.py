@@ -194,6 +194,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
         check_port_free(args.foxglove)
     mode = "realtime" if args.realtime else "lockstep"
     run_dir = args.out or results.default_run_dir(sc.name, mode, tags=results.run_tags(base, sc))
+    if (run_dir / "bag").exists():  # the recorder never overwrites a bag: it would exit, and the flight with it
+        raise ConfigError(f"--out {run_dir}: it holds a flight already (its bag, {run_dir / 'bag'}); allowed: a "
+                          "folder without a bag (remove that one, or give another --out); nothing was started")
     # the flight's own ROS domain, so that two flights, or a flight and a test run, never mix
     if args.domain is not None:
         domain, source = domains.check_domain(args.domain, "--domain"), "--domain"

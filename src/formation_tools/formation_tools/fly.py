@@ -503,6 +503,12 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
                 events.append(f"{f.kind}: {'SIGKILL' if f.kind == 'crash' else 'SIGSTOP'} to {name} (UAV {f.uav}'s "
                               f"agent) at t = {seen['t']:.2f} s")
             flight.check(say)
+            if flight.recorder is not None and not flight.recorder.running:
+                # nothing of the flight would be kept: stop it now (the simulator would wait its whole start
+                # timeout for the recorder's subscriptions, 600 s, then fly unrecorded)
+                say(f"fly: the bag recorder exited (code {flight.recorder.popen.returncode}) before the flight's end: "
+                    f"stopping the flight, whose results come from its bag; log {log_dir / 'bag_recorder.log'}")
+                break
             while events:
                 say(("\n" if tty else "") + f"fly: {events.pop(0)}")
             now = time.monotonic()

@@ -81,6 +81,17 @@ def test_an_override_is_checked_like_its_scenario_key_before_anything_starts(com
     assert not (tmp_path / "run").exists()
 
 
+def test_fly_into_a_folder_that_holds_a_flight_is_refused_before_anything_starts(tmp_path, capsys):
+    # the recorder never overwrites a bag: it exited at the start, the simulator waited its 600 s start timeout for
+    # it, flew unrecorded, and the results were the last flight's, read from the old bag
+    (tmp_path / "run" / "bag").mkdir(parents=True)
+    (tmp_path / "run" / "bag" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    assert cli.main(["fly", "--duration", "5", "--no-figures", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "\nerror: --out " in err and "holds a flight already" in err and "nothing was started" in err, err
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["bag"]  # no logs, no summary: nothing started
+
+
 def test_a_shortened_flight_leaves_out_the_failures_it_never_reaches(tmp_path, capsys):
     assert cli.main(["sim", "--duration", "100", "--no-figures", "--out", str(tmp_path / "r")]) == 0
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
