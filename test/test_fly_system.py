@@ -386,17 +386,26 @@ def kill_node(command_line: str) -> None:
     os.kill(int(victim[0]), signal.SIGKILL)
 
 
-@pytest.mark.lockstep
-def test_a_killed_agent_is_reported_and_isolated_and_the_others_re_form(tmp_path, ros_node):
-    fly, run_dir = start_fly(tmp_path, "--fail", "none", "--duration", "45")
-    wait_for_sim_time(ros_node, 8.0, 120, [fly])
-    kill_node(f"uav_agent --ros-args --params-file {run_dir}/params.yaml -r __ns:=/uav3")
+def fly_and_kill(tmp_path: Path, ros_node: TestNode, duration_s: float, at_s: float,
+                 command_line: str) -> tuple[int, str, Path, float]:
+    """A failure-free flight of ``duration_s`` whose process with ``command_line`` (``{run}``: its run folder) is
+    killed at sim time ``at_s``: the launcher's exit code and log, the run folder and how long the launcher ran
+    on after the kill [s]."""
+    fly, run_dir = start_fly(tmp_path, "--fail", "none", "--duration", f"{duration_s:g}")
+    wait_for_sim_time(ros_node, at_s, 120, [fly])
+    kill_node(command_line.format(run=run_dir))
     killed_at = time.monotonic()
     code = fly.wait(timeout_s=300)
-    log = fly.log_text()
+    return code, fly.log_text(), run_dir, time.monotonic() - killed_at
+
+
+@pytest.mark.lockstep
+def test_a_killed_agent_is_reported_and_isolated_and_the_others_re_form(tmp_path, ros_node):
+    code, log, run_dir, after_s = fly_and_kill(tmp_path, ros_node, 45, 8.0,
+                                               "uav_agent --ros-args --params-file {run}/params.yaml -r __ns:=/uav3")
     assert code != 0, "the launcher must report a node that died"
     assert "uav3/uav_agent died" in log
-    assert time.monotonic() - killed_at < 240  # the run did not hang
+    assert after_s < 240  # the run did not hang
     s = json.loads((run_dir / "summary.json").read_text())
     assert [(f["uav"], f["kind"]) for f in s["failures"]] == [(3, "stop")]  # held at zero command
     assert [d["uav"] for d in s["detections"]] == [3] and s["false_alarms"] == []
@@ -445,13 +454,9 @@ def test_a_flight_cut_short_by_the_simulator_dying_says_so(tmp_path, ros_node):
 def test_a_flight_whose_bag_recorder_dies_stops_at_once_and_says_why(tmp_path, ros_node):
     # a flight's results come from its bag: without the recorder the simulator waited its start timeout (600 s) for
     # the recorder's subscriptions, or flew on unrecorded, and the results were read from whatever bag was there
-    fly, run_dir = start_fly(tmp_path, "--fail", "none", "--duration", "60")
-    wait_for_sim_time(ros_node, 3.0, 120, [fly])
-    kill_node(f"bag_recorder -a.* -o {run_dir}/bag")
-    killed_at = time.monotonic()
-    assert fly.wait(timeout_s=60) == 1, fly.log_tail(40)
-    assert time.monotonic() - killed_at < 30.0  # stopped, not flown to the end (60 s of flight: over 40 s here)
-    log = fly.log_text()
+    code, log, run_dir, after_s = fly_and_kill(tmp_path, ros_node, 60, 3.0, "bag_recorder -a.* -o {run}/bag")
+    assert code == 1, log[-3000:]
+    assert after_s < 30.0  # stopped, not flown to the end (60 s of flight: over 40 s here)
     assert "the bag recorder exited (code -9) before the flight's end: stopping the flight" in log, log[-3000:]
     assert f"error: no bag was written to {run_dir / 'bag'}" in log and "Traceback" not in log
 
