@@ -84,19 +84,6 @@ def test_a_bridged_timer_restarts_only_after_a_dip_longer_than_the_bridge(flags,
     assert (p.update("a", False, len(flags) * dt + (bridge_steps + 1) * dt, bridge_steps * dt)) == 0.0
 
 
-@given(steps=st.lists(st.lists(st.tuples(st.integers(0, 4), st.booleans()), max_size=6), min_size=1, max_size=30),
-       repeat=st.booleans())
-def test_updating_each_key_at_once_keeps_the_timers_of_one_update_each(steps, repeat):
-    # several keys a step, some absent from a step, a key twice in one step, and a step given twice (the same time)
-    one, each = Persistence(), Persistence()
-    for k, flags in enumerate(steps):
-        now = k * 0.05
-        for _ in range(1 + repeat):
-            want = [one.update(("r", u), over, now) for u, over in flags]
-            assert each.update_each([("r", u) for u, _ in flags], [over for _, over in flags], now) == want
-        assert each._since == one._since and each._last == one._last
-
-
 def entries_for(over_owners, sets=EQ26, secs=5.0):
     return [IndexEntry(owner=o, members=m, value_m=1.0, normalised_m=1.0 if o in over_owners else 0.0,
                        threshold_m=0.5, over=o in over_owners, seconds_over_s=secs if o in over_owners else 0.0)

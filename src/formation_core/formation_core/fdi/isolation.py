@@ -54,26 +54,6 @@ class Persistence:
         del self._since[key], self._last[key]  # kept together (update, seed, reset)
         return 0.0
 
-    def update_each(self, keys: Sequence[Hashable], overs: Sequence[bool], now_s: float) -> list[float]:
-        """:meth:`update` of each key with its flag at ``now_s`` (no bridge), in order: the same timers and
-        results as one call each, in one loop (a monitor's ranging evidence: some 37 UAVs a step at 100 UAVs)."""
-        since, last = self._since, self._last
-        out = []
-        for key, over in zip(keys, overs):
-            if over:
-                last[key] = now_s
-                out.append(now_s - since.setdefault(key, now_s))
-                continue
-            start = since.get(key)
-            if start is None:
-                out.append(0.0)
-            elif now_s - last[key] <= _EPS:
-                out.append(now_s - start)
-            else:
-                del since[key], last[key]
-                out.append(0.0)
-        return out
-
     def reset(self, keep: Optional[Callable[[Hashable], bool]] = None) -> None:
         """Forget every timer (after a topology change), but those whose key ``keep`` says to keep."""
         for key in [k for k in self._since if keep is None or not keep(k)]:

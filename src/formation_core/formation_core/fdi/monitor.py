@@ -379,9 +379,8 @@ class MonitorCore:
         now_s, ask = due
         offsets = self.offsets.take(ask)
         thr = self.config.ranging_threshold_m
-        secs = self.persistence.update_each([("ranging", u) for u in offsets], [off >= thr for off in offsets.values()],
-                                            now_s)
-        self.ranging = {u: (off, s) for (u, off), s in zip(offsets.items(), secs)}
+        self.ranging = {u: (off, self.persistence.update(("ranging", u), off >= thr, now_s))
+                        for u, off in offsets.items()}
 
     def silent(self, now_s: float, judged: Optional[set[int]] = None) -> list[int]:
         """The UAVs of the graph absent from the broadcast for ``fdi.silence_s`` or more (a deadline on
