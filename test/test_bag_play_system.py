@@ -66,13 +66,15 @@ def test_bag_play_delivers_every_message_in_the_recorded_order(flight_bag, ros_n
     qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
     for t, ty in topics.items():
         ros_node.node.create_subscription(ty, t, lambda m, t=t: got[t].append(stamp_ns(m.header.stamp)), qos)
-    # --delay as ros2 bag play users give it: DDS discovery between two fresh processes usually takes
+    # --delay as ros2 bag play users give it: it counts from the player's publishers, made once the
+    # process has started and opened the bag. DDS discovery between two fresh processes usually takes
     # under 1 s here, but a lost first announcement is repeated only 3 s later, and a volatile
     # subscription misses what is published before it matched (seen: nothing received with 2 s).
     player = ros_process([sys.executable, "-m", "formation_tools.cli", "bag", "play", str(flight_bag),
                           "--topics", *topics, "--rate", "4", "--delay", "6", "--wait-for-all-acked", "10000"])
-    ros_node.spin_until(lambda: all(ros_node.node.count_publishers(t) > 0 for t in topics), 6,
-                        "the player's publishers before it plays", [player])
+    # the process's start comes before the delay: under the suite's load it took more than 6 s (CI)
+    ros_node.spin_until(lambda: all(ros_node.node.count_publishers(t) > 0 for t in topics), 60,
+                        "the player's publishers", [player])
     ros_node.spin_until(lambda: all(len(got[t]) >= len(expected[t]) for t in topics), 60,
                         f"every played message ({sum(map(len, expected.values()))})", [])
     assert player.wait(timeout_s=30) == 0
