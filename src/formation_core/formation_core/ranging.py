@@ -132,14 +132,17 @@ def solver():
     return linalg().lstsq
 
 
-_POTRF: list = []  #: LAPACK's dpotrf and dpotrs, once looked up
+_POTRF: list = []  #: LAPACK's dpotrf and dpotrs and BLAS's dsyrk, once looked up
 
 
 def cholesky_lapack():
-    """LAPACK's ``dpotrf`` and ``dpotrs`` for float64 (what ``scipy.linalg.cho_factor``/``cho_solve`` call)."""
+    """LAPACK's ``dpotrf`` and ``dpotrs`` for float64 (what ``scipy.linalg.cho_factor``/``cho_solve`` call) and
+    BLAS's ``dsyrk`` (``C + alpha A A^T``, the lower triangle)."""
     if not _POTRF:
-        _POTRF.extend(linalg().get_lapack_funcs(("potrf", "potrs"), (np.zeros((1, 1)),)))
-    return _POTRF[0], _POTRF[1]
+        sample = (np.zeros((1, 1)),)
+        _POTRF.extend(linalg().get_lapack_funcs(("potrf", "potrs"), sample))
+        _POTRF.append(linalg().get_blas_funcs("syrk", sample))
+    return _POTRF[0], _POTRF[1], _POTRF[2]
 
 
 def fix_offsets(ranges: Ranges, positions: Mapping[int, np.ndarray],
@@ -201,7 +204,7 @@ def _estimates(layout: "RangingLayout", used: np.ndarray, ja: np.ndarray, jb: np
 def _norms(layout: "RangingLayout", used: np.ndarray, found: np.ndarray) -> dict[int, float]:
     """Each ranged member's offset estimate [m] from the solution ``found`` over the ``used`` members."""
     if used is layout.used:  # the ranged members are the used ones, in order: ``found`` holds their (x, y)
-        return dict(zip((u for _k, u in layout.ranged), np.hypot(found[0::2], found[1::2]).tolist()))
+        return dict(zip(layout.ranged_ids, np.hypot(found[0::2], found[1::2]).tolist()))
     sol = np.zeros((len(layout.members), 2))
     sol[used] = found.reshape(-1, 2)
     norms = np.hypot(sol[:, 0], sol[:, 1]).tolist()
@@ -225,6 +228,7 @@ class RangingLayout:
         self.ia, self.ib = ia[inside], ib[inside]
         self.used = _used(len(self.members), self.ia, self.ib)
         self.ranged = [(k, u) for k, u in enumerate(self.members) if self.used[k]]
+        self.ranged_ids = [u for _k, u in self.ranged]
         self.ja, self.jb = _columns(self.used, self.ia, self.ib)
         self.n = int(self.used.sum())
         self.indices = normal_indices(self.ja, self.jb, self.n)
@@ -288,51 +292,112 @@ def least_norm_rigid(ja: np.ndarray, jb: np.ndarray, unit: np.ndarray, rhs: np.n
     n = len(xy)
     if n < 2:
         return None
-    # A^T A: the block (a, a) and (b, b) gain u u^T, the blocks (a, b) and (b, a) lose it
-    size = 2 * n
-    flat, cols = normal_indices(ja, jb, n) if indices is None else indices
-    uu = (unit[:, :, None] * unit[:, None, :]).reshape(-1, 4)        # per pair: uxx, uxy, uyx, uyy
-    normal = np.bincount(flat, weights=np.concatenate([uu, uu, -uu, -uu]).ravel(),
-                         minlength=size * size).reshape(size, size)
-    # A^T rhs: UAV a's columns gain -u rhs, b's +u rhs
-    push = unit * rhs[:, None]
-    rhs_n = np.bincount(cols, weights=np.concatenate([-push[:, 0], -push[:, 1], push[:, 0], push[:, 1]]),
-                        minlength=size)
-    return solve_rigid(normal, rhs_n, xy)
+    systems = _Systems([n], [ja], [jb], [normal_indices(ja, jb, n) if indices is None else indices])
+    x, ok = systems.solve(*systems.normal_equations(unit, rhs), np.asarray(xy, dtype=float), unit)
+    return x if ok[0] else None
 
 
-def solve_rigid(normal: np.ndarray, rhs_n: np.ndarray, xy: np.ndarray) -> Optional[np.ndarray]:
-    """:func:`least_norm_rigid` once ``A^T A`` (``normal``) and ``A^T rhs`` (``rhs_n``) are assembled, for the UAVs
-    at ``xy`` (``n >= 2``): one Cholesky factorisation with the null space fixed, and the checks that the ranges
-    hold the UAVs rigid; None when they do not."""
-    n = len(xy)
-    centred = xy - xy.sum(axis=0) / n  # xy.mean(axis=0), without its checks (the same sum and division)
-    null = np.zeros((2 * n, 3))
-    null[0::2, 0] = null[1::2, 1] = 1.0 / math.sqrt(n)
-    null[0::2, 2], null[1::2, 2] = -centred[:, 1], centred[:, 0]
-    spread = math.sqrt(float((centred * centred).sum()))
-    if spread < 1e-9:
-        return None
-    null[:, 2] /= spread
-    scale = float(normal.diagonal().max())
-    if not scale > 0:
-        return None
-    # LAPACK's potrf and potrs with the arguments scipy's cho_factor and cho_solve give them (the same numbers),
-    # without those wrappers' checks, a quarter of the solve at this size; the norms as numpy's (sqrt of x . x)
-    potrf, potrs = cholesky_lapack()
-    factor, info = potrf(normal + scale * (null @ null.T), lower=1, overwrite_a=0, clean=0)
-    if info != 0:  # > 0: not positive definite (cho_factor's LinAlgError)
-        return None
-    if float(factor.diagonal().min()) ** 2 < RIGID_TOLERANCE * scale:
-        return None
-    x, info = potrs(factor, rhs_n, lower=1, overwrite_b=0)
-    if info != 0:
-        return None
-    res = normal @ x - rhs_n
-    miss = math.sqrt(float(res.dot(res)))
-    if not miss <= RIGID_TOLERANCE * (scale * math.sqrt(float(x.dot(x))) + math.sqrt(float(rhs_n.dot(rhs_n)))):
-        return None
-    return x
+class _Systems:
+    """Ranging systems laid side by side in flat arrays (:func:`least_norm_rigid` for one, :class:`RangingBatch` for
+    a process's monitors): system ``i`` of ``n[i]`` UAVs has its ``A^T A`` at ``normal_base[i]`` (``2n x 2n``, row
+    after row), its ``A^T rhs`` and its solution at ``rhs_base[i]``, its UAVs' (x, y) at ``used_base[i]`` and its
+    pairs at ``pair_base[i]``.  Every sum of a system is made in the order it is made alone (``np.bincount`` adds a
+    bin's weights in the order they come, ``reduceat`` a segment's from its start), so each system's numbers are
+    the ones it gets alone, to the bit (a property test)."""
+
+    def __init__(self, n: Sequence[int], ja: Sequence[np.ndarray], jb: Sequence[np.ndarray],
+                 indices: Sequence[tuple[np.ndarray, np.ndarray]]):
+        self.n = np.asarray(n, dtype=int)
+        sizes = 2 * self.n
+        self.used_base = np.cumsum([0, *self.n])
+        self.pair_base = np.cumsum([0, *(len(a) for a in ja)])
+        self.normal_base = np.cumsum([0, *(sizes * sizes)])
+        self.rhs_base = np.cumsum([0, *sizes])
+        k = len(self.n)
+        nb, rb = self.normal_base, self.rhs_base
+
+        def joined(parts: list) -> np.ndarray:
+            return np.concatenate(parts) if parts else np.zeros(0, dtype=int)
+
+        # A^T A's terms and A^T rhs's in the order their weights are made for the pairs of all systems at once (each
+        # quarter, as normal_indices lays out one system's, for every system in turn): a bin still gets its terms
+        # in the order of the system alone
+        flat = [np.split(indices[i][0] + nb[i], 4) for i in range(k)]
+        cols = [np.split(indices[i][1] + rb[i], 4) for i in range(k)]
+        self.flat = joined([part[q] for q in range(4) for part in flat])
+        self.cols = joined([part[q] for q in range(4) for part in cols])
+        self.diag_at = joined([nb[i] + np.arange(sizes[i]) * (sizes[i] + 1) for i in range(k)])
+        self.xa = joined([rb[i] + 2 * np.asarray(ja[i]) for i in range(k)])  # x of each pair's a, then its y at + 1
+        self.xb = joined([rb[i] + 2 * np.asarray(jb[i]) for i in range(k)])
+        self.used_sys = np.repeat(np.arange(k), self.n)
+
+    def normal_equations(self, unit: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every system's ``A^T A`` and ``A^T rhs`` from its pairs' ``unit`` vectors and ``rhs``: the blocks (a, a)
+        and (b, b) gain ``u u^T``, the blocks (a, b) and (b, a) lose it, UAV a's columns gain ``-u rhs``, b's
+        ``+u rhs``; never the dense ``A``."""
+        ux, uy = unit[:, 0], unit[:, 1]
+        uu = np.empty((len(unit), 4))  # per pair: uxx, uxy, uyx, uyy
+        uu[:, 0], uu[:, 3] = ux * ux, uy * uy
+        uu[:, 1] = uu[:, 2] = ux * uy
+        uu = uu.ravel()
+        normals = np.bincount(self.flat, weights=np.concatenate([uu, uu, -uu, -uu]),
+                              minlength=int(self.normal_base[-1]))
+        return normals, self.transposed(unit, rhs)
+
+    def transposed(self, unit: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``A^T v`` of every system, for ``v`` one number per pair."""
+        px, py = unit[:, 0] * v, unit[:, 1] * v
+        return np.bincount(self.cols, weights=np.concatenate([-px, -py, px, py]), minlength=int(self.rhs_base[-1]))
+
+    def solve(self, normals: np.ndarray, rhs_ns: np.ndarray, xy: np.ndarray, unit: np.ndarray,
+              skip: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`least_norm_rigid` of every system (``n >= 2``) but the ``skip`` ones, from its normal equations
+        (:meth:`normal_equations`, overwritten) and its UAVs' ``xy``: the solutions, flat, and whether each is the
+        least-norm one (the ranges hold that system's UAVs rigid).  Per system three calls (BLAS's ``dsyrk``
+        adds ``s N N^T`` to the lower triangle, LAPACK's ``dpotrf`` and ``dpotrs`` factor and solve, in place);
+        the rest, the null spaces and the checks, is made for all at once."""
+        n, seg = self.n, self.rhs_base[:-1]
+        centred = xy - (np.add.reduceat(xy, self.used_base[:-1], axis=0) / n[:, None])[self.used_sys]
+        spread = np.sqrt(np.add.reduceat(centred[:, 0] * centred[:, 0] + centred[:, 1] * centred[:, 1],
+                                         self.used_base[:-1]))
+        # N: a common shift in x and in y, and a small common turn about the centroid, each of unit norm
+        null = np.zeros((len(rhs_ns), 3))
+        null[0::2, 0] = null[1::2, 1] = np.repeat(1.0 / np.sqrt(n), n)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            turn = centred / spread[self.used_sys][:, None]
+        null[0::2, 2], null[1::2, 2] = -turn[:, 1], turn[:, 0]
+        scales = np.maximum.reduceat(normals[self.diag_at], seg)
+        ok = (spread >= 1e-9) & (scales > 0)
+        if skip is not None:
+            ok &= ~skip
+        rhs_keep = rhs_ns.copy()
+        potrf, potrs, syrk = cholesky_lapack()
+        nb, rb = self.normal_base, self.rhs_base
+        for i in np.flatnonzero(ok).tolist():
+            size = 2 * int(n[i])
+            # the system's A^T A seen in column order (it is symmetric), so that the three work on it in place
+            a = normals[nb[i]:nb[i + 1]].reshape(size, size).T
+            m = syrk(float(scales[i]), null[rb[i]:rb[i + 1]], beta=1.0, c=a, lower=1, overwrite_c=1)
+            factor, info = potrf(m, lower=1, overwrite_a=1, clean=0)
+            if info != 0:  # > 0: not positive definite (cho_factor's LinAlgError)
+                ok[i] = False
+                continue
+            _x, info = potrs(factor, rhs_ns[rb[i]:rb[i + 1]], lower=1, overwrite_b=1)
+            ok[i] = info == 0
+        if not ok.any():
+            return rhs_ns, ok
+        x = rhs_ns  # each solved system's solution, where its A^T rhs was
+        # the ranges hold the UAVs rigid: no pivot of the factor (in place of A^T A) is small, and the solution
+        # satisfies the normal equations A^T A x = A^T rhs (A^T A x is made as A^T (A x), pair by pair)
+        pivots = np.minimum.reduceat(normals[self.diag_at], seg)
+        ax = unit[:, 0] * (x[self.xb] - x[self.xa]) + unit[:, 1] * (x[self.xb + 1] - x[self.xa + 1])
+        res = self.transposed(unit, ax) - rhs_keep
+        miss = np.sqrt(np.add.reduceat(res * res, seg))
+        size_x, size_rhs = np.sqrt(np.add.reduceat(x * x, seg)), np.sqrt(np.add.reduceat(rhs_keep * rhs_keep, seg))
+        with np.errstate(invalid="ignore"):
+            ok &= ~(pivots * pivots < RIGID_TOLERANCE * scales)
+            ok &= miss <= RIGID_TOLERANCE * (scales * size_x + size_rhs)
+        return x, ok
 
 
 class _Ask:
@@ -347,37 +412,20 @@ class _Ask:
 
 
 class RangingBatch:
-    """The integers that put several monitors' systems (their :class:`RangingLayout`) into one array each, so
-    that their ``A^T A`` and ``A^T rhs`` are summed by one ``np.bincount`` and their pairs' geometry by one numpy
-    call per quantity (:func:`offsets_together`).  A bin of ``np.bincount`` adds its weights in the order they
-    come, and the systems' bins are apart, so each system's sums are the ones it makes alone, to the bit."""
+    """The integers that put several monitors' systems (their :class:`RangingLayout`) side by side (:class:`_Systems`),
+    so that their ``A^T A`` and ``A^T rhs`` are summed by one ``np.bincount``, their pairs' geometry made by one
+    numpy call per quantity and their checks by one per quantity (:func:`offsets_together`); each system's numbers
+    are the ones it makes alone, to the bit."""
 
     def __init__(self, layouts: Sequence[RangingLayout]):
         self.layouts = tuple(layouts)
-        n_members = [len(lay.members) for lay in layouts]
-        n_pairs = [len(lay.pairs) for lay in layouts]
-        sizes = [2 * lay.n for lay in layouts]
-        self.member_base = np.cumsum([0, *n_members])
-        self.pair_base = np.cumsum([0, *n_pairs])
-        self.normal_base = np.cumsum([0, *(size * size for size in sizes)])
-        self.rhs_base = np.cumsum([0, *sizes])
+        self.member_base = np.cumsum([0, *(len(lay.members) for lay in layouts)])
         mb = self.member_base
         self.ia = np.concatenate([lay.ia + mb[i] for i, lay in enumerate(layouts)])
         self.ib = np.concatenate([lay.ib + mb[i] for i, lay in enumerate(layouts)])
-        self.flat = np.concatenate([lay.indices[0] + self.normal_base[i] for i, lay in enumerate(layouts)])
-        self.cols = np.concatenate([lay.indices[1] + self.rhs_base[i] for i, lay in enumerate(layouts)])
-        # each system's weights in least_norm_rigid's order, gathered from [uu, -uu] (the pairs' u u^T, 4 each)
-        # and from [-push_x, -push_y, push_x, push_y]
-        m = int(self.pair_base[-1])
-        uu_at, push_at = [], []
-        for i in range(len(layouts)):
-            p0, p1 = int(self.pair_base[i]), int(self.pair_base[i + 1])
-            at = np.arange(4 * p0, 4 * p1)
-            uu_at += [at, at, at + 4 * m, at + 4 * m]
-            pairs = np.arange(p0, p1)
-            push_at += [pairs, pairs + m, pairs + 2 * m, pairs + 3 * m]
-        self.uu_at = np.concatenate(uu_at) if uu_at else np.zeros(0, dtype=int)
-        self.push_at = np.concatenate(push_at) if push_at else np.zeros(0, dtype=int)
+        self.used_rows = np.concatenate([np.flatnonzero(lay.used) + mb[i] for i, lay in enumerate(layouts)])
+        self.systems = _Systems([lay.n for lay in layouts], [lay.ja for lay in layouts],
+                                [lay.jb for lay in layouts], [lay.indices for lay in layouts])
 
     def fits(self, layouts: Sequence[RangingLayout]) -> bool:
         return len(layouts) == len(self.layouts) and all(a is b for a, b in zip(layouts, self.layouts))
@@ -385,11 +433,12 @@ class RangingBatch:
 
 def offsets_together(asks: Sequence[_Ask], batch: Optional[RangingBatch] = None) -> RangingBatch:
     """:func:`fix_offsets` of every ask with a layout, its ``value`` set: the same numbers as each alone (a unit
-    test), with the pairs' geometry and the normal equations of all made in one numpy call each.  Returns the
-    batch of integers used (``batch`` when it still fits), for the next step's."""
+    test), with the pairs' geometry, the normal equations and their solutions' checks of all made in one numpy
+    call each.  Returns the batch of integers used (``batch`` when it still fits), for the next step's."""
     layouts = [a.layout for a in asks]
     if batch is None or not batch.fits(layouts):
         batch = RangingBatch(layouts)
+    systems = batch.systems
     # whole states gathered, then their (x, y): a slice per member cost twice as much (concatenate copies them)
     xy = np.concatenate([np.array([a.positions[u] for u in a.members], dtype=float)[:, :2] for a in asks])
     r = np.concatenate([a.ranges.arrays()[2][a.layout.pairs] for a in asks])
@@ -398,31 +447,20 @@ def offsets_together(asks: Sequence[_Ask], batch: Optional[RangingBatch] = None)
     with np.errstate(divide="ignore", invalid="ignore"):  # two fixes at one point: their system is solved apart
         unit = diff / dist[:, None]
     rhs = r - dist
-    uu = (unit[:, :, None] * unit[:, None, :]).reshape(-1, 4).ravel()
-    normals = np.bincount(batch.flat, weights=np.concatenate([uu, -uu])[batch.uu_at],
-                          minlength=int(batch.normal_base[-1]))
-    push = unit * rhs[:, None]
-    pushes = np.concatenate([-push[:, 0], -push[:, 1], push[:, 0], push[:, 1]])
-    rhs_ns = np.bincount(batch.cols, weights=pushes[batch.push_at], minlength=int(batch.rhs_base[-1]))
-    far = (dist >= 1e-9).tolist()
+    apart = np.minimum.reduceat(dist, systems.pair_base[:-1]) >= 1e-9  # every system has a pair
+    x, ok = systems.solve(*systems.normal_equations(unit, rhs), xy[batch.used_rows], unit, skip=~apart)
+    offsets = np.hypot(x[0::2], x[1::2]).tolist()  # each used member's, in order
     for i, a in enumerate(asks):
         lay = a.layout
-        p0, p1 = int(batch.pair_base[i]), int(batch.pair_base[i + 1])
-        m0 = int(batch.member_base[i])
-        mine = xy[m0:m0 + len(a.members)]
-        if not all(far[p0:p1]):  # two fixes at one point: that pair says nothing of their offsets
-            d, keep = dist[p0:p1], dist[p0:p1] >= 1e-9
-            a.value = _fix_offsets_kept(lay, mine, diff[p0:p1], d, keep, r[p0:p1])
-            continue
-        size = 2 * lay.n
-        found = None
-        if lay.n >= 2:
-            n0, c0 = int(batch.normal_base[i]), int(batch.rhs_base[i])
-            found = solve_rigid(normals[n0:n0 + size * size].reshape(size, size), rhs_ns[c0:c0 + size],
-                                mine[lay.used])
-        if found is None:
-            found = least_norm(lay.ja, lay.jb, unit[p0:p1], rhs[p0:p1], lay.n)
-        a.value = _norms(lay, lay.used, found)
+        p0, p1 = int(systems.pair_base[i]), int(systems.pair_base[i + 1])
+        if not apart[i]:  # two fixes at one point: that pair says nothing of their offsets
+            m0 = int(batch.member_base[i])
+            d = dist[p0:p1]
+            a.value = _fix_offsets_kept(lay, xy[m0:m0 + len(a.members)], diff[p0:p1], d, d >= 1e-9, r[p0:p1])
+        elif ok[i]:
+            a.value = dict(zip(lay.ranged_ids, offsets[int(systems.used_base[i]):int(systems.used_base[i + 1])]))
+        else:
+            a.value = _norms(lay, lay.used, least_norm(lay.ja, lay.jb, unit[p0:p1], rhs[p0:p1], lay.n))
     return batch
 
 
