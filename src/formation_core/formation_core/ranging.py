@@ -327,9 +327,12 @@ class _Systems:
         self.flat = joined([part[q] for q in range(4) for part in flat])
         self.cols = joined([part[q] for q in range(4) for part in cols])
         self.diag_at = joined([nb[i] + np.arange(sizes[i]) * (sizes[i] + 1) for i in range(k)])
-        self.xa = joined([rb[i] + 2 * np.asarray(ja[i]) for i in range(k)])  # x of each pair's a, then its y at + 1
-        self.xb = joined([rb[i] + 2 * np.asarray(jb[i]) for i in range(k)])
+        # each pair's a and b as rows of the solutions seen as (x, y) rows
+        self.ra = joined([self.used_base[i] + np.asarray(ja[i]) for i in range(k)])
+        self.rb = joined([self.used_base[i] + np.asarray(jb[i]) for i in range(k)])
         self.used_sys = np.repeat(np.arange(k), self.n)
+        self.starts, self.seg = self.used_base[:-1], self.rhs_base[:-1]
+        self.shift = np.repeat(1.0 / np.sqrt(self.n), self.n)  # a common shift of unit norm, per UAV
 
     def normal_equations(self, unit: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every system's ``A^T A`` and ``A^T rhs`` from its pairs' ``unit`` vectors and ``rhs``: the blocks (a, a)
@@ -356,45 +359,45 @@ class _Systems:
         least-norm one (the ranges hold that system's UAVs rigid).  Per system three calls (BLAS's ``dsyrk``
         adds ``s N N^T`` to the lower triangle, LAPACK's ``dpotrf`` and ``dpotrs`` factor and solve, in place);
         the rest, the null spaces and the checks, is made for all at once."""
-        n, seg = self.n, self.rhs_base[:-1]
-        centred = xy - (np.add.reduceat(xy, self.used_base[:-1], axis=0) / n[:, None])[self.used_sys]
-        spread = np.sqrt(np.add.reduceat(centred[:, 0] * centred[:, 0] + centred[:, 1] * centred[:, 1],
-                                         self.used_base[:-1]))
-        # N: a common shift in x and in y, and a small common turn about the centroid, each of unit norm
-        null = np.zeros((len(rhs_ns), 3))
-        null[0::2, 0] = null[1::2, 1] = np.repeat(1.0 / np.sqrt(n), n)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        n, seg, starts = self.n, self.seg, self.starts
+        with np.errstate(divide="ignore", invalid="ignore"):  # the skipped systems' numbers are not read
+            centred = xy - (np.add.reduceat(xy, starts, axis=0) / n[:, None])[self.used_sys]
+            squared = centred * centred
+            spread = np.sqrt(np.add.reduceat(squared[:, 0] + squared[:, 1], starts))
+            # N: a common shift in x and in y, and a small common turn about the centroid, each of unit norm
+            null = np.zeros((len(rhs_ns), 3))
+            null[0::2, 0] = null[1::2, 1] = self.shift
             turn = centred / spread[self.used_sys][:, None]
-        null[0::2, 2], null[1::2, 2] = -turn[:, 1], turn[:, 0]
-        scales = np.maximum.reduceat(normals[self.diag_at], seg)
-        ok = (spread >= 1e-9) & (scales > 0)
-        if skip is not None:
-            ok &= ~skip
-        rhs_keep = rhs_ns.copy()
-        potrf, potrs, syrk = cholesky_lapack()
-        nb, rb = self.normal_base, self.rhs_base
-        for i in np.flatnonzero(ok).tolist():
-            size = 2 * int(n[i])
-            # the system's A^T A seen in column order (it is symmetric), so that the three work on it in place
-            a = normals[nb[i]:nb[i + 1]].reshape(size, size).T
-            m = syrk(float(scales[i]), null[rb[i]:rb[i + 1]], beta=1.0, c=a, lower=1, overwrite_c=1)
-            factor, info = potrf(m, lower=1, overwrite_a=1, clean=0)
-            if info != 0:  # > 0: not positive definite (cho_factor's LinAlgError)
-                ok[i] = False
-                continue
-            _x, info = potrs(factor, rhs_ns[rb[i]:rb[i + 1]], lower=1, overwrite_b=1)
-            ok[i] = info == 0
-        if not ok.any():
-            return rhs_ns, ok
-        x = rhs_ns  # each solved system's solution, where its A^T rhs was
-        # the ranges hold the UAVs rigid: no pivot of the factor (in place of A^T A) is small, and the solution
-        # satisfies the normal equations A^T A x = A^T rhs (A^T A x is made as A^T (A x), pair by pair)
-        pivots = np.minimum.reduceat(normals[self.diag_at], seg)
-        ax = unit[:, 0] * (x[self.xb] - x[self.xa]) + unit[:, 1] * (x[self.xb + 1] - x[self.xa + 1])
-        res = self.transposed(unit, ax) - rhs_keep
-        miss = np.sqrt(np.add.reduceat(res * res, seg))
-        size_x, size_rhs = np.sqrt(np.add.reduceat(x * x, seg)), np.sqrt(np.add.reduceat(rhs_keep * rhs_keep, seg))
-        with np.errstate(invalid="ignore"):
+            null[0::2, 2], null[1::2, 2] = -turn[:, 1], turn[:, 0]
+            scales = np.maximum.reduceat(normals[self.diag_at], seg)
+            ok = (spread >= 1e-9) & (scales > 0)
+            if skip is not None:
+                ok &= ~skip
+            rhs_keep = rhs_ns.copy()
+            potrf, potrs, syrk = cholesky_lapack()
+            nb, rb = self.normal_base, self.rhs_base
+            for i in np.flatnonzero(ok).tolist():
+                size = 2 * int(n[i])
+                # the system's A^T A seen in column order (it is symmetric), so that the three work on it in place
+                a = normals[nb[i]:nb[i + 1]].reshape(size, size).T
+                m = syrk(float(scales[i]), null[rb[i]:rb[i + 1]], beta=1.0, c=a, lower=1, overwrite_c=1)
+                factor, info = potrf(m, lower=1, overwrite_a=1, clean=0)
+                if info != 0:  # > 0: not positive definite (cho_factor's LinAlgError)
+                    ok[i] = False
+                    continue
+                _x, info = potrs(factor, rhs_ns[rb[i]:rb[i + 1]], lower=1, overwrite_b=1)
+                ok[i] = info == 0
+            if not ok.any():
+                return rhs_ns, ok
+            x = rhs_ns  # each solved system's solution, where its A^T rhs was
+            # the ranges hold the UAVs rigid: no pivot of the factor (in place of A^T A) is small, and the solution
+            # satisfies the normal equations A^T A x = A^T rhs (A^T A x is made as A^T (A x), pair by pair)
+            pivots = np.minimum.reduceat(normals[self.diag_at], seg)
+            rows = x.reshape(-1, 2)
+            moved = unit * (rows[self.rb] - rows[self.ra])
+            res = self.transposed(unit, moved[:, 0] + moved[:, 1]) - rhs_keep
+            sums = np.add.reduceat(np.stack([res * res, x * x, rhs_keep * rhs_keep]), seg, axis=1)
+            miss, size_x, size_rhs = np.sqrt(sums)
             ok &= ~(pivots * pivots < RIGID_TOLERANCE * scales)
             ok &= miss <= RIGID_TOLERANCE * (scales * size_x + size_rhs)
         return x, ok

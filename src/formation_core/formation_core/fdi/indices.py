@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -37,9 +37,10 @@ METHODS = ("paper", "residual", "conformance")
 CALIBRATED = ("paper", "residual")
 
 
-@dataclass(frozen=True)
-class IndexEntry:
-    """One index as shared between monitors (one ``formation_msgs/FdiIndex``)."""
+class IndexEntry(NamedTuple):
+    """One index as shared between monitors (one ``formation_msgs/FdiIndex``).  A named tuple, not a frozen
+    dataclass: a pod of 50 monitors makes about 500 a step (its own and its peer pod's), and a frozen
+    dataclass costs about four times as much to make."""
 
     owner: int
     members: tuple[int, ...]
