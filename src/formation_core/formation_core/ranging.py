@@ -452,7 +452,6 @@ def offsets_together(asks: Sequence[_Ask], batch: Optional[RangingBatch] = None)
     rhs = r - dist
     apart = np.minimum.reduceat(dist, systems.pair_base[:-1]) >= 1e-9  # every system has a pair
     x, ok = systems.solve(*systems.normal_equations(unit, rhs), xy[batch.used_rows], unit, skip=~apart)
-    offsets = np.hypot(x[0::2], x[1::2]).tolist()  # each used member's, in order
     for i, a in enumerate(asks):
         lay = a.layout
         p0, p1 = int(systems.pair_base[i]), int(systems.pair_base[i + 1])
@@ -461,7 +460,7 @@ def offsets_together(asks: Sequence[_Ask], batch: Optional[RangingBatch] = None)
             d = dist[p0:p1]
             a.value = _fix_offsets_kept(lay, xy[m0:m0 + len(a.members)], diff[p0:p1], d, d >= 1e-9, r[p0:p1])
         elif ok[i]:
-            a.value = dict(zip(lay.ranged_ids, offsets[int(systems.used_base[i]):int(systems.used_base[i + 1])]))
+            a.value = _norms(lay, lay.used, x[int(systems.rhs_base[i]):int(systems.rhs_base[i + 1])])
         else:
             a.value = _norms(lay, lay.used, least_norm(lay.ja, lay.jb, unit[p0:p1], rhs[p0:p1], lay.n))
     return batch
