@@ -296,6 +296,7 @@ def test_a_recorder_whose_dds_teardown_hangs_has_closed_its_bag_first(ros_node, 
     import os
 
     from formation_ros.node import TEARDOWN_TIMEOUT_MARK
+    from formation_ros.teardown import FORCED_EXIT_CODE
     from formation_tools.bags.record import BAG_CLOSED, RECORDER_TEARDOWN_S
 
     bag_dir = tmp_path / "hung"
@@ -311,7 +312,8 @@ def test_a_recorder_whose_dds_teardown_hangs_has_closed_its_bag_first(ros_node, 
     t0 = time.monotonic()
     code = rec.stop(sigint_timeout_s=RECORDER_TEARDOWN_S + 20.0)
     log = rec.log_text()
-    assert code == 1 and TEARDOWN_TIMEOUT_MARK in log and BAG_CLOSED in log, log[-3000:]
+    # its bag was closed: a forced end (the alarm's code), not a crash's exit 1
+    assert code == FORCED_EXIT_CODE and TEARDOWN_TIMEOUT_MARK in log and BAG_CLOSED in log, (code, log[-3000:])
     assert time.monotonic() - t0 < RECORDER_TEARDOWN_S + 10.0  # bounded, not the 600 s hang
     assert [m.data for _, _, _, m in read_messages(bag_dir, topics=[CHATTER])] == [f"m{i}" for i in range(10)]
 

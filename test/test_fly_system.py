@@ -451,6 +451,27 @@ def test_a_flight_cut_short_by_the_simulator_dying_says_so(tmp_path, ros_node):
 
 
 @pytest.mark.lockstep
+def test_a_flight_whose_nodes_all_pass_their_teardown_limit_is_complete_with_each_reported_forced(tmp_path):
+    """In a clean-clone run a simulator ended its flight, then passed its 1 s teardown limit under load; the limit's
+    exit 1 looked like a crash and ``fly`` called the flight NOT COMPLETE (2026-12-24). A teardown that passes its
+    limit after a finished run now ends with a code of its own: here every node's teardown hangs (a test hook,
+    FORMATION_TEARDOWN_HANG_S), the simulator's too, before ``fly`` has stopped anything."""
+    from formation_ros.node import TEARDOWN_TIMEOUT_MARK
+
+    fly, run_dir = start_fly(tmp_path, "--fail", "2@1", "--duration", "4", env={"FORMATION_TEARDOWN_HANG_S": "60"})
+    assert fly.wait(timeout_s=300) == 0, fly.log_tail(40)
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["completed"] is True and not s["stop_reason"] and s["duration_s"] == 4.0, s
+    nodes = [names.SIM_NODE, *(f(u) for f in (names.agent_name, names.monitor_name) for u in range(1, 7))]
+    assert sorted(s["shutdown"]["forced"]) == sorted(nodes) and s["shutdown"]["killed"] == [], s["shutdown"]
+    assert "died" not in fly.log_text() and "NOT COMPLETE" not in fly.log_text(), fly.log_tail(40)
+    assert f"fly: warning: {names.SIM_NODE} took over its time limit to tear down" in fly.log_text()
+    for name in nodes:  # each one's stacks are in its log, and no crash
+        text = (run_dir / "logs" / f"{name.replace('/', '_')}.log").read_text(errors="replace")
+        assert TEARDOWN_TIMEOUT_MARK in text and "Traceback" not in text, f"{name}:\n{text[-2000:]}"
+
+
+@pytest.mark.lockstep
 def test_a_flight_whose_bag_recorder_dies_stops_at_once_and_says_why(tmp_path, ros_node):
     # a flight's results come from its bag: without the recorder the simulator waited its start timeout (600 s) for
     # the recorder's subscriptions, or flew on unrecorded, and the results were read from whatever bag was there

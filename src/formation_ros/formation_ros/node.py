@@ -35,7 +35,7 @@ from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
 from formation_core.reference import step_index
 from formation_msgs.msg import FdiIndexArray, LockstepAck
 from formation_ros import conversions as cv
-from formation_ros import podlink, qos, shared
+from formation_ros import podlink, qos, shared, teardown
 from formation_ros.names import (
     CMD_VEL,
     DIAGNOSTICS,
@@ -59,12 +59,15 @@ STOP_POLL_S = 0.1
 #: delivered when sent, through shared memory on one host; an acknowledgement waits for the writer's
 #: next heartbeat, up to ~1.5 s, which is not worth waiting for) ...
 FLUSH_AT_STOP_S = 0.2
-#: ... and at most this long to destroy the node and shut down (then stacks to the log, exit 1) [s];
+#: ... and at most this long to destroy the node and shut down (then stacks to the log, and the process ends
+#: as formation_ros.teardown says: forced after a finished run, exit 1 after an error) [s];
 #: FORMATION_TEARDOWN_LIMIT_S sets another (to catch a hang with FORMATION_HANG_PROBE_S, docs/design.md)
 TEARDOWN_LIMIT_S = float(os.environ.get("FORMATION_TEARDOWN_LIMIT_S", "1.0"))
 TEARDOWN_PER_NODE_S = 0.05  #: and this for every other node of the process [s] (teardown_limit_s)
-#: the first line faulthandler writes when the teardown limit fired (the launcher looks for it)
-TEARDOWN_TIMEOUT_MARK = "Timeout ("
+#: the first line faulthandler writes when the teardown limit fired
+TEARDOWN_TIMEOUT_MARK = teardown.TIMEOUT_MARK
+#: a test hook: the teardown of a run that ended well first sleeps this long [s] (a hung teardown, on demand)
+TEARDOWN_HANG_S = float(os.environ.get("FORMATION_TEARDOWN_HANG_S", "0"))
 
 #: set by SIGINT or SIGTERM (run_node's handlers): the node stops spinning and shuts down
 _stop = threading.Event()
@@ -640,7 +643,9 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
     (docs/design.md, "Shutdown").  Here SIGINT and SIGTERM only set a flag; the spin sees it within
     :data:`STOP_POLL_S`, and the node delivers its last samples, is destroyed and then the context
     shut down.  The whole teardown is bounded: past :func:`teardown_limit_s` faulthandler writes every
-    thread's stack to the log and exits 1, so a hang says where and never outlives the flight.
+    thread's stack to the log, so a hang says where and never outlives the flight, and the process ends
+    (:mod:`formation_ros.teardown`): after a run that ended well with
+    :data:`~formation_ros.teardown.FORCED_EXIT_CODE` (its work was done; ``fly`` warns), after an error with 1.
     A bad parameter exits 2 with its message.  A process of several nodes (a pod), or one that stops on
     an error (exit 2, or a node's ``SystemExit`` such as the simulator's 3), is not destroyed
     node by node: once its samples are delivered it shuts the context down and leaves
@@ -730,7 +735,9 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
         deadline = time.monotonic() + FLUSH_AT_STOP_S
         for node in nodes:
             node.flush(max(0.0, deadline - time.monotonic()))
-        faulthandler.dump_traceback_later(teardown_limit_s(len(nodes)), exit=True)
+        teardown.arm(teardown_limit_s(len(nodes)), "forced" if code == 0 else "error")
+        if code == 0 and TEARDOWN_HANG_S > 0:
+            time.sleep(TEARDOWN_HANG_S)
         if code is not None and (len(nodes) > 1 or code != 0):
             # a pod: its samples are delivered (flushed above); destroying its thousands of entities one by
             # one republishes the participant's whole entity list each time (16 s and more for 100 nodes),
@@ -744,7 +751,7 @@ def run_node(make_node: Callable[[], FormationNode] | Sequence[Callable[[], Form
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
-        faulthandler.cancel_dump_traceback_later()
+        teardown.disarm()
 
 
 def share_clock(nodes: Sequence[Node]) -> int:

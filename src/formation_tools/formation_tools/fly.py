@@ -39,11 +39,11 @@ from formation_ros.node import (
     RELEASE_ENV,
     TEARDOWN_LIMIT_S,
     TEARDOWN_PER_NODE_S,
-    TEARDOWN_TIMEOUT_MARK,
     make_executor,
     teardown_limit_s,
 )
 from formation_ros.params import parameter_file, write_parameter_file
+from formation_ros.teardown import FORCED_EXIT_CODE
 from formation_tools.bags.record import BAG_CLOSED
 from formation_tools.foxglove_bridge import start_bridge
 from formation_tools.netns import SIM_HOST, Hosts
@@ -120,12 +120,24 @@ class Flight:
             if name in self.died or proc.running:
                 continue
             code = proc.popen.returncode
+            if name == names.SIM_NODE and code == FORCED_EXIT_CODE:  # it ended its flight, then its teardown hung
+                self.note_forced(name, report)
+                continue
             if name == names.SIM_NODE and code == 0:
                 continue
             if self.injected.get(name, ("",))[0] == "crash" and code == -signal.SIGKILL:
                 continue  # the crash we caused, not a node dying
             self.died[name] = code
             report(f"fly: {name} died (exit code {code}); log {proc.log_path}")
+
+    def note_forced(self, name: str, report) -> None:
+        """``name`` ended its work, then passed its teardown limit (formation_ros.teardown): a warning."""
+        if name in self.forced:
+            return
+        self.forced.append(name)
+        report(f"fly: warning: {name} took over its time limit to tear down ({TEARDOWN_LIMIT_S:g} s, and "
+               f"{TEARDOWN_PER_NODE_S:g} s more for each node past the first) and was stopped by it; its "
+               f"stacks are at the end of {self.processes[name].log_path}")
 
     def stop_all(self, patience_s: float = 10.0) -> dict[str, int]:
         """SIGINT to every node at once; watch them all exit for ``patience_s`` (noting how long each
@@ -556,11 +568,8 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             continue
         if flight.injected.get(name, ("",))[0] == "crash":  # killed by --fail UAV@TIME:crash, on purpose
             continue
-        if code == 1 and name in flight.processes and TEARDOWN_TIMEOUT_MARK in flight.processes[name].log_tail(60):
-            flight.forced.append(name)
-            say(f"fly: warning: {name} took over its time limit to tear down ({TEARDOWN_LIMIT_S:g} s, and "
-                f"{TEARDOWN_PER_NODE_S:g} s more for each node past the first) and was stopped by it; its "
-                f"stacks are at the end of {flight.processes[name].log_path}")
+        if code == FORCED_EXIT_CODE and name not in flight.died:
+            flight.note_forced(name, say)
         elif code == -9 and name not in flight.died and name != "bag_recorder":
             flight.hung.append(name)
             say(f"fly: warning: {name} did not stop on SIGINT or SIGTERM and was killed; its Python "
@@ -574,11 +583,12 @@ def fly(sc: Scenario, mode: str, run_dir: Path, progress: bool = True, domain_id
             f"log {log_dir / 'foxglove_bridge.log'}")
     if codes.get("bag_recorder") not in (0, None):
         log = flight.recorder.log_tail(200) if flight.recorder is not None else ""
-        if BAG_CLOSED in log and codes["bag_recorder"] in (1, -9):
+        if BAG_CLOSED in log and codes["bag_recorder"] in (FORCED_EXIT_CODE, -9):
             # its bag was complete before DDS's teardown hung: a warning, as for a node's
-            (flight.forced if codes["bag_recorder"] == 1 else flight.hung).append("bag_recorder")
+            forced = codes["bag_recorder"] == FORCED_EXIT_CODE
+            (flight.forced if forced else flight.hung).append("bag_recorder")
             say(f"fly: warning: the bag recorder closed its bag, then hung in its DDS teardown and was "
-                f"{'stopped by its time limit' if codes['bag_recorder'] == 1 else 'killed'}; its stacks are at the "
+                f"{'stopped by its time limit' if forced else 'killed'}; its stacks are at the "
                 f"end of {log_dir / 'bag_recorder.log'}")
         else:
             flight.died["bag_recorder"] = codes["bag_recorder"]

@@ -11,8 +11,6 @@ is read from pipes, so a chatty node can never block.
 from __future__ import annotations
 
 import contextlib
-import faulthandler
-import io
 import os
 import shutil
 import signal
@@ -23,38 +21,22 @@ import time
 from pathlib import Path
 from typing import Sequence
 
+from formation_ros import teardown
+
 #: True where the command run is the process itself (``python -m formation_tools.cli``, what
 #: ``scripts/formation`` runs); False where a caller runs it in its own process (a test calling ``cli.main``)
 COMMAND_IS_PROCESS = False
 
 
-def _fault_stream():
-    """The stream faulthandler can write to: ``sys.stderr`` where it is a file, else the process's own
-    stderr (pytest's ``capsys`` and a caller's ``StringIO`` have no file descriptor, and faulthandler
-    raised ``io.UnsupportedOperation`` on them: CI, 2026-12-21), else none."""
-    for stream in (sys.stderr, sys.__stderr__):
-        try:
-            if stream is not None and stream.fileno() >= 0:
-                return stream
-        except (AttributeError, ValueError, OSError, io.UnsupportedOperation):
-            continue
-    return None
-
-
 @contextlib.contextmanager
-def stacks_after(seconds: float, *, exit: bool):
+def stacks_after(seconds: float, *, exit: bool, forced: bool = False):
     """Bound a teardown that once never came back (rclpy's, in CI): past ``seconds`` faulthandler writes
-    every thread's stack to stderr, and with ``exit`` ends the process (exit 1).  Where no stream has a file
-    descriptor it only runs the body: arming the watch must never stop the teardown it watches."""
-    stream = _fault_stream()
-    if stream is None:
+    every thread's stack to stderr, and with ``exit`` ends the process: exit 1, or, ``forced`` (its work
+    was done, as a recorder's once its bag is closed), :data:`formation_ros.teardown.FORCED_EXIT_CODE`.
+    Where no stream has a file descriptor it only runs the body: arming the watch must never stop the
+    teardown it watches (formation_ros.teardown)."""
+    with teardown.bounded(seconds, ("forced" if forced else "error") if exit else None):
         yield
-        return
-    faulthandler.dump_traceback_later(seconds, exit=exit, file=stream)
-    try:
-        yield
-    finally:
-        faulthandler.cancel_dump_traceback_later()
 
 
 class CtrlC:

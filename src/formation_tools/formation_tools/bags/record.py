@@ -423,8 +423,8 @@ def record_main(argv: Optional[Sequence[str]] = None, prog: str = "bag_recorder"
                 executor.remove_node(recorder)
                 recorder.close()  # the bag: summary + metadata.yaml, before any DDS teardown
                 # the rest is DDS's: bounded as a node's teardown is (formation_ros.node.teardown_limit_s), the
-                # stacks to the log if it passes the limit; the bag is safe either way
-                with stacks_after(teardown_limit_s(1) + RECORDER_TEARDOWN_S, exit=True):
+                # stacks to the log if it passes the limit, then the forced exit (the bag is safe either way)
+                with stacks_after(teardown_limit_s(1) + RECORDER_TEARDOWN_S, exit=True, forced=True):
                     time.sleep(float(os.environ.get("FORMATION_RECORDER_TEARDOWN_HANG_S", "0")))  # tests: a hang
                     recorder.destroy_node()
                     executor.shutdown()
