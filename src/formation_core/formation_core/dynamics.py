@@ -223,6 +223,30 @@ class Failure:
         return Failure(self.uav, self.time_s, "stop") if self.spec.process else self
 
 
+def _rates(s: np.ndarray, c: np.ndarray, lags: np.ndarray, wind: Optional[np.ndarray], out: np.ndarray) -> np.ndarray:
+    """Eq. 1 on the components ``s`` (5, n), one contiguous row each, into ``out`` (5, n), under the
+    commands ``c`` (2, n) with the lags ``lags`` (2, n: ``alpha_v`` and ``alpha_w`` in every column): the one
+    implementation of the model, which :func:`derivative` and :func:`rk4_steps` call.  Rows that share an
+    operation share its call (the two lags), each element's arithmetic that of its row alone."""
+    v = s[3]
+    np.cos(s[2], out=out[0])
+    out[0] *= v
+    np.sin(s[2], out=out[1])
+    out[1] *= v
+    if wind is not None:
+        out[0] += wind[0]
+        out[1] += wind[1]
+    out[2] = s[4]
+    rates = out[3:]
+    np.subtract(c, s[3:], out=rates)
+    rates /= lags
+    return out
+
+
+def _lags(params: VehicleParams, n: int) -> np.ndarray:
+    return np.repeat(np.array([[params.alpha_v_s], [params.alpha_w_s]]), n, axis=1)
+
+
 def derivative(states: np.ndarray, commands: np.ndarray, params: VehicleParams,
                wind: Optional[np.ndarray] = None) -> np.ndarray:
     """Eq. 1 for every row of ``states`` (n, 5) under ``commands`` (n, 2).
@@ -230,27 +254,52 @@ def derivative(states: np.ndarray, commands: np.ndarray, params: VehicleParams,
     ``v`` is the speed through the air along the heading; ``wind`` (2,) [m/s], the air's velocity
     over the ground, adds to the ground velocity (``None``: still air, Eq. 1 as the paper writes it).
     """
-    psi, v, w = states[:, 2], states[:, 3], states[:, 4]
-    out = np.empty_like(states)
-    out[:, 0] = v * np.cos(psi)
-    out[:, 1] = v * np.sin(psi)
-    if wind is not None:
-        out[:, 0] += wind[0]
-        out[:, 1] += wind[1]
-    out[:, 2] = w
-    out[:, 3] = (commands[:, 0] - v) / params.alpha_v_s
-    out[:, 4] = (commands[:, 1] - w) / params.alpha_w_s
-    return out
+    s = np.array(states, dtype=float).T.copy()
+    c = np.array(commands, dtype=float).T.copy()
+    return _rates(s, c, _lags(params, s.shape[1]), wind, np.empty_like(s)).T.copy()
+
+
+def rk4_steps(states: np.ndarray, commands: np.ndarray, dt_s: float, steps: int, params: VehicleParams,
+              wind: Optional[np.ndarray] = None) -> np.ndarray:
+    """``steps`` classical Runge-Kutta steps of ``dt_s`` of Eq. 1 for every row of ``states`` (n, 5), with
+    the commands (n, 2) (and the wind) held constant; returns the new states (n, 5).
+
+    The rows are integrated as components, each contiguous, in buffers made once: the arithmetic of
+    every element is the textbook step's, ``s + (dt/6) (k1 + 2 k2 + 2 k3 + k4)`` with its stages at
+    ``s + (dt/2) k``, operation for operation, so the numbers are those of one step at a time (a third
+    of the simulation's time was numpy's temporaries of that form, docs/design.md, "Speed")."""
+    s = np.array(states, dtype=float).T.copy()
+    c = np.array(commands, dtype=float).T.copy()
+    lags = _lags(params, s.shape[1])
+    k1, k2, k3, k4, y = (np.empty_like(s) for _ in range(5))
+    # the step's constants as 0-d arrays: the same float64 products as with Python floats, at two thirds
+    # of a Python float's cost per call
+    half, full, sixth, two = (np.array(x) for x in (0.5 * dt_s, dt_s, dt_s / 6.0, 2.0))
+    for _ in range(int(steps)):
+        _rates(s, c, lags, wind, k1)
+        np.multiply(k1, half, out=y)
+        y += s
+        _rates(y, c, lags, wind, k2)
+        np.multiply(k2, half, out=y)
+        y += s
+        _rates(y, c, lags, wind, k3)
+        np.multiply(k3, full, out=y)
+        y += s
+        _rates(y, c, lags, wind, k4)
+        np.multiply(k2, two, out=y)  # ((k1 + 2 k2) + 2 k3) + k4, as the textbook's expression sums
+        y += k1
+        k3 *= two
+        y += k3
+        y += k4
+        y *= sixth
+        s += y
+    return s.T.copy()
 
 
 def rk4_step(states: np.ndarray, commands: np.ndarray, dt_s: float, params: VehicleParams,
              wind: Optional[np.ndarray] = None) -> np.ndarray:
     """One classical Runge-Kutta step of Eq. 1 with the command (and the wind) held constant."""
-    k1 = derivative(states, commands, params, wind)
-    k2 = derivative(states + 0.5 * dt_s * k1, commands, params, wind)
-    k3 = derivative(states + 0.5 * dt_s * k2, commands, params, wind)
-    k4 = derivative(states + dt_s * k3, commands, params, wind)
-    return states + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return rk4_steps(states, commands, dt_s, 1, params, wind)
 
 
 class World:
@@ -316,9 +365,7 @@ class World:
         """Advance from ``t_s`` by ``dt_s`` with ``commands`` held; returns the new states."""
         u = self.applied(t_s, commands)
         wind = None if self.wind is None else self.wind.at(step_index(t_s, self.wind.dt_s))
-        h = dt_s / substeps
-        for _ in range(substeps):
-            self.states = rk4_step(self.states, u, h, self.vehicle, wind)
+        self.states = rk4_steps(self.states, u, dt_s / substeps, substeps, self.vehicle, wind)
         self.last_applied = u
         return self.states
 

@@ -7,7 +7,16 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from formation_core.dynamics import Failure, VehicleParams, World, derivative, initial_states, observe, rk4_step
+from formation_core.dynamics import (
+    Failure,
+    VehicleParams,
+    World,
+    derivative,
+    initial_states,
+    observe,
+    rk4_step,
+    rk4_steps,
+)
 from formation_core.linearisation import output_point
 from formation_core.reference import step_time
 
@@ -32,6 +41,55 @@ def test_steady_straight_flight_moves_at_v_along_the_heading(v, psi):
     for _ in range(20):
         out = rk4_step(out, np.array([[v, 0.0]]), 0.05, P)
     assert np.allclose(out[0, :2], [1 + v * math.cos(psi), 2 + v * math.sin(psi)], atol=1e-9)
+
+
+def textbook_rk4(states, commands, dt_s, wind=None):
+    """The classical step as one writes it, on ``derivative``'s rates (n, 5)."""
+    k1 = derivative(states, commands, P, wind)
+    k2 = derivative(states + 0.5 * dt_s * k1, commands, P, wind)
+    k3 = derivative(states + 0.5 * dt_s * k2, commands, P, wind)
+    k4 = derivative(states + dt_s * k3, commands, P, wind)
+    return states + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+finite = st.floats(-50, 50, allow_nan=False)
+
+
+@given(st.lists(st.tuples(*[finite] * 7), min_size=1, max_size=40), st.integers(1, 5), st.booleans(),
+       st.tuples(finite, finite), st.integers(0, 39))
+def test_rk4_steps_are_the_textbook_steps_to_the_bit_whatever_rows_fly_together(rows, steps, windy, wind, cut):
+    """``rk4_steps`` integrates in buffers, component by component: every element's arithmetic must still be the
+    textbook step's (the monitors' predictions and the simulator must agree to the bit), and a row's numbers must
+    not depend on the rows flown with it (a pool flies many monitors' predictions at once)."""
+    x = np.array([r[:5] for r in rows])
+    u = np.array([r[5:] for r in rows])
+    w = np.array(wind) if windy else None
+    expected = x
+    for _ in range(steps):
+        expected = textbook_rk4(expected, u, 0.0125, w)
+    got = rk4_steps(x, u, 0.0125, steps, P, w)
+    assert got.shape == x.shape and np.array_equal(got, expected)
+    cut = min(cut, len(x) - 1)
+    alone = [rk4_steps(x[:cut + 1], u[:cut + 1], 0.0125, steps, P, w), rk4_steps(x[cut + 1:], u[cut + 1:], 0.0125,
+                                                                                steps, P, w)]
+    assert np.array_equal(np.concatenate(alone), got)
+    assert np.array_equal(rk4_step(x, u, 0.0125, P, w), textbook_rk4(x, u, 0.0125, w))
+
+
+@given(st.lists(st.tuples(*[finite] * 7), min_size=1, max_size=20), st.tuples(finite, finite))
+def test_the_rates_are_eq1_written_column_by_column_to_the_bit(rows, wind):
+    x, u, w = np.array([r[:5] for r in rows]), np.array([r[5:] for r in rows]), np.array(wind)
+    psi, v, om = x[:, 2], x[:, 3], x[:, 4]
+    eq1 = np.column_stack([v * np.cos(psi) + w[0], v * np.sin(psi) + w[1], om, (u[:, 0] - v) / P.alpha_v_s,
+                           (u[:, 1] - om) / P.alpha_w_s])
+    assert np.array_equal(derivative(x, u, P, w), eq1)
+
+
+def test_rk4_steps_leave_their_inputs_alone():
+    x, u = np.array([[0.0, 0.0, 0.3, 2.0, 0.1]]), np.array([[4.0, -0.5]])
+    before = x.copy(), u.copy()
+    rk4_steps(x, u, 0.05, 3, P)
+    assert np.array_equal(x, before[0]) and np.array_equal(u, before[1])
 
 
 def test_eq1_derivative_is_the_paper_model():

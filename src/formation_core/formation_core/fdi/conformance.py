@@ -35,7 +35,7 @@ from typing import Mapping, NamedTuple, Optional, Sequence
 import numpy as np
 
 from formation_core.consensus import Gains, agent_command, laws_together
-from formation_core.dynamics import VehicleParams, rk4_step
+from formation_core.dynamics import VehicleParams, rk4_steps
 from formation_core.fdi.thresholds import wrap_angle
 from formation_core.graph import ReceiveFrom
 from formation_core.linearisation import output_xy
@@ -268,9 +268,7 @@ class Conformance:
         sizes = [len(x) for x in tracks]
         x = np.concatenate(tracks)
         u = np.repeat(np.array(commands), sizes, axis=0)
-        h = self.dt_s / self.substeps
-        for _ in range(self.substeps):
-            x = rk4_step(x, u, h, self.vehicle)
+        x = rk4_steps(x, u, self.dt_s / self.substeps, self.substeps, self.vehicle)
         ends = np.cumsum(sizes)
         return [x[e - n:e] for n, e in zip(sizes, ends)]
 
