@@ -14,7 +14,7 @@ derivative, and the formation centre ``c(t) = c0 + integral_0^t v_F^d``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Mapping, Optional, Sequence
 
 import numpy as np
@@ -83,10 +83,14 @@ class ReferenceSample:
     slots_d: np.ndarray       #: (n, 2) r_iF'(t) [m/s]
     slots_dd: np.ndarray      #: (n, 2) r_iF''(t) [m/s^2]
     ids: tuple[int, ...]
+    #: UAV -> its row, ``ids`` as a mapping (the reference's own, made once: a scan of 100 ids per call was 1 % of
+    #: a 100-UAV simulation)
+    rows: Mapping[int, int] = field(default_factory=dict, compare=False, repr=False)
 
     def row(self, uav: int) -> int:
         """UAV ``uav``'s row of :attr:`slots` (its desired offset from the centre [m])."""
-        return self.ids.index(uav)
+        k = self.rows.get(uav)
+        return self.ids.index(uav) if k is None else k  # (index: not a member raises its ValueError)
 
     def desired_output(self, uav: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired output point position, velocity, acceleration of ``uav``: ``c + r_iF`` and derivatives."""
@@ -109,6 +113,7 @@ class FormationReference:
     def __init__(self, slots: Mapping[int, Sequence[float]], turns: Sequence[Turn], speed_m_s: float,
                  centre0: Sequence[float] = (0.0, 0.0)):
         self.ids = tuple(sorted(int(i) for i in slots))
+        self.rows = {u: k for k, u in enumerate(self.ids)}  #: UAV -> its row (ReferenceSample.rows)
         self.slots0 = np.array([np.asarray(slots[i], dtype=float) for i in self.ids]).reshape(-1, 2)
         self.turns = tuple(sorted(turns, key=lambda tr: tr.start_s))
         for a, b in zip(self.turns, self.turns[1:]):
@@ -193,7 +198,8 @@ class FormationReference:
         for a in (slots, slots_d, slots_dd, vel, acc, centre):
             a.flags.writeable = False  # shared by every caller of this time: a write would change all their laws
         return ReferenceSample(t_s=t, theta_rad=th, theta_rate_rad_s=w, centre=centre, velocity=vel,
-                               acceleration=acc, slots=slots, slots_d=slots_d, slots_dd=slots_dd, ids=self.ids)
+                               acceleration=acc, slots=slots, slots_d=slots_d, slots_dd=slots_dd, ids=self.ids,
+                               rows=self.rows)
 
 
 _INTERNED: dict[tuple, "FormationReference"] = {}

@@ -84,7 +84,7 @@ class Conformance:
         #: the residual is the mean of the last ``smooth`` vectors: the noise of independent fixes averages
         #: down by ``sqrt(smooth)``, a failure's departure (slow against a period) does not
         self.smooth = max(1, int(round(smooth_s / dt_s)))
-        self._recent: dict[int, deque] = {}
+        self._recent: dict[int, _Recent] = {}
         self.reference, self.gains, self.vehicle = reference, gains, vehicle
         self.dt_s, self.substeps = dt_s, substeps
         self.window = max(1, int(round(window_s / dt_s)))
@@ -196,10 +196,10 @@ class Conformance:
                 if j not in out:
                     del self._recent[j]
             for j, vec in out.items():
-                ring = self._recent.setdefault(j, deque(maxlen=self.smooth))
-                if ring and ring[-1][0] != k - 1:
-                    ring.clear()
-                ring.append((k, float(vec[0]), float(vec[1])))
+                ring = self._recent.get(j)
+                if ring is None:
+                    ring = self._recent[j] = _Recent(self.smooth)
+                ring.add(k, float(vec[0]), float(vec[1]))
         # the next predictions are a function of the last ones and of this broadcast: a pool shares them,
         # and flies all it was asked for at once when the next step first needs them
         keys, valid, asks, mine = {}, {}, {}, {}
@@ -228,9 +228,8 @@ class Conformance:
     def smoothed(self, j: int) -> tuple[tuple[float, float], int]:
         """The mean of ``j``'s last residual vectors (up to ``smooth``) and how many were averaged."""
         ring = self._recent[j]
-        n = len(ring)
-        _, xs, ys = zip(*ring)  # summed in order, as floats: the same sums as of the vectors' components
-        return (sum(xs) / n, sum(ys) / n), n
+        n = len(ring.xs)
+        return (sum(ring.xs) / n, sum(ring.ys) / n), n  # summed in order, as the vectors' components
 
     def settle(self) -> None:
         """Fly the predictions asked of the pool this step, if no monitor of the pool has (the next step flies
@@ -326,6 +325,27 @@ def interpolate(a: Mapping[int, np.ndarray], b: Mapping[int, np.ndarray], w: flo
         d[2] = wrap_angle(float(d[2]))
         out[u] = x + w * d
     return out
+
+
+class _Recent:
+    """A UAV's last residual vectors (up to ``n``) of consecutive steps, their components in two rings (a
+    mean sums each ring as it is, oldest first, with no tuple made a step)."""
+
+    __slots__ = ("k", "xs", "ys")
+
+    def __init__(self, n: int) -> None:
+        self.k: Optional[int] = None
+        self.xs: deque = deque(maxlen=n)
+        self.ys: deque = deque(maxlen=n)
+
+    def add(self, k: int, x: float, y: float) -> None:
+        """The vector of step ``k``; a gap (a step without one) starts the rings again."""
+        if self.k is not None and self.k != k - 1:
+            self.xs.clear()
+            self.ys.clear()
+        self.k = k
+        self.xs.append(x)
+        self.ys.append(y)
 
 
 class PredictionPool:

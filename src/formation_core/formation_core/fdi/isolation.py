@@ -54,6 +54,12 @@ class Persistence:
         del self._since[key], self._last[key]  # kept together (update, seed, reset)
         return 0.0
 
+    def update_many(self, keys: Sequence[Hashable], overs: Sequence[bool], now_s: float) -> list[float]:
+        """:meth:`update` of each of ``keys`` with its flag (no bridge): the same, without a call for a key under
+        its threshold with no timer running (a monitor's ranging flags, about 30 a step, nearly all so)."""
+        since = self._since
+        return [self.update(key, over, now_s) if over or key in since else 0.0 for key, over in zip(keys, overs)]
+
     def reset(self, keep: Optional[Callable[[Hashable], bool]] = None) -> None:
         """Forget every timer (after a topology change), but those whose key ``keep`` says to keep."""
         for key in [k for k in self._since if keep is None or not keep(k)]:

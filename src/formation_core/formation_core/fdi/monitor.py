@@ -233,6 +233,7 @@ class MonitorCore:
         self.left: list[int] = []       #: removed after a graceful leave, in order
         self.removed: list[int] = []    #: both, in order (the history)
         self.persistence = Persistence()
+        self._ranging_keys: dict[int, tuple] = {}  #: UAV -> its ranging timer's key, ("ranging", UAV), made once
         self.agreement = Agreement()
         self.dt_s = dt_s
         self.held: dict[int, np.ndarray] = {}  #: every UAV's last state seen in the broadcast (zero-order hold)
@@ -379,8 +380,12 @@ class MonitorCore:
         now_s, ask = due
         offsets = self.offsets.take(ask)
         thr = self.config.ranging_threshold_m
-        self.ranging = {u: (off, self.persistence.update(("ranging", u), off >= thr, now_s))
-                        for u, off in offsets.items()}
+        keys = self._ranging_keys
+        for u in offsets:
+            if u not in keys:
+                keys[u] = ("ranging", u)
+        secs = self.persistence.update_many([keys[u] for u in offsets], [off >= thr for off in offsets.values()], now_s)
+        self.ranging = dict(zip(offsets, zip(offsets.values(), secs)))
 
     def silent(self, now_s: float, judged: Optional[set[int]] = None) -> list[int]:
         """The UAVs of the graph absent from the broadcast for ``fdi.silence_s`` or more (a deadline on
