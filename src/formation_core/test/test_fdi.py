@@ -164,3 +164,16 @@ def test_twin_pools_of_the_same_formation_have_one_signature_and_others_differ()
     other_ref = other.reference()
     other_ref.speed += 1.0
     assert pool(sc).signature() != TwinPool(other_ref, sc.gains, sc.vehicle, sc.dt_s, sc.substeps).signature()
+
+
+@given(st.lists(st.lists(st.booleans(), min_size=4, max_size=4), min_size=1, max_size=40))
+def test_updating_many_timers_at_once_gives_what_updating_them_one_by_one_gives(steps):
+    """``update_many`` skips the keys under their threshold with no timer running: the seconds it returns, and
+    the timers it leaves, must be those of ``update`` called for every key."""
+    keys = [("ranging", u) for u in range(4)]
+    one, many = Persistence(), Persistence()
+    for k, flags in enumerate(steps):
+        now = 0.05 * k
+        expected = [one.update(key, over, now) for key, over in zip(keys, flags)]
+        assert many.update_many(keys, flags, now) == expected
+    assert one._since == many._since and one._last == many._last
