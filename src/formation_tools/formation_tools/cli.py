@@ -92,6 +92,10 @@ def _load_flight(args: argparse.Namespace):
     for f in sc.left_out:
         print(f"note: the scenario's failure of UAV {f.uav} at {f.time_s:g} s is after the end of this "
               f"{sc.duration_s:g} s flight: left out", file=sys.stderr)
+    if sc.wind.enabled and sc.fdi.enabled and not sc.fdi.wind_compensation and sc.fdi.method != "paper":
+        print(f"note: wind ({sc.wind.describe()}) without --wind-compensation (fdi.wind_compensation): the monitors "
+              f"predict still air, and the wind's displacement reads as a failure (even 0.5 m/s can isolate a "
+              f"healthy UAV; README, \"Wind\")", file=sys.stderr)
     return base, sc
 
 
@@ -482,6 +486,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     sc = S.load(args.scenario)
     times = args.times or evaluate.default_times(sc)
+    evaluate.check_times(sc, times)  # before anything is flown
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
     for k in kinds:
         if k not in evaluate.KIND_ROWS:

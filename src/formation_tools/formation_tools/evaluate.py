@@ -28,6 +28,7 @@ import numpy as np
 
 from formation_core import batch
 from formation_core.dynamics import FAILURES, Failure
+from formation_core.errors import ConfigError
 from formation_core.fdi.isolation import DETECTION_SLACK_S
 from formation_core.reference import step_time
 from formation_core.scenario import SEED_MAX, Scenario
@@ -56,11 +57,26 @@ PAPER_TIMES = (30.0, 50.0, 52.0, 54.0, 56.0, 58.0, 85.0, 111.0, 114.0, 117.0, 14
 PAPER_TURNS = ((50.0, 7.5), (110.0, 7.5), (170.0, 7.5))  #: (start, length) [s] of the paper's turns
 
 
+def latest_time(sc: Scenario) -> float:
+    """The latest failure time a grid can score: ``buffer_s + SLACK_S`` of flight must be left after it [s]."""
+    return sc.duration_s - sc.fdi.buffer_s - SLACK_S
+
+
+def check_times(sc: Scenario, times: Sequence[float]) -> None:
+    """Refuse a failure time the grid cannot fly or score, naming it and the range allowed (ConfigError)."""
+    last = latest_time(sc)
+    for t in times:
+        if not (math.isfinite(t) and 0.0 <= t <= last):
+            raise ConfigError(f"--times: got {t:g}; allowed: failure times from 0 to {last:g} s (the flight's "
+                              f"{sc.duration_s:g} s less fdi.buffer_s = {sc.fdi.buffer_s:g} s and {SLACK_S:g} s "
+                              f"to score a detection)")
+
+
 def default_times(sc: Scenario) -> list[float]:
     """The failure times of the grid: the paper's on the paper's turns; on other turns the start, middle
     and end of each turn and the middle of each straight stretch; all with ``buffer_s + SLACK_S`` of
     flight left after them (a later failure could not be scored)."""
-    last = sc.duration_s - sc.fdi.buffer_s - SLACK_S
+    last = latest_time(sc)
     turns = [(t.start_s, abs(t.angle_rad) / t.rate_rad_s) for t in sc.turns]
     if all(abs(a - b) < 1e-9 for pair in zip(turns, PAPER_TURNS) for a, b in zip(*pair)) and \
             len(turns) == len(PAPER_TURNS):
@@ -167,7 +183,8 @@ def grid(sc: Scenario, times: Sequence[float], uavs: Optional[Sequence[int]] = N
     step of each failure time a child process is forked from it (at most ``workers`` at once) that
     injects the failure and flies on to the case's end, as :func:`_fly` would from the start (a test
     holds them equal).  The parent flight is the first failure-free flight.  ``progress(done, total)``
-    is called as cases finish."""
+    is called as cases finish.  A time outside ``[0, latest_time]`` is refused (:func:`check_times`)."""
+    check_times(sc, times)
     shown: dict[tuple[int, float], Optional[float]] = {}
     if "freeze" in kinds:
         free = batch.run(sc.with_overrides(failures=[], noise_sigma_m=0.0, fdi=False))

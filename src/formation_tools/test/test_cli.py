@@ -180,6 +180,31 @@ def test_evaluate_flies_a_table_per_link_condition_and_names_a_bad_one(capsys):
     assert "--delay (links.delay_steps): got 51; allowed:" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("time_s", ["500", "213.5", "-1", "nan"])
+def test_evaluate_refuses_a_failure_time_its_grid_cannot_score_before_it_flies(time_s, capsys):
+    """A failure time past the paper's 220 s ended ``evaluate`` in a KeyError traceback from the forked grid (no case
+    started in it); one too late to score (``buffer_s`` and the slack must follow it) is refused as well."""
+    from formation_tools import evaluate
+
+    assert cli.main(["evaluate", "--configs", "conformance/scheduled", "--noise", "0.1", "--free", "0",
+                     "--times", "30", time_s]) == 2
+    out, err = capsys.readouterr()
+    assert f"error: --times: got {float(time_s):g}; allowed: failure times from 0 to 213 s" in err, err
+    assert "Traceback" not in err and "flights flown" not in err and out == ""
+    with pytest.raises(ValueError, match=r"--times: got 500"):  # the library's grid refuses it too
+        evaluate.grid(S.load("paper"), [500.0])
+
+
+def test_a_wind_without_its_compensation_is_pointed_out_and_with_it_is_not(tmp_path, capsys):
+    """The monitors predict still air unless told of the wind: a careless ``sim --wind 2,45`` isolated three
+    healthy UAVs at 7 s and missed both failures, with nothing said of why."""
+    argv = ["sim", "--wind", "2,45", "--duration", "0.5", "--no-figures"]
+    assert cli.main([*argv, "--out", str(tmp_path / "a")]) == 0
+    assert "note: wind (2 m/s towards 45 deg" in capsys.readouterr().err
+    assert cli.main([*argv, "--wind-compensation", "--out", str(tmp_path / "b")]) == 0
+    assert "without --wind-compensation" not in capsys.readouterr().err
+
+
 def test_a_command_started_with_sigint_ignored_still_stops_on_it(tmp_path):
     """A shell script's background job (``scripts/formation fly ... &``) starts with SIGINT ignored, and Python
     leaves it so: a ``kill -INT`` of a flight still starting its nodes was lost. The commands hear it whatever it
