@@ -90,8 +90,9 @@ def air_displacement(before: np.ndarray, after: np.ndarray, span_s: float) -> np
     ``span_s`` apart (the trapezoidal rule); its ground displacement minus this is the air's (Eq. 1 with
     wind: the wind adds to the ground velocity and changes no heading or speed).  The monitors' wind
     estimates use it (fdi/twin.py, fdi/conformance.py)."""
-    return 0.5 * span_s * (before[3] * np.array([math.cos(before[2]), math.sin(before[2])])
-                           + after[3] * np.array([math.cos(after[2]), math.sin(after[2])]))
+    h = 0.5 * span_s  # component by component, the arithmetic of the (2,) arrays' to the bit, without them
+    v0, psi0, v1, psi1 = float(before[3]), float(before[2]), float(after[3]), float(after[2])
+    return np.array((h * (v0 * math.cos(psi0) + v1 * math.cos(psi1)), h * (v0 * math.sin(psi0) + v1 * math.sin(psi1))))
 
 
 def field(config: WindConfig, noise_seed: int, dt_s: float) -> Optional[WindField]:

@@ -14,7 +14,7 @@ from formation_core.dynamics import Failure, VehicleParams, World, initial_state
 from formation_core.errors import ConfigError
 from formation_core.fdi.conformance import Conformance, PredictionPool
 from formation_core.reference import FormationReference, Turn, step_time
-from formation_core.wind import WindConfig
+from formation_core.wind import WindConfig, air_displacement
 from formation_core.wind import field as wind_field
 
 pytestmark = pytest.mark.unit
@@ -93,6 +93,42 @@ def test_wind_is_left_out_only_with_the_compensation():
         return wind_field(WindConfig(speed_m_s=2.0, direction_deg=45.0, gust_sigma_m_s=0.5, gust_tau_s=5.0), 3, DT)
     assert np.nanmin(fly(wind=wind())[60:]) > 2.0  # the still-air prediction is off by the air's 2 s of travel
     assert np.nanmax(fly(wind=wind(), compensate=True)) < 1e-3  # the trapezoid rule's error, millimetres
+
+
+finite = st.floats(-1e3, 1e3, allow_nan=False)
+
+
+@given(before=st.lists(finite, min_size=5, max_size=5), after=st.lists(finite, min_size=5, max_size=5),
+       span=st.floats(0.0, 10.0))
+def test_the_air_velocity_displacement_is_the_trapezoid_of_the_two_velocity_vectors_to_the_bit(before, after, span):
+    b, a = np.array(before), np.array(after)
+    textbook = 0.5 * span * (b[3] * np.array([math.cos(b[2]), math.sin(b[2])])
+                             + a[3] * np.array([math.cos(a[2]), math.sin(a[2])]))
+    assert np.array_equal(air_displacement(b, a, span), textbook)
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), gaps=st.sets(st.integers(1, 58), max_size=8))
+def test_the_air_s_displacement_is_the_median_over_the_uavs_of_fix_minus_air_velocity_displacement(seed, gaps):
+    """The wind estimate (one median a step, shared by the step's predictions) is, for every start the monitor
+    holds, the component-wise median over the UAVs whose fixes hold that start, written out UAV by UAV; broadcasts
+    missed (``gaps``) leave holes in the fixes."""
+    conf = Conformance(REF, G, V, DT, SUB, 2.0, wind=True)
+    rng = np.random.default_rng(seed)
+    states = {u: np.array([*SLOTS[u], math.pi / 2, 2.0, 0.0]) for u in IDS}
+    for k in range(60):
+        for u in IDS:
+            states[u] = states[u] + rng.normal(0.0, 0.05, 5) + np.array([0.07, 0.1, 0.0, 0.0, 0.0])
+        if k not in gaps:
+            conf._take_fixes(k, {u: s for u, s in states.items() if rng.random() > 0.1})
+    k = max(r[-1][0] for r in conf._fixes.values())
+    air = conf._air(k)
+    for start in range(k - conf.window - 1, k + 1):
+        rings = [{m: (p, a) for m, p, a in r} for r in conf._fixes.values() if r and r[-1][0] == k]
+        moves = [(r[k][0][:2] - r[start][0][:2]) - (r[k][1] - r[start][1]) for r in rings if start in r]
+        expected = np.median(np.array(moves), axis=0) if moves else np.zeros(2)
+        assert np.array_equal(air(start), expected)
+        assert air(start) is air(start)  # made once
 
 
 @settings(max_examples=25, deadline=None)

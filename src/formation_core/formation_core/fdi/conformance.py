@@ -287,12 +287,23 @@ class Conformance:
 
     def _air(self, k: int):
         """The air's displacement since step ``start``, as a function of ``start`` (the median over the UAVs
-        in view of fix displacement minus air-velocity displacement)."""
-        rings = [{m: (p, a) for m, p, a in r} for r in self._fixes.values() if r and r[-1][0] == k]
+        in view of fix displacement minus air-velocity displacement), each ``start``'s made once: every
+        prediction judged at a step is a window old, so its monitor makes one median a step, not one a UAV."""
+        rings = [r for r in self._fixes.values() if r and r[-1][0] == k]
+        made: dict[int, np.ndarray] = {}
 
         def since(start: int) -> np.ndarray:
-            moves = [(r[k][0][:2] - r[start][0][:2]) - (r[k][1] - r[start][1]) for r in rings if start in r]
-            return np.median(np.array(moves), axis=0) if moves else np.zeros(2)
+            got = made.get(start)
+            if got is None:
+                pairs = [(r[-1], then) for r in rings for then in r if then[0] == start]
+                if pairs:  # each component as (p_k - p_start) - (a_k - a_start), one UAV a row
+                    p = np.array([(now[1][0], now[1][1], then[1][0], then[1][1]) for now, then in pairs])
+                    a = np.array([(*now[2], *then[2]) for now, then in pairs])
+                    got = np.median((p[:, :2] - p[:, 2:]) - (a[:, :2] - a[:, 2:]), axis=0)
+                else:
+                    got = np.zeros(2)
+                made[start] = got
+            return got
         return since
 
 
