@@ -3,6 +3,7 @@ processes (faulthandler's thread and the kernel's alarm)."""
 
 from __future__ import annotations
 
+import io
 import subprocess
 import sys
 import textwrap
@@ -55,3 +56,33 @@ def test_where_sigalrm_has_a_handler_a_forced_end_leaves_it_alone_and_exits_1():
 def test_an_unknown_end_is_refused_with_the_allowed_ones():
     with pytest.raises(ValueError, match=r"end='crash': expected one of \(None, 'error', 'forced'\)"):
         teardown.arm(1.0, "crash")
+
+
+def test_the_teardown_watch_arms_where_stderr_is_no_file_and_the_body_always_runs(monkeypatch):
+    """pytest's capsys (a StringIO) has no file descriptor: faulthandler raised on it and the topic and graph
+    commands then skipped their rclpy teardown, leaving their participants on the graph (CI, 2026-12-21)."""
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    ran = []
+    with teardown.bounded(30.0, None):
+        ran.append("body")
+    assert ran == ["body"]
+    with pytest.raises(ZeroDivisionError):  # the watch is cancelled and the body's error is the one raised
+        with teardown.bounded(30.0, None):
+            raise ZeroDivisionError("in the body")
+
+
+WATCHED = textwrap.dedent("""
+    import io, sys, time
+    from formation_ros import teardown
+    sys.stderr = io.StringIO()  # as under capsys
+    def stuck_in_teardown():
+        time.sleep(30)
+    with teardown.bounded(0.5, "error"):
+        stuck_in_teardown()
+""")
+
+
+def test_a_teardown_past_its_watch_prints_its_stacks_on_the_process_stderr_and_exits():
+    done = subprocess.run([sys.executable, "-c", WATCHED], capture_output=True, text=True, timeout=20)
+    assert done.returncode == 1
+    assert "most recent call first" in done.stderr and "stuck_in_teardown" in done.stderr

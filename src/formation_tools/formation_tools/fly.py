@@ -33,7 +33,7 @@ from formation_core.errors import BadMessage, ConfigError
 from formation_core.scenario import Scenario
 from formation_msgs.msg import FailureReport, FaultEvent, LockstepAck
 from formation_ros import conversions as cv
-from formation_ros import names, qos
+from formation_ros import names, qos, teardown
 from formation_ros.node import (
     FLUSH_AT_STOP_S,
     RELEASE_ENV,
@@ -47,7 +47,7 @@ from formation_ros.teardown import FORCED_EXIT_CODE
 from formation_tools.bags.record import BAG_CLOSED
 from formation_tools.foxglove_bridge import start_bridge
 from formation_tools.netns import SIM_HOST, Hosts
-from formation_tools.processes import CtrlC, RosProcess, find_executable, stacks_after
+from formation_tools.processes import CtrlC, RosProcess, find_executable
 
 
 @dataclass
@@ -220,7 +220,7 @@ def close_launcher(flight: Flight) -> None:
     if flight.close_ros is None:
         return
     try:
-        with stacks_after(LAUNCHER_TEARDOWN_S, exit=True):
+        with teardown.bounded(LAUNCHER_TEARDOWN_S, "error"):
             flight.close_ros()
     finally:
         flight.close_ros = None

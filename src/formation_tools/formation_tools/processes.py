@@ -10,7 +10,6 @@ is read from pipes, so a chatty node can never block.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shutil
 import signal
@@ -21,22 +20,9 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from formation_ros import teardown
-
 #: True where the command run is the process itself (``python -m formation_tools.cli``, what
 #: ``scripts/formation`` runs); False where a caller runs it in its own process (a test calling ``cli.main``)
 COMMAND_IS_PROCESS = False
-
-
-@contextlib.contextmanager
-def stacks_after(seconds: float, *, exit: bool, forced: bool = False):
-    """Bound a teardown that once never came back (rclpy's, in CI): past ``seconds`` faulthandler writes
-    every thread's stack to stderr, and with ``exit`` ends the process: exit 1, or, ``forced`` (its work
-    was done, as a recorder's once its bag is closed), :data:`formation_ros.teardown.FORCED_EXIT_CODE`.
-    Where no stream has a file descriptor it only runs the body: arming the watch must never stop the
-    teardown it watches (formation_ros.teardown)."""
-    with teardown.bounded(seconds, ("forced" if forced else "error") if exit else None):
-        yield
 
 
 class CtrlC:

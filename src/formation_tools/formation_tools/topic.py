@@ -26,10 +26,11 @@ from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+from formation_ros import teardown
 from formation_ros.conversions import message_class
 from formation_ros.qos import compatible
 from formation_tools import processes
-from formation_tools.processes import CtrlC, stacks_after
+from formation_tools.processes import CtrlC
 
 #: subscription history of echo and hz (what ros2 topic echo uses)
 ECHO_DEPTH = 10
@@ -211,7 +212,7 @@ class _Session:
         (``processes.COMMAND_IS_PROCESS``) it then exits 1: its output is out, and a teardown stuck in DDS's C
         code no second Ctrl-C could interrupt."""
         self._ctrl_c.restore()
-        with stacks_after(TEARDOWN_S, exit=processes.COMMAND_IS_PROCESS):
+        with teardown.bounded(TEARDOWN_S, "error" if processes.COMMAND_IS_PROCESS else None):
             time.sleep(float(os.environ.get("FORMATION_TOPIC_TEARDOWN_HANG_S", "0")))  # tests: a hung teardown
             try:
                 if self.executor is not None:

@@ -69,39 +69,3 @@ def test_ctrl_c_while_installed_only_sets_a_flag_and_check_raises_it_where_the_p
         assert signal.getsignal(signal.SIGINT) is before
     finally:
         signal.signal(signal.SIGINT, old)
-
-
-def test_the_teardown_watch_arms_where_stderr_is_no_file_and_the_body_always_runs(monkeypatch):
-    """pytest's capsys (a StringIO) has no file descriptor: faulthandler raised on it and the topic and graph
-    commands then skipped their rclpy teardown, leaving their participants on the graph (CI, 2026-12-21)."""
-    import io
-
-    from formation_tools.processes import stacks_after
-
-    monkeypatch.setattr(sys, "stderr", io.StringIO())
-    ran = []
-    with stacks_after(30.0, exit=False):
-        ran.append("body")
-    assert ran == ["body"]
-    with pytest.raises(ZeroDivisionError):  # the watch is cancelled and the body's error is the one raised
-        with stacks_after(30.0, exit=False):
-            raise ZeroDivisionError("in the body")
-
-
-WATCHED = textwrap.dedent("""
-    import io, sys, time
-    from formation_tools.processes import stacks_after
-    sys.stderr = io.StringIO()  # as under capsys
-    def stuck_in_teardown():
-        time.sleep(30)
-    with stacks_after(0.5, exit=True):
-        stuck_in_teardown()
-""")
-
-
-def test_a_teardown_past_its_watch_prints_its_stacks_on_the_process_stderr_and_exits(tmp_path):
-    import subprocess
-
-    done = subprocess.run([sys.executable, "-c", WATCHED], capture_output=True, text=True, timeout=20)
-    assert done.returncode == 1
-    assert "most recent call first" in done.stderr and "stuck_in_teardown" in done.stderr

@@ -36,12 +36,12 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys.store import Typestore
 
 from formation_core.provenance import ACCEPTED, FOREIGN, WriterFilter
+from formation_ros import teardown
 from formation_ros.conversions import message_class
 from formation_ros.names import stream_writer
 from formation_ros.node import announce_up, make_executor, teardown_limit_s, wait_for_release
 from formation_tools.bags.qos import SUBSCRIPTION_DEPTH, qos_from_endpoint, subscription_qos
 from formation_tools.bags.typestore import typestore, usable_type
-from formation_tools.processes import stacks_after
 
 #: Topics that ``-a`` leaves out unless named explicitly (as ``ros2 bag record`` users do with
 #: ``--exclude``): every node publishes them, and they are noise in a flight bag.
@@ -424,7 +424,7 @@ def record_main(argv: Optional[Sequence[str]] = None, prog: str = "bag_recorder"
                 recorder.close()  # the bag: summary + metadata.yaml, before any DDS teardown
                 # the rest is DDS's: bounded as a node's teardown is (formation_ros.node.teardown_limit_s), the
                 # stacks to the log if it passes the limit, then the forced exit (the bag is safe either way)
-                with stacks_after(teardown_limit_s(1) + RECORDER_TEARDOWN_S, exit=True, forced=True):
+                with teardown.bounded(teardown_limit_s(1) + RECORDER_TEARDOWN_S, "forced"):
                     time.sleep(float(os.environ.get("FORMATION_RECORDER_TEARDOWN_HANG_S", "0")))  # tests: a hang
                     recorder.destroy_node()
                     executor.shutdown()
