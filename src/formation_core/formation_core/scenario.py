@@ -64,8 +64,10 @@ def resolve(name_or_path: Optional[str]) -> Path:
         name_or_path = DEFAULT_SCENARIO
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
-        if not p.is_file():
+        if not p.exists():
             raise ConfigError(f"scenario file {p} does not exist")
+        if not p.is_file():
+            raise ConfigError(f"scenario {p}: not a file; expected a scenario's .yaml file or a name in scenarios/")
         return p
     cand = scenarios_dir() / f"{name_or_path}.yaml"
     if not cand.is_file():
@@ -193,8 +195,12 @@ def parse_failure(item: Any, key: str, ids: Sequence[int]) -> Failure:
     kind = d.get("kind", "stop")
     if kind not in FAILURE_KINDS:
         raise fail(f"{key}.kind", kind, f"one of {list(FAILURE_KINDS)}")
+    raw_value = d.get("value")
+    if isinstance(raw_value, float) and math.isnan(raw_value):  # a message's NaN means the default; a user's is a slip
+        raise fail(f"{key}.value", raw_value, f"for kind {kind!r}: {FAILURES[kind].allowed()}, or VALUE left out for "
+                   "the default")
     try:
-        v = FAILURES[kind].check(d.get("value"), f"{key}.value")
+        v = FAILURES[kind].check(raw_value, f"{key}.value")
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     return Failure(uav=uav_id(d["uav"], f"{key}.uav", ids),
@@ -278,9 +284,12 @@ def load(name_or_path: Optional[str] = None, *, require_thresholds: bool = True)
     """Load and validate a scenario file (a name in ``scenarios/`` or a path)."""
     path = resolve(name_or_path)
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start}); a scenario is "
+                          "YAML in UTF-8") from None
     return from_dict(raw, path=path, require_thresholds=require_thresholds)
 
 
@@ -291,7 +300,11 @@ TOP_KEYS = ("name", "description", "uavs", "graph", "gains", "vehicle", "timing"
 def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool = True) -> Scenario:
     """Validate a scenario already parsed from YAML."""
     top = mapping(raw, "scenario", TOP_KEYS, ("uavs", "graph"))
-    name = str(top.get("name", path.stem if path else "scenario"))
+    name = top.get("name", path.stem if path else "scenario")
+    # the name goes into run folders' names (runs/<stamp>-<name>-...): a path in it would write elsewhere
+    if not isinstance(name, str) or not name or not all(c.isalnum() or c in "-_." for c in name):
+        given = "" if "name" in top else " (no name key: the file's name)"
+        raise fail("name", name, f"letters, digits, '-', '_' and '.', as it names the run folders{given}")
 
     uavs = top["uavs"]
     if not isinstance(uavs, list) or len(uavs) < 2:
@@ -354,8 +367,9 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
     fm = mapping(top.get("formation", {}), "formation", ("speed_m_s", "centre0", "turns"))
     speed = number(fm, "speed_m_s", "formation", 2.0, check=lambda x: x >= 0, allowed="a speed >= 0 [m/s]")
     centre0 = fm.get("centre0", [0.0, 0.0])
-    if not isinstance(centre0, list) or len(centre0) != 2 or not all(isinstance(c, (int, float)) for c in centre0):
-        raise fail("formation.centre0", centre0, "[x, y] in metres")
+    if (not isinstance(centre0, list) or len(centre0) != 2
+            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in centre0)):
+        raise fail("formation.centre0", centre0, "[x, y] in metres, finite numbers")
     turns = []
     for k, item in enumerate(fm.get("turns", []) or []):
         key = f"formation.turns[{k}]"

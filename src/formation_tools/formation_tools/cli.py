@@ -108,6 +108,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
         raise ConfigError("--both flies with and without detection: leave out --no-fdi")
     # --both: without detection first, so that runs/latest ends on the run with it
     flights = [sc.with_overrides(fdi=False), sc.with_overrides(fdi=True)] if args.both else [sc]
+    if args.out is not None:  # before anything flies: a run already there would be replaced
+        if args.out.exists() and not args.out.is_dir():
+            results.refuse_a_run_in(args.out)  # a file: says so
+        for d in ([args.out / "nofdi", args.out / "fdi"] if args.both else [args.out]):
+            results.refuse_a_run_in(d)
     done = []
     for flown in flights:
         if args.out is None:
@@ -459,6 +464,8 @@ def _run_from_bag(bag_dir: Path, out: Optional[Path]) -> Path:
     sc = S.load(str(run / "scenario.yaml"), require_thresholds=False)
     sc = sc.with_overrides(fdi=mon["fdi"]["enabled"], noise_sigma_m=sim["noise"]["position_sigma_m"],
                            duration_s=sim["duration_s"], failures=[])
+    if out is not None:
+        results.refuse_a_run_in(out)
     out = out or (run if not (run / "summary.json").is_file() else run / "from_bag")
     results.write_run(out, flight_record.from_bag(bag_dir, sc, sim["mode"]))
     print(f"plot: run folder rebuilt from {bag_dir} in {out}", file=sys.stderr)
@@ -548,6 +555,19 @@ def _join_domain(args: argparse.Namespace, command: str) -> None:
 def cmd_topic(args: argparse.Namespace) -> int:
     from formation_tools import topic
 
+    if getattr(args, "timeout", None) is not None and not args.timeout > 0:  # NaN too: it waited for ever
+        raise ConfigError(f"--timeout: got {args.timeout}; allowed: a number of seconds > 0")
+    if getattr(args, "window", 1) < 1:
+        raise ConfigError(f"--window: got {args.window}; allowed: a number of messages >= 1")
+    if getattr(args, "topic", None) is not None:
+        from rclpy.exceptions import InvalidTopicNameException
+        from rclpy.validate_topic_name import validate_topic_name
+
+        try:
+            validate_topic_name(args.topic)
+        except InvalidTopicNameException as exc:
+            why = str(exc).splitlines()[0].removeprefix("Invalid topic name: ").rstrip(":")
+            raise ConfigError(f"topic {args.topic!r}: not a ROS topic name ({why}); e.g. /uav1/odom") from None
     _join_domain(args, "topic")
     if args.topic_command == "list":
         return topic.list_topics(args.show_types)

@@ -18,6 +18,7 @@ import numpy as np
 
 from formation_core.batch import RunRecord
 from formation_core.consensus import tracking_error
+from formation_core.errors import ConfigError
 from formation_core.fdi.indices import index_sets
 from formation_core.fdi.isolation import DETECTION_SLACK_S
 from formation_core.fdi.thresholds import wrap_angle
@@ -64,6 +65,8 @@ def run_tags(scenario, flown) -> list[str]:
 
 def default_run_dir(scenario_name: str, mode: str, root: Path = Path("runs"), tags=()) -> Path:
     """``root/<stamp>-<scenario>-<mode>[-<tag>...]`` (see :func:`run_tags`), not an existing folder."""
+    if any(sep in part for part in (scenario_name, mode, *tags) for sep in ("/", "\\", "\0")):
+        raise ValueError(f"a run folder's name cannot hold a path: {scenario_name!r}, {mode!r}, {tags!r}")
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     base = "-".join([stamp, scenario_name, mode, *tags])
     path = root / base
@@ -72,6 +75,16 @@ def default_run_dir(scenario_name: str, mode: str, root: Path = Path("runs"), ta
         n += 1
         path = root / f"{base}-{n}"
     return path
+
+
+def refuse_a_run_in(run_dir: Path, flag: str = "--out") -> None:
+    """Raise ConfigError when ``run_dir`` holds a run already (its ``summary.json``): writing there would replace
+    that run's tables without a word.  Call it before anything is flown."""
+    if (run_dir / "summary.json").exists():
+        raise ConfigError(f"{flag} {run_dir}: it holds a run already ({run_dir / 'summary.json'}); allowed: a folder "
+                          f"without one (remove that run, or give another {flag}); nothing was written")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError(f"{flag} {run_dir}: it is a file; allowed: a folder, new or without a run in it")
 
 
 #: ``runs/latest`` is the last run of any command; these name the last of each kind
@@ -111,6 +124,8 @@ def counterpart(run_dir: Path) -> Optional[Path]:
         this = json.loads((run_dir / "summary.json").read_text())
     except (OSError, ValueError):
         return None
+    if not isinstance(this, dict):
+        return None
     found = []
     for other in run_dir.resolve().parent.iterdir():
         if other.is_symlink() or not other.is_dir() or other.resolve() == run_dir.resolve():
@@ -118,6 +133,8 @@ def counterpart(run_dir: Path) -> Optional[Path]:
         try:
             s = json.loads((other / "summary.json").read_text())
         except (OSError, ValueError):
+            continue
+        if not isinstance(s, dict):  # not a run's summary: another folder's business, never this command's end
             continue
         if s.get("status") == "done" and s.get("fdi") is not this.get("fdi") and _same_flight(this, s):
             found.append((s.get("mode") == this.get("mode"), (other / "summary.json").stat().st_mtime, other))

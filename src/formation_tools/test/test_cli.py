@@ -228,3 +228,85 @@ def test_a_command_started_with_sigint_ignored_still_stops_on_it(tmp_path):
         proc.kill()
     assert proc.returncode == 130 and "interrupted" in out, out
     assert time.monotonic() - t0 < 15.0
+
+
+def paper_with(tmp_path, name: str, edit) -> str:
+    """The paper scenario written to ``tmp_path / name`` after ``edit(raw)``; its path."""
+    raw = yaml.safe_load(S.resolve("paper").read_text())
+    edit(raw)
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(raw))
+    (tmp_path / "paper.thresholds.yaml").write_text((S.scenarios_dir() / "paper.thresholds.yaml").read_text())
+    return str(path)
+
+
+@pytest.mark.parametrize("name, edit, words", [
+    # the name went unchecked into runs/<stamp>-<name>-...: this one wrote the run outside runs/ and replaced
+    # a file called latest there with a symlink
+    ("esc.yaml", lambda r: r.update(name="a/../../victim"), "name: got 'a/../../victim'; allowed: letters, digits"),
+    ("my scen.yaml", lambda r: r.pop("name"), "name: got 'my scen'; allowed: letters, digits, '-', '_' and '.', as "
+                                              "it names the run folders (no name key: the file's name)"),
+    # NaN and inf flew a formation of NaN states to exit 0
+    ("c.yaml", lambda r: r["formation"].update(centre0=[float("nan"), 0.0]), "formation.centre0: got [nan, 0.0]"),
+    ("d.yaml", lambda r: r["formation"].update(centre0=[float("inf"), 0.0]), "formation.centre0: got [inf, 0.0]"),
+    # a NaN VALUE silently became the kind's default
+    ("v.yaml", lambda r: r.update(failures=[{"uav": 2, "time_s": 3.0, "kind": "drift", "value": float("nan")}]),
+     "failures[0].value: got nan; allowed: for kind 'drift'"),
+])
+def test_a_scenario_file_that_cannot_be_flown_as_written_is_refused_naming_the_key(tmp_path, monkeypatch, capsys,
+                                                                                   name, edit, words):
+    path = paper_with(tmp_path, name, edit)
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["sim", path, "--duration", "2", "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([name, "paper.thresholds.yaml"])  # nothing written
+
+
+def test_a_scenario_that_is_no_utf8_text_or_a_folder_is_refused_saying_what_it_is(tmp_path, capsys):
+    (tmp_path / "bin.yaml").write_bytes(b"\xff\xfe\x00 random bytes")
+    assert cli.main(["gains", str(tmp_path / "bin.yaml")]) == 2
+    assert "bin.yaml: not a UTF-8 text file" in capsys.readouterr().err
+    assert cli.main(["sim", str(tmp_path), "--duration", "2"]) == 2
+    assert f"scenario {tmp_path}: not a file" in capsys.readouterr().err
+
+
+def test_sim_and_plot_out_onto_a_run_refuse_and_leave_it_as_it_was(tmp_path, capsys):
+    """``sim --out`` and ``plot BAG --out`` onto an earlier run replaced its tables without a word."""
+    run = tmp_path / "run"
+    assert cli.main(["sim", "--duration", "2", "--no-figures", "--out", str(run)]) == 0
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    for args in (["sim", "--duration", "3", "--seed", "7", "--no-figures", "--out", str(run)],
+                 ["sim", "--duration", "2", "--no-figures", "--out", str(run / "summary.json")]):
+        capsys.readouterr()
+        assert cli.main(args) == 2
+        err = capsys.readouterr().err
+        assert "error: --out " in err and ("holds a run already" in err or "it is a file" in err), err
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+    (tmp_path / "both" / "fdi").mkdir(parents=True)
+    (tmp_path / "both" / "fdi" / "summary.json").write_text("{}")
+    assert cli.main(["sim", "--both", "--duration", "2", "--no-figures", "--out", str(tmp_path / "both")]) == 2
+    assert not (tmp_path / "both" / "nofdi").exists()  # refused before the first of the two flew
+
+
+def test_a_sibling_folder_with_a_summary_that_is_no_run_s_leaves_plot_and_sim_alone(tmp_path, capsys):
+    """One ``summary.json`` holding a list beside a run ended ``sim`` (figures on) and ``plot`` in a traceback."""
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "summary.json").write_text("[1, 2]")
+    assert cli.main(["sim", "--duration", "2", "--out", str(tmp_path / "run")]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, words", [
+    (["echo", ""], "topic '': not a ROS topic name (topic name must not be empty string)"),
+    (["echo", "/with space"], "topic '/with space': not a ROS topic name"),
+    (["hz", "/1abc"], "topic '/1abc': not a ROS topic name (topic name token must not start with a number)"),
+    (["echo", "/clock", "--timeout", "nan"], "--timeout: got nan; allowed: a number of seconds > 0"),  # it hung
+    (["echo", "/clock", "--timeout", "-1"], "--timeout: got -1.0; allowed: a number of seconds > 0"),
+    (["hz", "/clock", "--window", "0"], "--window: got 0; allowed: a number of messages >= 1"),
+])
+def test_a_topic_command_with_a_name_or_number_it_cannot_use_is_refused_before_joining(args, words, capsys):
+    """These ended in an rclpy traceback, waited for ever (NaN) or were taken (a window of 0 messages)."""
+    assert cli.main(["topic", *args]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err and "ROS domain" not in err, err
