@@ -8,6 +8,9 @@ reachable topology), ``plot`` (the paper's figures from a run folder).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import math
 import sys
 from pathlib import Path
 from typing import Optional, Sequence
@@ -401,16 +404,50 @@ def gains_verdict(unstable: int, beta: float, any_without_tree: bool) -> str:
     return text
 
 
+@contextlib.contextmanager
+def readable_bag(bag: Path):
+    """A bag the body reads that rosbags cannot (cut short, or a file that is no MCAP) is a ConfigError naming it,
+    not rosbags' ``ReaderError`` traceback."""
+    from rosbags.rosbag2 import ReaderError
+
+    try:
+        yield
+    except ReaderError as exc:
+        raise ConfigError(f"{bag}: cannot be read as a rosbag2 bag ({exc}); a bag cut short (its flight killed "
+                          "before the recorder closed it) or a file that is no MCAP") from None
+
+
+def check_run_folder(run: Path, what: str = "") -> None:
+    """``run`` holds a run's ``summary.json`` that is a JSON object; else a ConfigError naming the file."""
+    path = run / "summary.json"
+    if not path.is_file():
+        raise ConfigError(f"{what}{run}: not a run folder (no summary.json) nor a bag (no metadata.yaml)")
+    try:
+        ok = isinstance(json.loads(path.read_text(encoding="utf-8")), dict)
+    except (ValueError, UnicodeDecodeError):
+        ok = False
+    if not ok:
+        raise ConfigError(f"{what}{path}: not a run's summary (expected a JSON object, as sim and fly write)")
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
+    with readable_bag(args.run):
+        return _plot(args)
+
+
+def _plot(args: argparse.Namespace) -> int:
     from formation_tools import figures
 
     run = args.run
+    if args.animate and not (args.speed > 0 and args.fps > 0 and math.isfinite(args.speed * args.fps)):
+        bad = "--speed" if not (args.speed > 0 and math.isfinite(args.speed)) else "--fps"
+        raise ConfigError(f"{bad}: got {getattr(args, bad[2:])}; allowed: a finite number > 0")
     if (run / "metadata.yaml").is_file():  # a bag: the run folder's tables again, from the bag
         run = _run_from_bag(run, args.out)
         args.out = None
-    if not (run / "summary.json").is_file():
-        raise ConfigError(f"{run}: not a run folder (no summary.json) nor a bag (no metadata.yaml)")
+    check_run_folder(run)
     if args.compare:
+        check_run_folder(args.compare, "--compare ")
         if compare_same_run(run, args.compare):
             print(f"warning: --compare {args.compare} is the run being plotted ({run.resolve()}): "
                   "the two panels are the same run", file=sys.stderr)
@@ -587,18 +624,23 @@ def cmd_bag(args: argparse.Namespace) -> int:
     if args.bag_command == "info":
         from formation_tools.bags.info import format_info, info
 
-        print(format_info(info(args.bag)))
+        with readable_bag(args.bag):
+            print(format_info(info(args.bag)))
         return 0
     from formation_tools.bags.play import play
 
+    if not (args.rate > 0 and math.isfinite(args.rate)):  # NaN played every message at once
+        raise ConfigError(f"--rate: got {args.rate}; allowed: a finite number > 0")
+    for flag, value in (("--start-offset", args.start_offset), ("--delay", args.delay)):
+        if not (value >= 0 and math.isfinite(value)):
+            raise ConfigError(f"{flag}: got {value}; allowed: a number of seconds >= 0")
     _join_domain(args, "bag play")
-    if args.rate <= 0:
-        raise ConfigError(f"--rate: got {args.rate}; allowed: a number > 0")
     if args.wait_for_all_acked is not None and args.wait_for_all_acked < 0:
         raise ConfigError(f"--wait-for-all-acked: got {args.wait_for_all_acked}; allowed: milliseconds >= 0 "
                           "(0 waits as long as it takes)")
-    return play(args.bag, rate=args.rate, topics=args.topics, start_offset_s=args.start_offset, loop=args.loop,
-                clock=args.clock, delay_s=args.delay, wait_for_all_acked_ms=args.wait_for_all_acked)
+    with readable_bag(args.bag):
+        return play(args.bag, rate=args.rate, topics=args.topics, start_offset_s=args.start_offset, loop=args.loop,
+                    clock=args.clock, delay_s=args.delay, wait_for_all_acked_ms=args.wait_for_all_acked)
 
 
 def cmd_redetect(args: argparse.Namespace) -> int:
@@ -609,8 +651,13 @@ def cmd_redetect(args: argparse.Namespace) -> int:
     run = args.run if (args.run / "params.yaml").is_file() else args.run.parent
     if not (run / "params.yaml").is_file() or not (run / "bag" / "metadata.yaml").is_file():
         raise ConfigError(f"{args.run}: give a run folder written by fly (with params.yaml and bag/) or its bag")
+    if args.thresholds is not None:  # the monitors would only have logged it, and the replay ended "not ready"
+        from formation_core.fdi.thresholds import read_file
+
+        read_file(args.thresholds, "--thresholds")
     out = args.out or run / "redetect"
-    result = redetect(run, args.thresholds, out)
+    with readable_bag(run / "bag"):
+        result = redetect(run, args.thresholds, out)
     print(f"redetect: {result['steps']} steps replayed through the fdi_monitor nodes "
           f"in {result['wall_time_s']:.1f} s (thresholds: {result['thresholds']})")
     for d in result["detections"] or [{"uav": None}]:

@@ -310,3 +310,63 @@ def test_a_topic_command_with_a_name_or_number_it_cannot_use_is_refused_before_j
     assert cli.main(["topic", *args]) == 2
     err = capsys.readouterr().err
     assert words in err and "Traceback" not in err and "ROS domain" not in err, err
+
+
+def test_a_bag_cut_short_is_named_as_one_by_bag_play_not_a_rosbags_traceback(tmp_path, capsys):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    bag = tmp_path / "run" / "bag"
+    writer = Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    writer.close()
+    mcap = next(bag.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[:-20])  # its end cut off, as a recorder killed before closing it
+    assert cli.main(["bag", "play", str(bag), "--domain", "0"]) == 2  # plot and redetect read it the same way
+    err = capsys.readouterr().err
+    assert f"{bag}: cannot be read as a rosbag2 bag" in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("args, words", [
+    (["bag", "play", "BAG", "--rate", "nan"], "--rate: got nan; allowed: a finite number > 0"),  # played all at once
+    (["bag", "play", "BAG", "--delay", "-1"], "--delay: got -1.0; allowed: a number of seconds >= 0"),  # traceback
+    (["bag", "play", "BAG", "--start-offset", "-5"], "--start-offset: got -5.0; allowed: a number of seconds >= 0"),
+    (["plot", "LIST"], "LIST/summary.json: not a run's summary (expected a JSON object"),  # AttributeError
+    (["plot", "BROKEN"], "BROKEN/summary.json: not a run's summary"),  # JSONDecodeError
+    (["plot", "RUN", "--compare", "BROKEN"], "--compare BROKEN/summary.json: not a run's summary"),
+    (["plot", "RUN", "--animate", "--speed", "0"], "--speed: got 0.0; allowed: a finite number > 0"),  # ValueError
+    (["plot", "RUN", "--animate", "--fps", "nan"], "--fps: got nan; allowed: a finite number > 0"),
+])
+def test_bag_play_and_plot_refuse_numbers_and_folders_they_cannot_use_naming_them(tmp_path, capsys, args, words):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    writer = Writer(tmp_path / "BAG", version=8, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    writer.close()
+    for name, text in (("LIST", "[1, 2]"), ("BROKEN", "{oops"), ("RUN", "{}")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "summary.json").write_text(text)
+    assert cli.main([str(tmp_path / a) if a.isupper() else a for a in args]) == 2
+    err = capsys.readouterr().err
+    assert words.replace("LIST", str(tmp_path / "LIST")).replace("BROKEN", str(tmp_path / "BROKEN")) in err, err
+    assert "Traceback" not in err
+
+
+def test_a_thresholds_file_that_is_no_table_is_refused_without_repeating_what_it_holds(tmp_path, capsys):
+    """``fdi.thresholds_file`` pointed at any text file printed the whole of it in the error (``/etc/passwd``);
+    ``redetect --thresholds`` with one replayed nothing and ended "monitors not ready", the cause in their logs."""
+    secret = tmp_path / "not_a_table.txt"
+    secret.write_text("root:x:0:0:the-secret-line\n")
+    raw = yaml.safe_load(S.resolve("paper").read_text())
+    raw["fdi"]["thresholds_file"] = str(secret)
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(raw))
+    assert cli.main(["sim", str(tmp_path / "p.yaml"), "--duration", "2", "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert f"fdi.thresholds_file: {secret}: not a thresholds table" in err and "the-secret-line" not in err, err
+    run = tmp_path / "run"
+    (run / "bag").mkdir(parents=True)
+    (run / "params.yaml").write_text("{}\n")
+    (run / "bag" / "metadata.yaml").write_text("{}\n")
+    assert cli.main(["redetect", str(run), "--thresholds", str(secret)]) == 2
+    err = capsys.readouterr().err
+    assert f"--thresholds: {secret}: not a thresholds table" in err and "the-secret-line" not in err, err
+    assert not (run / "redetect").exists()  # nothing was started

@@ -116,8 +116,28 @@ def _parsed(path: Path) -> object:
     if key not in _PARSED:
         loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
         _PARSED.clear()
-        _PARSED[key] = yaml.load(path.read_text(), Loader=loader)
+        _PARSED[key] = yaml.load(path.read_text(encoding="utf-8"), Loader=loader)
     return _PARSED[key]
+
+
+def read_file(path: Path, key: str = "fdi.thresholds_file") -> Mapping:
+    """The YAML mapping of a thresholds file; a ConfigError naming ``key`` when it is not one (missing, not UTF-8
+    YAML, or no mapping: its text is not repeated, as the file may be anything, ``/etc/passwd`` once)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{key}: {path} does not exist or is not a file; expected a thresholds table written by "
+                          "`scripts/formation calibrate`")
+    try:
+        raw = _parsed(path)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{key}: {path}: not valid YAML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{key}: {path}: not a UTF-8 text file; expected a thresholds table written by "
+                          "`scripts/formation calibrate`") from None
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"{key}: {path}: not a thresholds table (expected a YAML mapping of {list(FILE_KEYS)}, as "
+                          "`scripts/formation calibrate` writes)")
+    return raw
 
 
 def load_table(path: Path, method: str, model: str, ids: Sequence[int], settle_s: float,
@@ -132,10 +152,7 @@ def load_table(path: Path, method: str, model: str, ids: Sequence[int], settle_s
     if not path.is_file():
         raise ConfigError(f"fdi.thresholds_file: {path} does not exist; write it with "
                           f"`scripts/formation calibrate {scenario} --out {path}`")
-    try:
-        raw = _parsed(path)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+    raw = read_file(path)
     key = path.name
     if method == "conformance":
         # no table: the conformance residual is the noise of two fixes in every manoeuvre; only the floor
