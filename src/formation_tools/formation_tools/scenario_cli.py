@@ -30,6 +30,8 @@ def _gains(text: str) -> Gains:
 
 def cmd_scenario_new(args: argparse.Namespace) -> int:
     folder = args.dir or S.scenarios_dir()
+    if folder.exists() and not folder.is_dir():  # before anything is generated: it ended in FileExistsError
+        raise ConfigError(f"--dir {folder}: it is a file; allowed: a folder (made if it does not exist)")
     path = folder / f"{args.name}.yaml"
     if path.exists() and not args.force:
         raise ConfigError(f"{path} exists; nothing was written. Give --force to overwrite it (and its threshold "

@@ -370,3 +370,9 @@ def test_a_thresholds_file_that_is_no_table_is_refused_without_repeating_what_it
     err = capsys.readouterr().err
     assert f"--thresholds: {secret}: not a thresholds table" in err and "the-secret-line" not in err, err
     assert not (run / "redetect").exists()  # nothing was started
+
+
+def test_scenario_new_into_a_dir_that_is_a_file_is_refused_naming_it(tmp_path, capsys):
+    (tmp_path / "afile").write_text("")
+    assert cli.main(["scenario", "new", "t", "--uavs", "3", "--dir", str(tmp_path / "afile")]) == 2
+    assert f"--dir {tmp_path / 'afile'}: it is a file; allowed: a folder" in capsys.readouterr().err
