@@ -161,7 +161,8 @@ def test_the_run_folder_built_from_a_bag_takes_only_the_simulators_samples(fligh
 
 
 @pytest.mark.parametrize("args, words", [
-    (["--rate", "0"], "--rate: got 0.0; allowed: a number > 0"),
+    (["--rate", "0"], "--rate: got 0.0; allowed: a finite number > 0"),
+    (["--rate", "nan"], "--rate: got nan; allowed: a finite number > 0"),  # NaN played every message at once
     (["--wait-for-all-acked", "-1"], "--wait-for-all-acked: got -1; allowed: milliseconds >= 0"),
 ])
 def test_bad_play_options_name_the_option_and_what_is_allowed(flight_bag, args, words, capsys):
