@@ -20,6 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 
+from formation_core.errors import ConfigError  # noqa: E402
 from formation_tools.figures import Run, load_run  # noqa: E402
 
 HEALTHY, FAILED, ISOLATED = "tab:green", "tab:red", "0.55"
@@ -39,9 +40,9 @@ def frame_times(t_end: float, speed: float, fps: float, max_frames: int = MAX_FR
     """The sim times of the frames: every ``speed / fps`` s from 0 to ``t_end`` (the end included),
     coarser when that would pass ``max_frames``."""
     if not (speed > 0 and np.isfinite(speed)):
-        raise ValueError(f"--speed: got {speed}; allowed: a number > 0")
+        raise ConfigError(f"--speed: got {speed}; allowed: a finite number > 0")
     if not (fps > 0 and np.isfinite(fps)):
-        raise ValueError(f"--fps: got {fps}; allowed: a number > 0")
+        raise ConfigError(f"--fps: got {fps}; allowed: a finite number > 0")
     step = max(speed / fps, t_end / max(max_frames - 1, 1))
     times = np.arange(0.0, t_end, step) if t_end > 0 else np.zeros(1)
     return np.append(times, t_end) if times[-1] < t_end else times

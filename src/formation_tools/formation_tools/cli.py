@@ -439,9 +439,10 @@ def _plot(args: argparse.Namespace) -> int:
     from formation_tools import figures
 
     run = args.run
-    if args.animate and not (args.speed > 0 and args.fps > 0 and math.isfinite(args.speed * args.fps)):
-        bad = "--speed" if not (args.speed > 0 and math.isfinite(args.speed)) else "--fps"
-        raise ConfigError(f"{bad}: got {getattr(args, bad[2:])}; allowed: a finite number > 0")
+    if args.animate:  # its options checked before anything is read or rebuilt from a bag
+        from formation_tools import animation
+
+        animation.frame_times(0.0, args.speed, args.fps)
     if (run / "metadata.yaml").is_file():  # a bag: the run folder's tables again, from the bag
         run = _run_from_bag(run, args.out)
         args.out = None
@@ -582,6 +583,10 @@ def _join_domain(args: argparse.Namespace, command: str) -> None:
 
     from formation_tools import domains
 
+    timeout = getattr(args, "timeout", None)  # topic's and the graph commands' (NaN too: echo waited for ever)
+    if timeout is not None and not timeout > 0:
+        raise ConfigError(f"--timeout: got {timeout}; allowed: a number of seconds > 0")
+
     domain, source = domains.domain_for_tools(args.domain)
     if domain is not None:
         domains.isolate_environment(domain, localhost="ROS_AUTOMATIC_DISCOVERY_RANGE" not in os.environ)
@@ -592,8 +597,6 @@ def _join_domain(args: argparse.Namespace, command: str) -> None:
 def cmd_topic(args: argparse.Namespace) -> int:
     from formation_tools import topic
 
-    if getattr(args, "timeout", None) is not None and not args.timeout > 0:  # NaN too: it waited for ever
-        raise ConfigError(f"--timeout: got {args.timeout}; allowed: a number of seconds > 0")
     if getattr(args, "window", 1) < 1:
         raise ConfigError(f"--window: got {args.window}; allowed: a number of messages >= 1")
     if getattr(args, "topic", None) is not None:

@@ -722,9 +722,7 @@ def _timeout_arg(p: argparse.ArgumentParser, what: str) -> None:
 def _join(args: argparse.Namespace, command: str) -> None:
     from formation_tools.cli import _join_domain
 
-    _join_domain(args, command)
-    if not getattr(args, "timeout", 1.0) > 0:
-        raise ConfigError(f"--timeout: got {args.timeout}; allowed: a number of seconds > 0")
+    _join_domain(args, command)  # it checks --timeout too
 
 
 def cmd_service(args: argparse.Namespace) -> int:

@@ -376,3 +376,9 @@ def test_scenario_new_into_a_dir_that_is_a_file_is_refused_naming_it(tmp_path, c
     (tmp_path / "afile").write_text("")
     assert cli.main(["scenario", "new", "t", "--uavs", "3", "--dir", str(tmp_path / "afile")]) == 2
     assert f"--dir {tmp_path / 'afile'}: it is a file; allowed: a folder" in capsys.readouterr().err
+
+
+def test_the_graph_commands_refuse_a_timeout_they_cannot_wait_by_the_same_rule_as_topic(capsys):
+    assert cli.main(["param", "get", "/sim_world", "duration_s", "--timeout", "nan"]) == 2
+    err = capsys.readouterr().err
+    assert "--timeout: got nan; allowed: a number of seconds > 0" in err and "ROS domain" not in err, err
