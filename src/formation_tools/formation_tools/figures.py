@@ -18,6 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from formation_core.errors import ConfigError  # noqa: E402
+
 FLOOR = 1e-3  #: values below this are drawn at it on the log axes [m]
 LINEAR_BELOW_M = 1e-2  #: the index axes are linear under this (zero included) and logarithmic above [m]
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -46,21 +48,72 @@ class Run:
         return f"{s['scenario']}, {'with detection (' + s['method'] + ')' if s['fdi'] else 'without detection'}"
 
 
+#: the columns load_run reads of each table (a run's tables hold these and may hold more)
+STATES_COLUMNS = ("t", "uav", "x", "y", "psi", "v", "omega")
+FDI_COLUMNS = ("t", "owner", "normalised_m", "threshold_m", "over")
+
+
+def _damaged(path: Path, why: str) -> ConfigError:
+    run = path.parent
+    if (run / "bag" / "metadata.yaml").is_file():
+        way = (f"its bag holds the flight: scripts/formation plot {run / 'bag'} rebuilds the tables and figures in "
+               f"{run / 'from_bag'}")
+    else:
+        way = "no bag is beside it: fly the run again (same scenario and options, same numbers)"
+    return ConfigError(f"{path}: {why}: the table is cut short or damaged, and nothing was plotted; {way}")
+
+
+def _read_table(path: Path, numeric: tuple[str, ...], text: tuple[str, ...] = ()) -> dict[str, list]:
+    """The columns ``numeric`` (as floats) and ``text`` of the CSV table ``path``, every row checked: a missing
+    file, a missing column, a row of the wrong length or a field that is no number is a :class:`ConfigError`
+    naming the file and the line (a table cut short by a full disk or a killed writer ends in a partial row)."""
+    if not path.is_file():
+        raise ConfigError(f"{path}: missing; a run folder holds summary.json, states.csv and fdi.csv, as sim and "
+                          f"fly write them")
+    with open(path, newline="", encoding="utf-8", errors="replace") as fh:
+        rows = csv.reader(fh)
+        header = next(rows, None)
+        if not header:
+            raise _damaged(path, "empty")
+        missing = [c for c in numeric + text if c not in header]
+        if missing:
+            raise _damaged(path, f"no column {', '.join(missing)} in its header")
+        cols = {c: header.index(c) for c in numeric + text}
+        out: dict[str, list] = {c: [] for c in cols}
+        for row in rows:
+            if len(row) != len(header):
+                raise _damaged(path, f"line {rows.line_num} has {len(row)} fields, not {len(header)}")
+            try:
+                for c in numeric:
+                    out[c].append(float(row[cols[c]]))
+            except ValueError:
+                raise _damaged(path, f"line {rows.line_num}: {c} is {row[cols[c]]!r}, not a number") from None
+            for c in text:
+                out[c].append(row[cols[c]])
+    return out
+
+
 def load_run(path: Path) -> Run:
+    """A run folder's summary and tables (:class:`ConfigError` naming the file for a table that cannot be read
+    whole: :func:`_read_table`, and one whose UAVs do not have a row at every time)."""
     summary = json.loads((path / "summary.json").read_text())
-    rows = np.genfromtxt(path / "states.csv", delimiter=",", names=True)
+    cols = _read_table(path / "states.csv", STATES_COLUMNS)
+    rows = {c: np.array(v) for c, v in cols.items()}
+    if not len(rows["t"]):
+        raise _damaged(path / "states.csv", "no rows")
     ids = sorted({int(u) for u in rows["uav"]})
     t = np.unique(rows["t"])
     states = np.zeros((len(t), len(ids), 5))
     for r, u in enumerate(ids):
-        sel = rows[rows["uav"] == u]
-        states[:, r] = np.column_stack([sel[c] for c in ("x", "y", "psi", "v", "omega")])
+        sel = rows["uav"] == u
+        if not np.array_equal(rows["t"][sel], t):
+            raise _damaged(path / "states.csv", f"UAV {u} has {int(sel.sum())} rows for {len(t)} times")
+        states[:, r] = np.column_stack([rows[c][sel] for c in ("x", "y", "psi", "v", "omega")])
+    table = _read_table(path / "fdi.csv", FDI_COLUMNS, ("members",))
     fdi: dict[tuple[int, str], list] = {}
-    with open(path / "fdi.csv") as fh:
-        for rec in csv.DictReader(fh):
-            key = (int(rec["owner"]), rec["members"])
-            fdi.setdefault(key, []).append((float(rec["t"]), float(rec["normalised_m"]), float(rec["threshold_m"]),
-                                            float(rec["over"])))
+    for i, members in enumerate(table["members"]):
+        key = (int(table["owner"][i]), members)
+        fdi.setdefault(key, []).append(tuple(table[c][i] for c in ("t", "normalised_m", "threshold_m", "over")))
     fdi_arr = {k: tuple(np.array(col) for col in zip(*v)) for k, v in fdi.items()}
     return Run(path=path, summary=summary, t=t, ids=ids, states=states, fdi=fdi_arr)
 

@@ -382,3 +382,31 @@ def test_the_graph_commands_refuse_a_timeout_they_cannot_wait_by_the_same_rule_a
     assert cli.main(["param", "get", "/sim_world", "duration_s", "--timeout", "nan"]) == 2
     err = capsys.readouterr().err
     assert "--timeout: got nan; allowed: a number of seconds > 0" in err and "ROS domain" not in err, err
+
+
+@pytest.mark.parametrize("table, cut, words", [
+    ("states.csv", lambda text: text[:len(text) // 2], "fields, not 9"),  # a partial last row
+    ("states.csv", lambda text: text[:text.rindex("\n", 0, len(text) - 1) + 1], "rows for"),  # a time's rows lost
+    ("states.csv", lambda text: "", "empty"),
+    ("states.csv", lambda text: text.replace("\n0.0,1,", "\n0.0,1,east", 1), "x is 'east"),
+    ("fdi.csv", lambda text: text[:len(text) // 2], "fields, not 9"),
+    ("fdi.csv", lambda text: text.replace("threshold_m", "limit", 1), "no column threshold_m"),
+])
+def test_plot_on_a_table_cut_short_names_the_file_and_line_and_how_to_get_it_back(tmp_path, capsys, table, cut,
+                                                                                 words):
+    """``plot`` on a run whose ``states.csv`` was cut short (a full disk, a killed writer) ended in numpy's
+    ``ValueError: Some errors were detected`` traceback."""
+    run = tmp_path / "run"
+    assert cli.main(["sim", "--duration", "3", "--no-figures", "--out", str(run)]) == 0
+    path = run / table
+    path.write_text(cut(path.read_text()))
+    capsys.readouterr()
+    assert cli.main(["plot", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and f"error: {path}: " in err and words in err, err
+    assert "nothing was plotted; no bag is beside it: fly the run again" in err
+    assert not (run / "figures").exists()
+    (run / "bag").mkdir()
+    (run / "bag" / "metadata.yaml").write_text("{}")  # a flight of fly: its bag is the way back
+    assert cli.main(["plot", str(run)]) == 2
+    assert f"its bag holds the flight: scripts/formation plot {run / 'bag'} rebuilds" in capsys.readouterr().err
