@@ -164,6 +164,9 @@ def test_the_run_folder_built_from_a_bag_takes_only_the_simulators_samples(fligh
     (["--rate", "0"], "--rate: got 0.0; allowed: a finite number > 0"),
     (["--rate", "nan"], "--rate: got nan; allowed: a finite number > 0"),  # NaN played every message at once
     (["--wait-for-all-acked", "-1"], "--wait-for-all-acked: got -1; allowed: milliseconds >= 0"),
+    # past the end: 0 messages played and exit 0, and with --loop a core spun for ever
+    (["--start-offset", "100"], "--start-offset: got 100 s; allowed: at most the bag's length, "),
+    (["--start-offset", "100", "--loop"], "(nothing would play)"),
 ])
 def test_bad_play_options_name_the_option_and_what_is_allowed(flight_bag, args, words, capsys):
     from formation_tools import cli

@@ -10,6 +10,7 @@ allowed.  The threshold table lives in a second YAML file next to it
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
@@ -280,11 +281,44 @@ def parse_ranging(raw: Any, key: str = "ranging") -> RangingConfig:
         raise ConfigError(str(exc)) from None
 
 
+class ScenarioLoader(yaml.SafeLoader):
+    """PyYAML's safe loader with two of a careless hand's slips caught: a key given twice in one mapping is an
+    error naming it and both lines (PyYAML keeps the last one without a word), and a number written with an
+    exponent but no point or no exponent sign (``1e-3``, ``1.0e300``) is a number, as YAML 1.2 reads it (YAML 1.1,
+    which PyYAML follows, reads it as a string)."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for key_node, _value in node.value:
+                key, line = self.construct_object(key_node, deep=True), key_node.start_mark.line + 1
+                try:
+                    if key in seen:
+                        raise yaml.constructor.ConstructorError(
+                            None, None, f"the key {key!r} is given twice in one mapping (lines {seen[key]} and "
+                            f"{line}); give it once", key_node.start_mark)
+                    seen[key] = line
+                except TypeError:  # an unhashable key: PyYAML's own error says so
+                    break
+        return super().construct_mapping(node, deep=deep)
+
+
+ScenarioLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
+
+def parse_yaml(text: str):
+    """``text`` parsed as a scenario file is (:class:`ScenarioLoader`)."""
+    return yaml.load(text, Loader=ScenarioLoader)
+
+
 def load(name_or_path: Optional[str] = None, *, require_thresholds: bool = True) -> Scenario:
     """Load and validate a scenario file (a name in ``scenarios/`` or a path)."""
     path = resolve(name_or_path)
     try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+        raw = parse_yaml(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from None
     except UnicodeDecodeError as exc:

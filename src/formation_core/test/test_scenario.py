@@ -103,3 +103,42 @@ def test_overrides_are_validated_again():
         sc.with_overrides(duration_s=float("nan"))
     assert not sc.with_overrides(fdi=False).fdi.enabled
     assert sc.with_overrides(method="paper").fdi.method == "paper"
+
+
+def _paper_text_with(tmp_path, old: str, new: str):
+    text = S.resolve("paper").read_text()
+    assert old in text
+    path = tmp_path / "edited.yaml"
+    path.write_text(text.replace(old, new, 1))
+    (tmp_path / "paper.thresholds.yaml").write_text((S.scenarios_dir() / "paper.thresholds.yaml").read_text())
+    return path
+
+
+def test_a_key_given_twice_is_refused_naming_it_and_both_lines(tmp_path):
+    """PyYAML keeps the last of two equal keys without a word: a hand-edited scenario flew the other value."""
+    text = S.resolve("paper").read_text()
+    line = next(i for i, s in enumerate(text.splitlines(), 1) if s.startswith("  position_sigma_m:"))
+    path = _paper_text_with(tmp_path, "  position_sigma_m: 0.0", "  position_sigma_m: 0.0\n  position_sigma_m: 0.2")
+    with pytest.raises(ConfigError, match=rf"not valid YAML: the key 'position_sigma_m' is given twice in one "
+                                          rf"mapping \(lines {line} and {line + 1}\); give it once"):
+        S.load(str(path))
+    assert S.parse_yaml("a: {x: 1}\nb: {x: 1}\n") == {"a": {"x": 1}, "b": {"x": 1}}  # equal keys of two mappings
+    with pytest.raises(yaml.YAMLError, match="'x' is given twice"):
+        S.parse_yaml("a: {x: 1, x: 2}")  # on one line too
+
+
+@pytest.mark.parametrize("written, value", [("1e-3", 1e-3), ("1.0e300", 1e300), ("2E+1", 20.0), (".5e1", 5.0),
+                                            ("-1.5e-2", -1.5e-2), ("0.25", 0.25), ("3", 3)])
+def test_a_number_with_an_exponent_is_a_number_as_yaml_1_2_reads_it(written, value):
+    """YAML 1.1 (PyYAML) reads ``1e-3`` and ``1.0e300`` as strings, so ``sigma_m: 1e-3`` was refused as "got
+    '1e-3'"."""
+    got = S.parse_yaml(f"v: {written}")["v"]
+    assert got == value and type(got) is type(value)
+
+
+def test_a_scenario_takes_an_exponent_as_a_number_and_a_quoted_one_as_text(tmp_path):
+    assert S.load(str(_paper_text_with(tmp_path, "  sigma_m: 0.1 ", "  sigma_m: 5e-2 "))).ranging.sigma_m == 0.05
+    with pytest.raises(ConfigError, match=r"ranging.sigma_m: got 1e\+300; allowed: a noise in \[0, 10\]"):
+        S.load(str(_paper_text_with(tmp_path, "  sigma_m: 0.1 ", "  sigma_m: 1.0e300 ")))
+    with pytest.raises(ConfigError, match="ranging.sigma_m: got '5e-2'"):  # quoted: a string, as ever
+        S.load(str(_paper_text_with(tmp_path, "  sigma_m: 0.1 ", "  sigma_m: '5e-2' ")))

@@ -71,6 +71,13 @@ def _flight_args(p: argparse.ArgumentParser) -> None:
 
 def _load_flight(args: argparse.Namespace):
     """(the scenario as its file says, the scenario with the command line's overrides)."""
+    if args.no_fdi:  # options of the monitors that a flight without them would have dropped without a word
+        given = [flag for flag, on in (("--method", args.method is not None),
+                                       ("--threshold-model", args.threshold_model is not None),
+                                       ("--wind-compensation", args.wind_compensation)) if on]
+        if given:
+            raise ConfigError(f"{' and '.join(given)} set{'s' if len(given) == 1 else ''} the failure detection, "
+                              f"and --no-fdi flies without it: leave out one or the other")
     base = sc = S.load(args.scenario)
     failures = None
     if args.fail:
@@ -439,6 +446,11 @@ def _plot(args: argparse.Namespace) -> int:
     from formation_tools import figures
 
     run = args.run
+    if not args.animate and (args.speed is not None or args.fps is not None):  # they would do nothing
+        raise ConfigError(f"{'--speed' if args.speed is not None else '--fps'} is an option of --animate: add "
+                          f"--animate for the animated replay, or leave it out for the figures")
+    args.speed = ANIMATION_SPEED if args.speed is None else args.speed
+    args.fps = ANIMATION_FPS if args.fps is None else args.fps
     if args.animate:  # its options checked before anything is read or rebuilt from a bag
         from formation_tools import animation
 
@@ -471,6 +483,8 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+#: plot --animate's defaults: sim seconds per second of animation, frames per second
+ANIMATION_SPEED, ANIMATION_FPS = 20.0, 10.0
 IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
 
 
@@ -825,9 +839,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compare", type=Path, metavar="OTHER_RUN_DIR", help="trajectories of two runs side by side")
     p.add_argument("--animate", action="store_true",
                    help="an animated replay of the formation from above: DIR/formation.gif")
-    p.add_argument("--speed", type=float, default=20.0, metavar="X",
-                   help="with --animate: sim seconds per second of animation (default 20)")
-    p.add_argument("--fps", type=float, default=10.0, help="with --animate: frames per second (default 10)")
+    p.add_argument("--speed", type=float, metavar="X",
+                   help=f"with --animate: sim seconds per second of animation (default {ANIMATION_SPEED:g})")
+    p.add_argument("--fps", type=float, help=f"with --animate: frames per second (default {ANIMATION_FPS:g})")
     p.set_defaults(func=cmd_plot)
     return parser
 

@@ -335,6 +335,13 @@ def test_a_bag_cut_short_is_named_as_one_by_bag_play_not_a_rosbags_traceback(tmp
     (["plot", "RUN", "--compare", "BROKEN"], "--compare BROKEN/summary.json: not a run's summary"),
     (["plot", "RUN", "--animate", "--speed", "0"], "--speed: got 0.0; allowed: a finite number > 0"),  # ValueError
     (["plot", "RUN", "--animate", "--fps", "nan"], "--fps: got nan; allowed: a finite number > 0"),
+    # options that did nothing without the one they belong to, taken without a word
+    (["plot", "RUN", "--speed", "5"], "--speed is an option of --animate: add --animate"),
+    (["plot", "RUN", "--fps", "5"], "--fps is an option of --animate"),
+    (["sim", "--no-fdi", "--wind-compensation"], "--wind-compensation sets the failure detection, and --no-fdi "
+                                                 "flies without it: leave out one or the other"),
+    (["fly", "--no-fdi", "--method", "residual", "--threshold-model", "paper"],
+     "--method and --threshold-model set the failure detection, and --no-fdi"),
 ])
 def test_bag_play_and_plot_refuse_numbers_and_folders_they_cannot_use_naming_them(tmp_path, capsys, args, words):
     from rosbags.rosbag2 import StoragePlugin, Writer

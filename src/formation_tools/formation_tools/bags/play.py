@@ -20,6 +20,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
+from formation_core.errors import ConfigError
 from formation_ros import conversions as cv
 from formation_ros import names
 from formation_ros.qos import compatible
@@ -59,6 +60,11 @@ def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = Non
     """Play ``bag_dir``; returns an exit code (0 at the end or on Ctrl-C)."""
     if rate <= 0:
         raise ValueError(f"--rate: got {rate}; allowed: a number > 0")
+    with open_reader(Path(bag_dir)) as reader:  # before joining the domain: an offset past the end plays nothing
+        length_s = (reader.end_time_ns - reader.start_time_ns) / 1e9
+    if start_offset_s > length_s:  # (with --loop it spun a core for ever)
+        raise ConfigError(f"--start-offset: got {start_offset_s:g} s; allowed: at most the bag's length, "
+                          f"{length_s:.2f} s (nothing would play)")
     ctx = Context()
     rclpy.init(context=ctx)
     node = Node("bag_player", context=ctx)
