@@ -353,6 +353,9 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
         if (not isinstance(slot, list) or len(slot) != 2
                 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in slot)):
             raise fail(f"uavs[{k}].slot", slot, "[x, y] in metres, two finite numbers")
+        same = [u for u, xy in slots.items() if xy == (float(slot[0]), float(slot[1]))]
+        if same:  # two UAVs steered to one point: the triangles of the index sets have a side of 0 m there
+            raise fail(f"uavs[{k}].slot", slot, f"a slot of its own (UAV {same[0]} has this one)")
         ids.append(uid)
         slots[uid] = (float(slot[0]), float(slot[1]))
     ids_t = tuple(sorted(ids))
@@ -399,7 +402,9 @@ def from_dict(raw: Any, *, path: Optional[Path] = None, require_thresholds: bool
         raise fail("timing.physics_substeps", sub, "an integer from 1 to 100")
 
     fm = mapping(top.get("formation", {}), "formation", ("speed_m_s", "centre0", "turns"))
-    speed = number(fm, "speed_m_s", "formation", 2.0, check=lambda x: x >= 0, allowed="a speed >= 0 [m/s]")
+    # above the command limit the UAVs could never reach their slots (the formation would leave them behind)
+    speed = number(fm, "speed_m_s", "formation", 2.0, check=lambda x: 0 <= x <= vehicle.v_c_max_m_s,
+                   allowed=f"a speed from 0 to the command limit vehicle.v_c_max_m_s = {vehicle.v_c_max_m_s:g} [m/s]")
     centre0 = fm.get("centre0", [0.0, 0.0])
     if (not isinstance(centre0, list) or len(centre0) != 2
             or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in centre0)):

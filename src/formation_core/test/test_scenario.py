@@ -56,6 +56,10 @@ def mutate(raw, path, value):
     (("timing", "physics_substeps"), 0, ["timing.physics_substeps", "0", "1 to 100"]),
     (("fdi", "bufer_s"), 5.0, ["fdi.bufer_s", "unknown key", "buffer_s"]),
     (("uavs", 0, "slot"), [1.0], ["uavs[0].slot", "[1.0]", "[x, y]"]),
+    # two UAVs on one slot, and a formation faster than the UAVs may fly, were taken
+    (("uavs", 3, "slot"), [7.0, 0.0], ["uavs[3].slot: got [7.0, 0.0]", "a slot of its own (UAV 3 has this one)"]),
+    (("formation", "speed_m_s"), 6.0, ["formation.speed_m_s: got 6.0", "to the command limit "
+                                       "vehicle.v_c_max_m_s = 5"]),
 ])
 def test_a_bad_scenario_names_the_key_the_value_and_what_is_allowed(paper_raw, tmp_path, path, value, words):
     bad = tmp_path / "bad.yaml"
