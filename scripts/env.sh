@@ -47,12 +47,11 @@ esac
 # they give (docs/design.md, "Speed: the levers"). Set OPENBLAS_NUM_THREADS yourself to override.
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 
-# Python keeps the bytecode it compiles, in build/pycache (the source tree stays clean): a flight starts a
-# dozen processes or more, each importing some 60 modules of the workspace, and with PYTHONDONTWRITEBYTECODE
+# Python keeps the bytecode it compiles (in __pycache__ beside each module, which git ignores): a flight starts
+# a dozen processes or more, each importing some 60 modules of the workspace, and with PYTHONDONTWRITEBYTECODE
 # in the caller's environment each compiled them afresh, about 0.1 s of CPU a process (docs/design.md, "Speed:
-# the levers"). Set PYTHONPYCACHEPREFIX yourself to keep the bytecode elsewhere.
+# the levers").
 unset PYTHONDONTWRITEBYTECODE
-export PYTHONPYCACHEPREFIX="${PYTHONPYCACHEPREFIX:-$_formation_root/build/pycache}"
 
 [ "$_formation_had_u" = 1 ] && set -u
 export FORMATION_ROOT="$_formation_root"

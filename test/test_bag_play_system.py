@@ -8,7 +8,7 @@ from collections import Counter
 import pytest
 
 from formation_tools.bags.info import info
-from formation_tools.bags.read import read_messages
+from formation_tools.bags.read import open_reader, read_messages
 from formation_tools.processes import RosProcess
 
 # lockstep: its claims hold whatever the load (scripts/test runs it beside other tests)
@@ -133,7 +133,6 @@ def test_the_run_folder_built_from_a_bag_takes_only_the_simulators_samples(fligh
 
     from formation_core import scenario as S
     from formation_ros.conversions import odometry_msg
-    from formation_tools.bags.read import open_reader
     from formation_tools.bags.typestore import typestore
     from formation_tools.flight_record import from_bag
 
@@ -173,3 +172,25 @@ def test_bad_play_options_name_the_option_and_what_is_allowed(flight_bag, args, 
 
     assert cli.main(["bag", "play", str(flight_bag), *args]) == 2
     assert words in capsys.readouterr().err
+
+
+def test_an_empty_bag_plays_nothing_and_a_loop_of_nothing_stops(flight_bag, tmp_path, capsys):
+    """An empty bag is no error (rosbags gives it a start after its end), and a loop over topics whose last
+    message is before --start-offset played nothing for ever, spinning a core."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from formation_tools import cli
+
+    with Writer(tmp_path / "empty", version=9, storage_plugin=StoragePlugin.MCAP):
+        pass
+    assert cli.main(["bag", "play", str(tmp_path / "empty")]) == 0
+    assert "0 messages played" in capsys.readouterr().out
+    # /lockstep/ready: the nodes' twelve notices, all before the first step; an offset past the last of them
+    with open_reader(flight_bag) as reader:
+        last = max(m.log_time_ns for m in reader.entries(["/lockstep/ready"]))
+        offset, length = (last - reader.start_time_ns) / 1e9 + 0.5, (reader.end_time_ns - reader.start_time_ns) / 1e9
+    assert offset < length  # inside the bag: the check before playing lets it through
+    assert cli.main(["bag", "play", str(flight_bag), "--topics", "/lockstep/ready", "--start-offset", f"{offset:.3f}",
+                     "--loop"]) == 2
+    shown = f"{float(f'{offset:.3f}'):g}"  # as play prints the option it was given
+    assert f"no message of /lockstep/ready from --start-offset {shown} s on: nothing to loop" in capsys.readouterr().err

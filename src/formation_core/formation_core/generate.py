@@ -260,7 +260,7 @@ def scenario_text(name, pts, rf, choice: GainChoice, turns, failures, seed, dura
            "nearest",
            f"# slots (the spanning tree from UAV {root}, the front, takes the place of the farthest where needed).",
            "# Units: m, s, deg (angles), m/s.",
-           f"name: {name}",
+           f"name: \"{name}\"",  # quoted: a name such as 1e3, 123 or true is text
            f'description: "Generated: {len(pts)} UAVs, {shape}, {k} neighbours, {len(turns)} turn(s), '
            f'{len(failures)} failure(s)"',
            "uavs:                      # slots r_iF^0 relative to the formation centre [m], +y the direction of flight"]

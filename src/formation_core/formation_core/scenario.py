@@ -291,6 +291,8 @@ class ScenarioLoader(yaml.SafeLoader):
         if isinstance(node, yaml.MappingNode):
             seen: dict = {}
             for key_node, _value in node.value:
+                if key_node.tag in ("tag:yaml.org,2002:merge", "tag:yaml.org,2002:value"):
+                    continue  # `<<: *defaults`: its keys may be given again here, which is what it is for
                 key, line = self.construct_object(key_node, deep=True), key_node.start_mark.line + 1
                 try:
                     if key in seen:
@@ -305,7 +307,7 @@ class ScenarioLoader(yaml.SafeLoader):
 
 ScenarioLoader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
     list("-+0123456789."))
 
 

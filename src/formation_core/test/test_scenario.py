@@ -129,10 +129,15 @@ def test_a_key_given_twice_is_refused_naming_it_and_both_lines(tmp_path):
     assert S.parse_yaml("a: {x: 1}\nb: {x: 1}\n") == {"a": {"x": 1}, "b": {"x": 1}}  # equal keys of two mappings
     with pytest.raises(yaml.YAMLError, match="'x' is given twice"):
         S.parse_yaml("a: {x: 1, x: 2}")  # on one line too
+    # a merge key's keys may be given again beside it: what `<<: *defaults` is for (it broke the loader once)
+    assert S.parse_yaml("d: &d {a: 1, b: 2}\ne:\n  <<: *d\n  b: 3\n") == {"d": {"a": 1, "b": 2}, "e": {"a": 1, "b": 3}}
+    with pytest.raises(yaml.YAMLError, match="'a' is given twice in one mapping \\(lines 2 and 4\\)"):
+        S.parse_yaml("e:\n  a: 1\n  <<: {a: 2}\n  a: 3\n")
 
 
+# the last three are controls, read as numbers before the loader too; ``._e1`` stays text (float() refuses it)
 @pytest.mark.parametrize("written, value", [("1e-3", 1e-3), ("1.0e300", 1e300), ("2E+1", 20.0), (".5e1", 5.0),
-                                            ("-1.5e-2", -1.5e-2), ("0.25", 0.25), ("3", 3)])
+                                            ("._e1", "._e1"), ("-1.5e-2", -1.5e-2), ("0.25", 0.25), ("3", 3)])
 def test_a_number_with_an_exponent_is_a_number_as_yaml_1_2_reads_it(written, value):
     """YAML 1.1 (PyYAML) reads ``1e-3`` and ``1.0e300`` as strings, so ``sigma_m: 1e-3`` was refused as "got
     '1e-3'"."""

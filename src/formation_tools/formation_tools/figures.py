@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -53,49 +54,68 @@ STATES_COLUMNS = ("t", "uav", "x", "y", "psi", "v", "omega")
 FDI_COLUMNS = ("t", "owner", "normalised_m", "threshold_m", "over")
 
 
+#: the columns of the tables that hold a time [s] and those that hold a UAV's id: finite, and whole for an id
+TIME_COLUMNS, ID_COLUMNS = ("t",), ("uav", "owner")
+
+
 def _damaged(path: Path, why: str) -> ConfigError:
     run = path.parent
-    if (run / "bag" / "metadata.yaml").is_file():
-        way = (f"its bag holds the flight: scripts/formation plot {run / 'bag'} rebuilds the tables and figures in "
-               f"{run / 'from_bag'}")
+    bag = next((d / "bag" for d in (run, run.parent) if (d / "bag" / "metadata.yaml").is_file()), None)
+    if bag is not None:  # the run's own bag, or the one a RUN/from_bag folder was rebuilt from
+        way = (f"its bag holds the flight: scripts/formation plot {bag} rebuilds the tables and figures in "
+               f"{bag.parent / 'from_bag'}")
     else:
         way = "no bag is beside it: fly the run again (same scenario and options, same numbers)"
     return ConfigError(f"{path}: {why}: the table is cut short or damaged, and nothing was plotted; {way}")
 
 
+def _field(path: Path, line: int, column: str, text: str) -> float:
+    """The number ``text`` of ``column`` at ``line``: any float, a finite one for a time, a whole one for an id."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise _damaged(path, f"line {line}: {column} is {text!r}, not a number") from None
+    if column in TIME_COLUMNS + ID_COLUMNS and not math.isfinite(x):
+        raise _damaged(path, f"line {line}: {column} is {text!r}, not a finite number")
+    if column in ID_COLUMNS and x != int(x):
+        raise _damaged(path, f"line {line}: {column} is {text!r}, not a UAV's id")
+    return x
+
+
 def _read_table(path: Path, numeric: tuple[str, ...], text: tuple[str, ...] = ()) -> dict[str, list]:
     """The columns ``numeric`` (as floats) and ``text`` of the CSV table ``path``, every row checked: a missing
-    file, a missing column, a row of the wrong length or a field that is no number is a :class:`ConfigError`
-    naming the file and the line (a table cut short by a full disk or a killed writer ends in a partial row)."""
+    file, a missing column, a row of the wrong length, a field that is no number (:func:`_field`) or that
+    no CSV reader takes is a :class:`ConfigError` naming the file and the line (a table cut short by a full
+    disk or a killed writer ends in a partial row, or in blocks of NUL bytes)."""
     if not path.is_file():
         raise ConfigError(f"{path}: missing; a run folder holds summary.json, states.csv and fdi.csv, as sim and "
                           f"fly write them")
     with open(path, newline="", encoding="utf-8", errors="replace") as fh:
         rows = csv.reader(fh)
-        header = next(rows, None)
-        if not header:
-            raise _damaged(path, "empty")
-        missing = [c for c in numeric + text if c not in header]
-        if missing:
-            raise _damaged(path, f"no column {', '.join(missing)} in its header")
-        cols = {c: header.index(c) for c in numeric + text}
-        out: dict[str, list] = {c: [] for c in cols}
-        for row in rows:
-            if len(row) != len(header):
-                raise _damaged(path, f"line {rows.line_num} has {len(row)} fields, not {len(header)}")
-            try:
+        try:
+            header = next(rows, None)
+            if not header:
+                raise _damaged(path, "empty")
+            missing = [c for c in numeric + text if c not in header]
+            if missing:
+                raise _damaged(path, f"no column {', '.join(missing)} in its header")
+            cols = {c: header.index(c) for c in numeric + text}
+            out: dict[str, list] = {c: [] for c in cols}
+            for row in rows:
+                if len(row) != len(header):
+                    raise _damaged(path, f"line {rows.line_num} has {len(row)} fields, not {len(header)}")
                 for c in numeric:
-                    out[c].append(float(row[cols[c]]))
-            except ValueError:
-                raise _damaged(path, f"line {rows.line_num}: {c} is {row[cols[c]]!r}, not a number") from None
-            for c in text:
-                out[c].append(row[cols[c]])
+                    out[c].append(_field(path, rows.line_num, c, row[cols[c]]))
+                for c in text:
+                    out[c].append(row[cols[c]])
+        except csv.Error as exc:  # e.g. a field larger than the reader's limit: a tail of NUL bytes
+            raise _damaged(path, f"line {rows.line_num}: {exc}") from None
     return out
 
 
 def load_run(path: Path) -> Run:
     """A run folder's summary and tables (:class:`ConfigError` naming the file for a table that cannot be read
-    whole: :func:`_read_table`, and one whose UAVs do not have a row at every time)."""
+    whole: :func:`_read_table`, and one whose UAVs do not each have one row at every time, in time order)."""
     summary = json.loads((path / "summary.json").read_text())
     cols = _read_table(path / "states.csv", STATES_COLUMNS)
     rows = {c: np.array(v) for c, v in cols.items()}
@@ -107,7 +127,9 @@ def load_run(path: Path) -> Run:
     for r, u in enumerate(ids):
         sel = rows["uav"] == u
         if not np.array_equal(rows["t"][sel], t):
-            raise _damaged(path / "states.csv", f"UAV {u} has {int(sel.sum())} rows for {len(t)} times")
+            why = (f"UAV {u} has {int(sel.sum())} rows for {len(t)} times" if sel.sum() != len(t) else
+                   f"UAV {u}'s times are not the table's, one each in time order")
+            raise _damaged(path / "states.csv", why)
         states[:, r] = np.column_stack([rows[c][sel] for c in ("x", "y", "psi", "v", "omega")])
     table = _read_table(path / "fdi.csv", FDI_COLUMNS, ("members",))
     fdi: dict[tuple[int, str], list] = {}

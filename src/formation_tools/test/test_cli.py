@@ -2,6 +2,7 @@
 
 import json
 import re
+import shutil
 
 import pytest
 import yaml
@@ -118,6 +119,13 @@ def test_scenario_new_writes_a_scenario_that_flies_and_refuses_to_overwrite(tmp_
     assert [d["uav"] for d in s["detections"]] == [2] and s["false_alarms"] == []
     assert cli.main(argv) == 2  # exists: nothing is overwritten without --force
     assert "exists; nothing was written. Give --force" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["1e3", "123", "true", "null"])
+def test_scenario_new_of_a_name_yaml_reads_as_a_number_writes_one_that_loads_as_that_name(name, tmp_path, capsys):
+    """The name was written unquoted: ``name: 1e3`` read back as 1000.0 and was refused as no name."""
+    assert cli.main(["scenario", "new", name, "--uavs", "3", "--fail", "none", "--dir", str(tmp_path)]) == 0
+    assert S.load(str(tmp_path / f"{name}.yaml")).name == name
 
 
 def test_scenario_new_writes_the_floor_alone_without_calibrate_and_it_loads(tmp_path, capsys):
@@ -391,20 +399,41 @@ def test_the_graph_commands_refuse_a_timeout_they_cannot_wait_by_the_same_rule_a
     assert "--timeout: got nan; allowed: a number of seconds > 0" in err and "ROS domain" not in err, err
 
 
+@pytest.fixture(scope="module")
+def a_short_run(tmp_path_factory):
+    """A 3 s ``sim`` run folder, made once: each test copies it."""
+    run = tmp_path_factory.mktemp("short") / "run"
+    assert cli.main(["sim", "--duration", "3", "--no-figures", "--out", str(run)]) == 0
+    return run
+
+
+def _swap_first_two_rows_of_uav_1(text: str) -> str:
+    lines = text.splitlines(True)
+    first, second = [i for i, line in enumerate(lines) if line.split(",")[1:2] == ["1"]][:2]
+    lines[first], lines[second] = lines[second], lines[first]
+    return "".join(lines)
+
+
 @pytest.mark.parametrize("table, cut, words", [
-    ("states.csv", lambda text: text[:len(text) // 2], "fields, not 9"),  # a partial last row
+    # a partial last row, as a writer killed mid-line leaves it
+    ("states.csv", lambda text: text[:text.index("\n", len(text) // 2) + 1] + "1.5,3,7.0", "has 3 fields, not 9"),
     ("states.csv", lambda text: text[:text.rindex("\n", 0, len(text) - 1) + 1], "rows for"),  # a time's rows lost
     ("states.csv", lambda text: "", "empty"),
     ("states.csv", lambda text: text.replace("\n0.0,1,", "\n0.0,1,east", 1), "x is 'east"),
-    ("fdi.csv", lambda text: text[:len(text) // 2], "fields, not 9"),
+    ("states.csv", lambda text: text.replace("\n0.0,1,", "\n0.0,nan,", 1), "uav is 'nan', not a finite number"),
+    ("states.csv", lambda text: text.replace("\n0.0,1,", "\n0.0,1.5,", 1), "uav is '1.5', not a UAV's id"),
+    ("states.csv", lambda text: text.replace("\n0.0,1,", "\nnan,1,", 1), "t is 'nan', not a finite number"),
+    ("states.csv", _swap_first_two_rows_of_uav_1, "UAV 1's times are not the table's, one each in time order"),
+    ("states.csv", lambda text: text + "\0" * 200_000, "field larger than field limit"),  # a tail of NUL blocks
+    ("fdi.csv", lambda text: text[:text.index("\n", len(text) // 2) + 1] + "2.5,1", "has 2 fields, not 9"),
     ("fdi.csv", lambda text: text.replace("threshold_m", "limit", 1), "no column threshold_m"),
 ])
-def test_plot_on_a_table_cut_short_names_the_file_and_line_and_how_to_get_it_back(tmp_path, capsys, table, cut,
-                                                                                 words):
+def test_plot_on_a_table_cut_short_names_the_file_and_line_and_how_to_get_it_back(a_short_run, tmp_path, capsys,
+                                                                                 table, cut, words):
     """``plot`` on a run whose ``states.csv`` was cut short (a full disk, a killed writer) ended in numpy's
     ``ValueError: Some errors were detected`` traceback."""
     run = tmp_path / "run"
-    assert cli.main(["sim", "--duration", "3", "--no-figures", "--out", str(run)]) == 0
+    shutil.copytree(a_short_run, run)
     path = run / table
     path.write_text(cut(path.read_text()))
     capsys.readouterr()
@@ -417,3 +446,7 @@ def test_plot_on_a_table_cut_short_names_the_file_and_line_and_how_to_get_it_bac
     (run / "bag" / "metadata.yaml").write_text("{}")  # a flight of fly: its bag is the way back
     assert cli.main(["plot", str(run)]) == 2
     assert f"its bag holds the flight: scripts/formation plot {run / 'bag'} rebuilds" in capsys.readouterr().err
+    shutil.move(run / "bag", tmp_path / "bag")  # a RUN/from_bag folder, rebuilt from RUN/bag: the same way back
+    shutil.move(run, tmp_path / "from_bag")
+    assert cli.main(["plot", str(tmp_path / "from_bag")]) == 2
+    assert f"scripts/formation plot {tmp_path / 'bag'} rebuilds" in capsys.readouterr().err

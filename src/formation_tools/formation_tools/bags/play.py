@@ -61,7 +61,7 @@ def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = Non
     if rate <= 0:
         raise ValueError(f"--rate: got {rate}; allowed: a number > 0")
     with open_reader(Path(bag_dir)) as reader:  # before joining the domain: an offset past the end plays nothing
-        length_s = (reader.end_time_ns - reader.start_time_ns) / 1e9
+        length_s = max(reader.end_time_ns - reader.start_time_ns, 0) / 1e9  # rosbags: start > end when empty
     if start_offset_s > length_s:  # (with --loop it spun a core for ever)
         raise ConfigError(f"--start-offset: got {start_offset_s:g} s; allowed: at most the bag's length, "
                           f"{length_s:.2f} s (nothing would play)")
@@ -110,6 +110,10 @@ def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = Non
                         print("\r" + line if tty else line, end="" if tty else "\n", flush=True)
                 if not loop:
                     break
+                if not played:  # no message of the topics asked for after --start-offset: a loop would spin
+                    print(f"bag play: no message of {', '.join(topics) if topics else 'the bag'} from "
+                          f"--start-offset {start_offset_s:g} s on: nothing to loop", file=sys.stderr)
+                    return 2
         print(("\n" if tty and played else "") + f"bag play: {plural(played, 'message')} played")
         if wait_for_all_acked_ms is not None:
             _wait_for_all_acked(pubs, wait_for_all_acked_ms)
