@@ -35,10 +35,18 @@ PARAM_SERVICES = {"describe_parameters": "DescribeParameters", "get_parameter_ty
                   "set_parameters": "SetParameters", "set_parameters_atomically": "SetParametersAtomically"}
 
 
+#: the --timeout of the commands that wait for a node or a service, unless a test gives its own: these tests run
+#: beside the detection grid's forked cases and other flights (scripts/test's first part), where the default 10 s
+#: was once too short for a fresh participant to find a node and have its answer (a param get exited 1); what they
+#: claim is the answer, not how soon it comes
+LOADED_TIMEOUT_S = "60"
+
+
 def run(capsys, *argv: str) -> tuple[int, str, str]:
     """``scripts/formation ARGV`` in-process: (exit code, stdout, stderr)."""
     capsys.readouterr()
-    rc = cli.main(list(argv))
+    waits = argv[0] == "param" or argv[:2] in (("service", "call"), ("node", "info"))
+    rc = cli.main([*argv, "--timeout", LOADED_TIMEOUT_S] if waits and "--timeout" not in argv else list(argv))
     out, err = capsys.readouterr()
     return rc, out, err
 
@@ -198,8 +206,8 @@ def test_param_list_get_and_set_of_running_nodes(flight, capsys):
 
     rc, out, _ = run(capsys, "param", "get", "/uav3/fdi_monitor", "fdi.buffer_s")
     assert (rc, out) == (0, f"Double value is: {monitor['fdi.buffer_s']}\n")
-    rc, out, _ = run(capsys, "param", "get", "/uav3/fdi_monitor", "uav_ids")
-    assert (rc, out) == (0, f"Integer values are: {monitor['uav_ids']}\n")
+    rc, out, err = run(capsys, "param", "get", "/uav3/fdi_monitor", "uav_ids")
+    assert (rc, out) == (0, f"Integer values are: {monitor['uav_ids']}\n"), err
     rc, out, _ = run(capsys, "param", "get", "/uav3/fdi_monitor", "graph", "--hide-type")
     assert (rc, out) == (0, monitor["graph"] + "\n")
     rc, out, err = run(capsys, "param", "get", "/uav3/fdi_monitor", "no_such_parameter")
