@@ -150,7 +150,10 @@ def _resolve(topic: str) -> str:
 #: (loopback with the default localhost discovery).  A tool's participant lives a second or two beside a flight's;
 #: with shared memory it opens the port of every node it talks to, and under load one (a ``param set``, in CI on
 #: 2026-12-18) waited past Fast DDS's 2 s for a port's lock (``Failed init_port ... open_and_lock_file failed``),
-#: after which the agent it had talked to stopped asserting liveliness (README, "Reliability")
+#: after which the agent it had talked to stopped asserting liveliness (README, "Reliability"). With localhost
+#: discovery (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the default) rmw_fastrtps sets the transports itself and the
+#: participant maps shared-memory ports after all (README, "Inspecting and replaying"): this holds with subnet
+#: discovery only
 TOOL_TRANSPORTS = "UDPv4"
 
 
