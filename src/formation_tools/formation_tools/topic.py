@@ -146,8 +146,8 @@ def _resolve(topic: str) -> str:
     return topic if topic.startswith("/") else "/" + topic
 
 
-#: the transports of the command-line tools' participants, unless the user's environment names its own: UDP only
-#: (loopback with the default localhost discovery).  A tool's participant lives a second or two beside a flight's;
+#: the transports of the command-line tools' participants, unless the user's environment names its own: UDP only.
+#: A tool's participant lives a second or two beside a flight's;
 #: with shared memory it opens the port of every node it talks to, and under load one (a ``param set``, in CI on
 #: 2026-12-18) waited past Fast DDS's 2 s for a port's lock (``Failed init_port ... open_and_lock_file failed``),
 #: after which the agent it had talked to stopped asserting liveliness (README, "Reliability"). With localhost
