@@ -174,6 +174,20 @@ def test_bad_play_options_name_the_option_and_what_is_allowed(flight_bag, args, 
     assert words in capsys.readouterr().err
 
 
+def test_topics_not_in_the_bag_are_named_and_nothing_joins_the_domain(flight_bag, capsys, monkeypatch):
+    """Refused before the player joins the domain, like a bad --start-offset: no participant is made."""
+    import rclpy
+
+    from formation_tools import cli
+
+    def no_init(*_args, **_kwargs):
+        raise AssertionError("rclpy.init called for a refused play")
+
+    monkeypatch.setattr(rclpy, "init", no_init)
+    assert cli.main(["bag", "play", str(flight_bag), "--topics", "/formation/states", "/nope", "/nope2"]) == 2
+    assert "bag play: topics not in the bag: ['/nope', '/nope2']" in capsys.readouterr().out
+
+
 def test_an_empty_bag_plays_nothing_and_a_loop_of_nothing_stops(flight_bag, tmp_path, capsys):
     """An empty bag is no error (rosbags gives it a start after its end), and a loop over topics whose last
     message is before --start-offset played nothing for ever, spinning a core."""

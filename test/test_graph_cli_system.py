@@ -253,11 +253,9 @@ def test_param_list_get_and_set_of_running_nodes(flight, capsys):
     t0 = time.monotonic()
     done = subprocess.run([str(formation_script()), "param", "set", "/sim_world", "duration_s", "10.0"],
                           capture_output=True, text=True, timeout=120)
-    # nothing of the command's own on stdout; Fast DDS writes its log there, and under the first part's load the
-    # tool's participant once logged a shared-memory port's lock wait (RTPS_TRANSPORT_SHM ... open_and_lock_file
-    # failed) there: a line of the middleware's, not of the command's, which the next assert reads on stderr
-    own = [line for line in done.stdout.splitlines() if "RTPS_" not in line]
-    assert done.returncode == 1 and own == [], done
+    # nothing on stdout: the tool's participant uses no shared memory (topic.tool_transports), whose port-lock wait
+    # under the first part's load Fast DDS once logged there (RTPS_TRANSPORT_SHM ... open_and_lock_file failed)
+    assert done.returncode == 1 and done.stdout == "", done
     assert "parameter 'duration_s' cannot change during a flight" in done.stderr, done.stderr
     assert "Settable at run time on /sim_world: lockstep_timeout_s, markers_period_s" in done.stderr, done.stderr
     assert time.monotonic() - t0 < 60

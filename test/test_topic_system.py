@@ -107,6 +107,46 @@ def test_echo_fdi_index_array_in_subprocess(ros_node, ros_process):
     assert set(first["header"]) == {"stamp", "frame_id"}
 
 
+#: run in its own process, as a user's command is: a tool's session hears the probe, then says which Fast DDS
+#: shared-memory files its process maps while the session is open, then whether the environment is as it was
+_SESSION_MAPS = """
+import os
+from formation_tools import topic
+before = dict(os.environ)
+session = topic._Session("maps")
+try:
+    session.spin_for(0.5)
+    print("publishers", session.node.count_publishers("/probe/adjacency"), flush=True)
+    deadline = 40
+    while session.node.count_publishers("/probe/adjacency") == 0 and deadline:
+        session.spin_for(0.5)
+        deadline -= 1
+    print("publishers", session.node.count_publishers("/probe/adjacency"), flush=True)
+    maps = sorted({line.split()[-1] for line in open("/proc/self/maps") if "/dev/shm/fastrtps" in line})
+    print("maps", maps, flush=True)
+finally:
+    session.close()
+print("environment kept", dict(os.environ) == before, flush=True)
+"""
+
+
+def test_a_tool_talks_udp_only_under_localhost_discovery(probe, ros_node, ros_process, monkeypatch):
+    """Localhost discovery makes rmw_fastrtps add shared memory to a participant whatever
+    FASTDDS_BUILTIN_TRANSPORTS says; a tool's session takes its UDP-only profile instead, finds the probe (a node
+    with the default transports) and maps no shared-memory file of Fast DDS."""
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"  # what fly and this suite use
+    for name in ("FASTDDS_BUILTIN_TRANSPORTS", "FASTRTPS_DEFAULT_PROFILES_FILE"):
+        monkeypatch.delenv(name, raising=False)  # the user names none
+    proc = ros_process([sys.executable, "-c", _SESSION_MAPS], log_name="session_maps")
+    ros_node.spin_until(lambda: not proc.running, 40.0, "the session subprocess to exit")
+    assert proc.wait(timeout_s=5.0) == 0, proc.log_text()
+    lines = proc.log_text().splitlines()
+    assert "publishers 1" in lines, lines
+    maps = [line for line in lines if line.startswith("maps ")]
+    assert maps == ["maps []"], lines
+    assert "environment kept True" in lines, lines
+
+
 def test_echo_times_out_without_publisher(capsys):
     t0 = time.monotonic()
     rc = topic.echo("/nobody/publishes/this", once=True, timeout_s=2.0)

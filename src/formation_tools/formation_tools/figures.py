@@ -52,10 +52,9 @@ class Run:
 #: the columns load_run reads of each table (a run's tables hold these and may hold more)
 STATES_COLUMNS = ("t", "uav", "x", "y", "psi", "v", "omega")
 FDI_COLUMNS = ("t", "owner", "normalised_m", "threshold_m", "over")
-
-
 #: the columns of the tables that hold a time [s] and those that hold a UAV's id: finite, and whole for an id
 TIME_COLUMNS, ID_COLUMNS = ("t",), ("uav", "owner")
+_FINITE_COLUMNS = frozenset(TIME_COLUMNS + ID_COLUMNS)
 
 
 def _damaged(path: Path, why: str) -> ConfigError:
@@ -75,7 +74,7 @@ def _field(path: Path, line: int, column: str, text: str) -> float:
         x = float(text)
     except ValueError:
         raise _damaged(path, f"line {line}: {column} is {text!r}, not a number") from None
-    if column in TIME_COLUMNS + ID_COLUMNS and not math.isfinite(x):
+    if column in _FINITE_COLUMNS and not math.isfinite(x):
         raise _damaged(path, f"line {line}: {column} is {text!r}, not a finite number")
     if column in ID_COLUMNS and x != int(x):
         raise _damaged(path, f"line {line}: {column} is {text!r}, not a UAV's id")

@@ -15,8 +15,10 @@ import array
 import math
 import os
 import sys
+import tempfile
 import time
 from collections import deque
+from contextlib import contextmanager
 from typing import Any, Optional
 
 import numpy
@@ -150,11 +152,78 @@ def _resolve(topic: str) -> str:
 #: A tool's participant lives a second or two beside a flight's;
 #: with shared memory it opens the port of every node it talks to, and under load one (a ``param set``, in CI on
 #: 2026-12-18) waited past Fast DDS's 2 s for a port's lock (``Failed init_port ... open_and_lock_file failed``),
-#: after which the agent it had talked to stopped asserting liveliness (README, "Reliability"). With localhost
-#: discovery (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the default) rmw_fastrtps sets the transports itself and the
-#: participant maps shared-memory ports after all (README, "Inspecting and replaying"): this holds with subnet
-#: discovery only
+#: after which the agent it had talked to stopped asserting liveliness (README, "Reliability").
 TOOL_TRANSPORTS = "UDPv4"
+
+#: the tools' participant under localhost discovery: what rmw_fastrtps's LOCALHOST range makes (announcements by
+#: unicast to 127.0.0.1 for the first 32 participants of the domain, no multicast), without its shared memory.
+#: With ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps turns Fast DDS's builtin transports off and adds
+#: shared memory and UDP itself, so ``FASTDDS_BUILTIN_TRANSPORTS`` is never read (rmw_fastrtps_shared_cpp's
+#: ``participant.cpp``; a tool's ``/proc/PID/maps`` listed ``/dev/shm/fastrtps_port*``). So a tool takes this
+#: profile (``FASTRTPS_DEFAULT_PROFILES_FILE``, the name Fast DDS 2.14 reads) with the range SYSTEM_DEFAULT, which
+#: leaves the participant as the profile makes it (:func:`tool_transports`)
+LOCALHOST_UDP_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>formation_tool_udp</transport_id>
+      <type>UDPv4</type>
+      <maxInitialPeersRange>32</maxInitialPeersRange>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="formation_tool" is_default_profile="true">
+    <rtps>
+      <userTransports><transport_id>formation_tool_udp</transport_id></userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+      <builtin>
+        <metatrafficUnicastLocatorList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </metatrafficUnicastLocatorList>
+        <initialPeersList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </initialPeersList>
+      </builtin>
+      <defaultUnicastLocatorList>
+        <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+      </defaultUnicastLocatorList>
+    </rtps>
+  </participant>
+</profiles>
+"""
+
+#: what :func:`tool_transports` may set while a tool's participant is made
+_TOOL_ENVIRONMENT = ("FASTDDS_BUILTIN_TRANSPORTS", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+
+
+@contextmanager
+def tool_transports():
+    """While a tool's participant is made: UDP only (:data:`TOOL_TRANSPORTS`), unless the user's environment names
+    its transports (``FASTDDS_BUILTIN_TRANSPORTS``) or a Fast DDS profile (``FASTRTPS_DEFAULT_PROFILES_FILE``).
+    Under localhost discovery that takes :data:`LOCALHOST_UDP_PROFILE`, written to a temporary file that is removed
+    once the participant exists.  Fast DDS reads a profile once per process: in a process whose earlier participant
+    loaded none (a test calling a tool), the range SYSTEM_DEFAULT gives Fast DDS's defaults with UDP only (multicast
+    discovery, meeting the localhost participants when they announce themselves, at most 3 s later).  Afterwards the
+    environment is as it was, so the processes started later inherit the user's."""
+    saved = {name: os.environ.get(name) for name in _TOOL_ENVIRONMENT}
+    profile = None
+    try:
+        if saved["FASTDDS_BUILTIN_TRANSPORTS"] is None and saved["FASTRTPS_DEFAULT_PROFILES_FILE"] is None:
+            os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = TOOL_TRANSPORTS
+            if (saved["ROS_AUTOMATIC_DISCOVERY_RANGE"] or "").upper() == "LOCALHOST":
+                fd, profile = tempfile.mkstemp(prefix="formation-tool-", suffix=".xml")
+                with os.fdopen(fd, "w") as f:
+                    f.write(LOCALHOST_UDP_PROFILE)
+                os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = profile
+                os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+        if profile is not None:
+            os.unlink(profile)
 
 
 #: the longest a command's rclpy teardown may take [s] (_Session.close)
@@ -175,24 +244,20 @@ class _Session:
         self.node = None
         self.executor = None
         self._ctrl_c = CtrlC()
-        # only while the participant is made: a tool called inside a longer process (a test) leaves the
-        # transports of the processes it starts later as they were
-        user = os.environ.get("FASTDDS_BUILTIN_TRANSPORTS")
-        os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = user or TOOL_TRANSPORTS
         try:
-            rclpy.init(context=self.context)
-            self.node = Node(f"_formation_topic_{purpose}_{os.getpid()}_{_node_counter}",
-                             context=self.context, start_parameter_services=False,
-                             enable_rosout=False)
+            # only while the participant is made: a tool called inside a longer process (a test) leaves the
+            # transports of the processes it starts later as they were
+            with tool_transports():
+                rclpy.init(context=self.context)
+                self.node = Node(f"_formation_topic_{purpose}_{os.getpid()}_{_node_counter}",
+                                 context=self.context, start_parameter_services=False,
+                                 enable_rosout=False)
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
             self._ctrl_c.install()
         except BaseException:
             self.close()
             raise
-        finally:
-            if user is None:
-                del os.environ["FASTDDS_BUILTIN_TRANSPORTS"]
 
     def spin_once(self, timeout_sec: float) -> None:
         """One spin of the executor; ``KeyboardInterrupt`` once Ctrl-C was pressed (see the class)."""

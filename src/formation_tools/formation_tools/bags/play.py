@@ -60,22 +60,22 @@ def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = Non
     """Play ``bag_dir``; returns an exit code (0 at the end or on Ctrl-C)."""
     if rate <= 0:
         raise ValueError(f"--rate: got {rate}; allowed: a number > 0")
-    with open_reader(Path(bag_dir)) as reader:  # before joining the domain: an offset past the end plays nothing
+    with open_reader(Path(bag_dir)) as reader:
+        # before joining the domain: an offset past the end plays nothing, a topic not in the bag nothing of it
         length_s = max(reader.end_time_ns - reader.start_time_ns, 0) / 1e9  # rosbags: start > end when empty
-    if start_offset_s > length_s:  # (with --loop it spun a core for ever)
-        raise ConfigError(f"--start-offset: got {start_offset_s:g} s; allowed: at most the bag's length, "
-                          f"{length_s:.2f} s (nothing would play)")
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = Node("bag_player", context=ctx)
-    played = 0
-    try:
-        with open_reader(Path(bag_dir)) as reader:
-            conns = reader.connections_of(topics)
-            missing = sorted(set(topics or ()) - {c.topic for c in conns})
-            if missing:
-                print(f"bag play: topics not in the bag: {missing}")
-                return 2
+        if start_offset_s > length_s:  # (with --loop it spun a core for ever)
+            raise ConfigError(f"--start-offset: got {start_offset_s:g} s; allowed: at most the bag's length, "
+                              f"{length_s:.2f} s (nothing would play)")
+        conns = reader.connections_of(topics)
+        missing = sorted(set(topics or ()) - {c.topic for c in conns})
+        if missing:
+            print(f"bag play: topics not in the bag: {missing}")
+            return 2
+        ctx = Context()
+        rclpy.init(context=ctx)
+        node = Node("bag_player", context=ctx)
+        played = 0
+        try:
             pubs = {}
             for c in conns:
                 if c.topic not in pubs:  # the QoS the recording's publishers offered
@@ -114,13 +114,13 @@ def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = Non
                     print(f"bag play: no message of {', '.join(topics) if topics else 'the bag'} from "
                           f"--start-offset {start_offset_s:g} s on: nothing to loop", file=sys.stderr)
                     return 2
-        print(("\n" if tty and played else "") + f"bag play: {plural(played, 'message')} played")
-        if wait_for_all_acked_ms is not None:
-            _wait_for_all_acked(pubs, wait_for_all_acked_ms)
-        return 0
-    except KeyboardInterrupt:
-        print(f"\nbag play: interrupted after {plural(played, 'message')}")
-        return 0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+            print(("\n" if tty and played else "") + f"bag play: {plural(played, 'message')} played")
+            if wait_for_all_acked_ms is not None:
+                _wait_for_all_acked(pubs, wait_for_all_acked_ms)
+            return 0
+        except KeyboardInterrupt:
+            print(f"\nbag play: interrupted after {plural(played, 'message')}")
+            return 0
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
