@@ -111,7 +111,8 @@ def test_echo_fdi_index_array_in_subprocess(ros_node, ros_process):
 #: shared-memory files its process maps while the session is open, then whether the environment is as it was
 _SESSION_MAPS = """
 import os
-from formation_tools import topic
+from formation_tools import processes, topic
+processes.COMMAND_IS_PROCESS = True  # as scripts/formation's commands (cli.main)
 before = dict(os.environ)
 session = topic._Session("maps")
 try:
@@ -130,16 +131,19 @@ print("environment kept", dict(os.environ) == before, flush=True)
 """
 
 
-def test_a_tool_talks_udp_only_under_localhost_discovery(probe, ros_node, ros_process, monkeypatch):
+def test_a_tool_talks_udp_only_under_localhost_discovery(probe, ros_node, ros_process, monkeypatch, tmp_path):
     """Localhost discovery makes rmw_fastrtps add shared memory to a participant whatever
-    FASTDDS_BUILTIN_TRANSPORTS says; a tool's session takes its UDP-only profile instead, finds the probe (a node
-    with the default transports) and maps no shared-memory file of Fast DDS."""
+    FASTDDS_BUILTIN_TRANSPORTS says; a command's session takes its UDP-only profile instead, finds the probe (a
+    node with the default transports) and maps no shared-memory file of Fast DDS."""
     assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"  # what fly and this suite use
     for name in ("FASTDDS_BUILTIN_TRANSPORTS", "FASTRTPS_DEFAULT_PROFILES_FILE"):
         monkeypatch.delenv(name, raising=False)  # the user names none
-    proc = ros_process([sys.executable, "-c", _SESSION_MAPS], log_name="session_maps")
+    tmp = tmp_path / "tmp"  # the profile's temporary file goes here, and is gone once the participant exists
+    tmp.mkdir()
+    proc = ros_process([sys.executable, "-c", _SESSION_MAPS], log_name="session_maps", env={"TMPDIR": str(tmp)})
     ros_node.spin_until(lambda: not proc.running, 40.0, "the session subprocess to exit")
     assert proc.wait(timeout_s=5.0) == 0, proc.log_text()
+    assert list(tmp.iterdir()) == []
     lines = proc.log_text().splitlines()
     assert "publishers 1" in lines, lines
     maps = [line for line in lines if line.startswith("maps ")]

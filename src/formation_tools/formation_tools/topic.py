@@ -18,7 +18,7 @@ import sys
 import tempfile
 import time
 from collections import deque
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from typing import Any, Optional
 
 import numpy
@@ -159,9 +159,9 @@ TOOL_TRANSPORTS = "UDPv4"
 #: unicast to 127.0.0.1 for the first 32 participants of the domain, no multicast), without its shared memory.
 #: With ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps turns Fast DDS's builtin transports off and adds
 #: shared memory and UDP itself, so ``FASTDDS_BUILTIN_TRANSPORTS`` is never read (rmw_fastrtps_shared_cpp's
-#: ``participant.cpp``; a tool's ``/proc/PID/maps`` listed ``/dev/shm/fastrtps_port*``). So a tool takes this
-#: profile (``FASTRTPS_DEFAULT_PROFILES_FILE``, the name Fast DDS 2.14 reads) with the range SYSTEM_DEFAULT, which
-#: leaves the participant as the profile makes it (:func:`tool_transports`)
+#: ``participant.cpp``; a tool's ``/proc/PID/maps`` listed ``/dev/shm/fastrtps_port*``). So a tool's command takes
+#: this profile (``FASTRTPS_DEFAULT_PROFILES_FILE``, the name Fast DDS 2.14 reads) with the range SYSTEM_DEFAULT,
+#: under which rmw leaves the participant as the profile makes it (:func:`tool_transports`)
 LOCALHOST_UDP_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -192,29 +192,47 @@ LOCALHOST_UDP_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 #: what :func:`tool_transports` may set while a tool's participant is made
-_TOOL_ENVIRONMENT = ("FASTDDS_BUILTIN_TRANSPORTS", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+_TOOL_ENVIRONMENT = ("FASTDDS_BUILTIN_TRANSPORTS", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE",
+                     "ROS_LOCALHOST_ONLY")
+
+
+def _localhost_discovery() -> bool:
+    """The environment asks rcl for localhost discovery (the range LOCALHOST, or Humble's ``ROS_LOCALHOST_ONLY=1``,
+    which Jazzy still honours over the range)."""
+    return (os.environ.get("ROS_LOCALHOST_ONLY") == "1"
+            or os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() == "LOCALHOST")
 
 
 @contextmanager
 def tool_transports():
-    """While a tool's participant is made: UDP only (:data:`TOOL_TRANSPORTS`), unless the user's environment names
-    its transports (``FASTDDS_BUILTIN_TRANSPORTS``) or a Fast DDS profile (``FASTRTPS_DEFAULT_PROFILES_FILE``).
-    Under localhost discovery that takes :data:`LOCALHOST_UDP_PROFILE`, written to a temporary file that is removed
-    once the participant exists.  Fast DDS reads a profile once per process: in a process whose earlier participant
-    loaded none (a test calling a tool), the range SYSTEM_DEFAULT gives Fast DDS's defaults with UDP only (multicast
-    discovery, meeting the localhost participants when they announce themselves, at most 3 s later).  Afterwards the
-    environment is as it was, so the processes started later inherit the user's."""
+    """While a tool's participant is made: UDP only.
+
+    - ``FASTDDS_BUILTIN_TRANSPORTS`` is :data:`TOOL_TRANSPORTS`, unless the user's environment names its own.
+    - Under localhost discovery, where rmw_fastrtps never reads that variable, a command that is its process
+      (``processes.COMMAND_IS_PROCESS``: ``scripts/formation``) takes :data:`LOCALHOST_UDP_PROFILE`, written to a
+      temporary file that is removed once the participant exists. Not when the user names a Fast DDS profile
+      (``FASTRTPS_DEFAULT_PROFILES_FILE``) or static peers (``ROS_STATIC_PEERS``, which rmw adds under LOCALHOST
+      only). Fast DDS makes the profile it reads the default of every later participant of the process, so a tool
+      called inside a longer process (a test) keeps rmw's transports, shared memory included.
+
+    Afterwards the environment is as it was, so the processes started later inherit the user's."""
     saved = {name: os.environ.get(name) for name in _TOOL_ENVIRONMENT}
     profile = None
     try:
-        if saved["FASTDDS_BUILTIN_TRANSPORTS"] is None and saved["FASTRTPS_DEFAULT_PROFILES_FILE"] is None:
+        if not saved["FASTDDS_BUILTIN_TRANSPORTS"]:
             os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = TOOL_TRANSPORTS
-            if (saved["ROS_AUTOMATIC_DISCOVERY_RANGE"] or "").upper() == "LOCALHOST":
+        if (processes.COMMAND_IS_PROCESS and _localhost_discovery() and not saved["FASTRTPS_DEFAULT_PROFILES_FILE"]
+                and not os.environ.get("ROS_STATIC_PEERS")):
+            try:
                 fd, profile = tempfile.mkstemp(prefix="formation-tool-", suffix=".xml")
                 with os.fdopen(fd, "w") as f:
                     f.write(LOCALHOST_UDP_PROFILE)
+            except OSError:  # no writable temporary folder: rmw's transports, as without the profile
+                profile = None
+            else:
                 os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = profile
                 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
+                os.environ.pop("ROS_LOCALHOST_ONLY", None)
         yield
     finally:
         for name, value in saved.items():
@@ -223,7 +241,8 @@ def tool_transports():
             else:
                 os.environ[name] = value
         if profile is not None:
-            os.unlink(profile)
+            with suppress(OSError):  # a cleaner of the temporary folder was first: the participant has read it
+                os.unlink(profile)
 
 
 #: the longest a command's rclpy teardown may take [s] (_Session.close)

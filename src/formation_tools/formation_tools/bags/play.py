@@ -72,10 +72,11 @@ def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = Non
             print(f"bag play: topics not in the bag: {missing}")
             return 2
         ctx = Context()
-        rclpy.init(context=ctx)
-        node = Node("bag_player", context=ctx)
+        node = None
         played = 0
         try:
+            rclpy.init(context=ctx)
+            node = Node("bag_player", context=ctx)
             pubs = {}
             for c in conns:
                 if c.topic not in pubs:  # the QoS the recording's publishers offered
@@ -122,5 +123,6 @@ def play(bag_dir: Path, rate: float = 1.0, topics: Optional[Sequence[str]] = Non
             print(f"\nbag play: interrupted after {plural(played, 'message')}")
             return 0
         finally:
-            node.destroy_node()
+            if node is not None:
+                node.destroy_node()
             rclpy.try_shutdown(context=ctx)
