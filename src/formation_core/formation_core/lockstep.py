@@ -53,6 +53,8 @@ class StepInbox(Generic[T]):
         self.by_step: dict[tuple[Hashable, int], T] = {}
         self.latest: dict[Hashable, tuple[int, T]] = {}
         self.lost: set[Hashable] = set()
+        #: step -> how many inputs ``by_step`` holds of it (:meth:`step` answers "not yet" from it at once)
+        self._kept: dict[int, int] = {}
 
     def add(self, source: Hashable, k: int, value: T, next_step: int = 0) -> str:
         """Keep ``value`` of ``source`` at step ``k``.
@@ -73,13 +75,14 @@ class StepInbox(Generic[T]):
             self._count("duplicate")
             return DUPLICATE
         self.by_step[(source, k)] = value
+        self._kept[k] = self._kept.get(k, 0) + 1
         return KEPT
 
     def add_step(self, k: int, values: Mapping[Hashable, T], next_step: int = 0) -> bool:
         """:meth:`add` of every ``source -> value`` of ``values`` at step ``k``, in their order; True when any was
         kept (the same outcome and counts as one :meth:`add` each: a broadcast's states at once)."""
         latest, by_step = self.latest, self.by_step
-        kept = False
+        kept = 0
         for source, value in values.items():
             if source not in latest or latest[source][0] < k:
                 latest[source] = (k, value)
@@ -89,8 +92,10 @@ class StepInbox(Generic[T]):
                 self._count("duplicate")
             else:
                 by_step[(source, k)] = value
-                kept = True
-        return kept
+                kept += 1
+        if kept:
+            self._kept[k] = self._kept.get(k, 0) + kept
+        return kept > 0
 
     def get(self, source: Hashable, k: int, default: Optional[T] = None) -> Optional[T]:
         """The input of ``source`` at step ``k``, or ``default``."""
@@ -101,9 +106,13 @@ class StepInbox(Generic[T]):
         return [s for s in sources if s not in self.lost and (s, k) not in self.by_step]
 
     def step(self, sources: Sequence[Hashable], k: int) -> Optional[dict]:
-        """The inputs of step ``k`` of every source not lost, or None while one is missing (one pass, ended at the
-        first missing: a pod's monitors ask at every delivery, about 4 times a step each)."""
+        """The inputs of step ``k`` of every source not lost (``sources`` distinct), or None while one is missing.
+        A pod's monitors ask at every delivery, about 4 times a step each, mostly before the step is complete: when
+        fewer inputs of step ``k`` are kept than there are sources not lost, one is missing, and the answer comes
+        without a look at any; otherwise one pass, ended at the first missing."""
         by_step, lost = self.by_step, self.lost
+        if self._kept.get(k, 0) < len(sources) - len(lost):
+            return None
         out = {}
         for s in sources:
             if s not in lost:
@@ -117,11 +126,19 @@ class StepInbox(Generic[T]):
         """Forget the steps before ``next_step``."""
         for key in [key for key in self.by_step if key[1] < next_step]:
             del self.by_step[key]
+        for m in [m for m in self._kept if m < next_step]:
+            del self._kept[m]
 
     def prune_sources(self, floors: dict, default: int) -> None:
         """Forget each source's steps before its floor (``default`` for a source without one)."""
+        kept = self._kept
         for key in [key for key in self.by_step if key[1] < floors.get(key[0], default)]:
             del self.by_step[key]
+            m = key[1]
+            if kept[m] == 1:
+                del kept[m]
+            else:
+                kept[m] -= 1
 
     def _count(self, what: str) -> None:
         if self.health is not None:

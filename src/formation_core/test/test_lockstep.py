@@ -4,8 +4,12 @@ The barrier's clock is injected, so late, duplicate, out-of-order and missing an
 participant and one that comes back within the grace are exercised in microseconds.
 """
 
+from collections import Counter
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from formation_core.health import Health
 from formation_core.lockstep import DUPLICATE, GONE_GRACE_S, KEPT, OLD, AgentSteps, Barrier, MonitorSteps, StepInbox
@@ -30,6 +34,39 @@ def test_an_inbox_keeps_the_first_input_of_a_step_and_counts_duplicates_and_hist
     assert box.add(1, 4, "c", next_step=5) == OLD
     assert box.get(1, 5) == "a"
     assert h.counters == {"odom_duplicate": 1, "odom_history": 1}
+
+
+_OPS = st.lists(st.one_of(
+    st.tuples(st.just("add"), st.integers(0, 5), st.integers(0, 4), st.integers(0, 3)),
+    st.tuples(st.just("add_step"), st.integers(0, 4), st.lists(st.integers(0, 5), unique=True), st.integers(0, 3)),
+    st.tuples(st.just("prune"), st.integers(0, 5)),
+    st.tuples(st.just("prune_sources"), st.dictionaries(st.integers(0, 5), st.integers(0, 5)), st.integers(0, 5)),
+    st.tuples(st.just("lose"), st.integers(0, 5)),
+), max_size=40)
+
+
+@settings(max_examples=300, deadline=None)
+@given(_OPS, st.lists(st.integers(0, 5), unique=True), st.integers(0, 4))
+def test_an_inbox_step_answers_as_a_look_at_every_source_whatever_came_and_went(ops, sources, k):
+    """``step`` answers "not yet" from its count of the inputs kept at the step, without a look at any source
+    (a pod's monitors ask several times a step): the same answer as a look at each, after any adds, prunes and
+    losses; and the count is that of the inputs held."""
+    box = StepInbox()
+    for op in ops:
+        if op[0] == "add":
+            box.add(op[1], op[2], f"{op[1]}@{op[2]}", next_step=op[3])
+        elif op[0] == "add_step":
+            box.add_step(op[1], {u: f"{u}@{op[1]}" for u in op[2]}, next_step=op[3])
+        elif op[0] == "prune":
+            box.prune(op[1])
+        elif op[0] == "prune_sources":
+            box.prune_sources(op[1], op[2])
+        else:
+            box.lost.add(op[1])
+        assert box._kept == Counter(m for _u, m in box.by_step)
+    needed = [u for u in sources if u not in box.lost]
+    looked = ({u: box.by_step[(u, k)] for u in needed} if all((u, k) in box.by_step for u in needed) else None)
+    assert box.step(sources, k) == looked
 
 
 def test_an_inbox_step_is_complete_only_when_every_source_not_lost_is_in():
