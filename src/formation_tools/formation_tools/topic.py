@@ -227,8 +227,10 @@ def tool_transports():
                 fd, profile = tempfile.mkstemp(prefix="formation-tool-", suffix=".xml")
                 with os.fdopen(fd, "w") as f:
                     f.write(LOCALHOST_UDP_PROFILE)
-            except OSError:  # no writable temporary folder: rmw's transports, as without the profile
-                profile = None
+            except OSError:
+                # no writable temporary folder: rmw's transports, as without the profile; a file made but not
+                # written is removed below
+                pass
             else:
                 os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = profile
                 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
