@@ -403,15 +403,33 @@ class _Systems:
         return x, ok
 
 
-class _Ask:
-    """One monitor's ranging system of one step, asked of an :class:`OffsetPool` and solved with the others."""
+_NO_IDS: tuple = ()
+_NO_OFFSETS = np.zeros(0)
 
-    __slots__ = ("ranges", "positions", "members", "layout", "value")
+
+class _Ask:
+    """One monitor's ranging system of one step, asked of an :class:`OffsetPool` and solved with the others.
+    Once solved, ``ids`` are the UAVs ranged and ``offsets`` their estimates, in that order (an array: a monitor
+    compares them with its threshold in one call); :attr:`value` is the same as a dict."""
+
+    __slots__ = ("ranges", "positions", "members", "layout", "ids", "offsets")
 
     def __init__(self, ranges: Ranges, positions: Mapping[int, np.ndarray], members: list[int],
                  layout: Optional[RangingLayout]):
         self.ranges, self.positions, self.members, self.layout = ranges, positions, members, layout
-        self.value: Optional[dict[int, float]] = None
+        self.ids: Sequence[int] = _NO_IDS
+        self.offsets: Optional[np.ndarray] = None  #: None until solved
+
+    def settle(self, value: Mapping[int, float]) -> None:
+        """Solved: the estimates ``value`` (UAV -> offset)."""
+        self.ids, self.offsets = tuple(value), np.fromiter(value.values(), dtype=float, count=len(value))
+
+    @property
+    def value(self) -> Optional[dict[int, float]]:
+        """UAV -> its offset estimate [m]; None until solved."""
+        if self.offsets is None:
+            return None
+        return dict(zip(self.ids, self.offsets.tolist()))
 
 
 class RangingBatch:
@@ -452,17 +470,22 @@ def offsets_together(asks: Sequence[_Ask], batch: Optional[RangingBatch] = None)
     rhs = r - dist
     apart = np.minimum.reduceat(dist, systems.pair_base[:-1]) >= 1e-9  # every system has a pair
     x, ok = systems.solve(*systems.normal_equations(unit, rhs), xy[batch.used_rows], unit, skip=~apart)
+    # every solved system's offsets in one call: system i's (x, y) rows are its used members' (_norms, to the bit)
+    with np.errstate(invalid="ignore", over="ignore"):  # the unsolved systems' numbers are not read
+        norms = np.hypot(x[0::2], x[1::2])
+    ub = systems.used_base.tolist()
     for i, a in enumerate(asks):
         lay = a.layout
+        if ok[i] and apart[i]:  # the common case
+            a.ids, a.offsets = lay.ranged_ids, norms[ub[i]:ub[i + 1]]
+            continue
         p0, p1 = int(systems.pair_base[i]), int(systems.pair_base[i + 1])
         if not apart[i]:  # two fixes at one point: that pair says nothing of their offsets
             m0 = int(batch.member_base[i])
             d = dist[p0:p1]
-            a.value = _fix_offsets_kept(lay, xy[m0:m0 + len(a.members)], diff[p0:p1], d, d >= 1e-9, r[p0:p1])
-        elif ok[i]:
-            a.value = _norms(lay, lay.used, x[int(systems.rhs_base[i]):int(systems.rhs_base[i + 1])])
+            a.settle(_fix_offsets_kept(lay, xy[m0:m0 + len(a.members)], diff[p0:p1], d, d >= 1e-9, r[p0:p1]))
         else:
-            a.value = _norms(lay, lay.used, least_norm(lay.ja, lay.jb, unit[p0:p1], rhs[p0:p1], lay.n))
+            a.settle(_norms(lay, lay.used, least_norm(lay.ja, lay.jb, unit[p0:p1], rhs[p0:p1], lay.n)))
     return batch
 
 
@@ -493,18 +516,24 @@ class OffsetPool:
             layout = self._layouts[members] = RangingLayout(ranges, present)
         ask = _Ask(ranges, positions, present, layout if present and len(ranges) else None)
         if ask.layout is None or not len(ask.layout.pairs):
-            ask.value = {}
+            ask.offsets = _NO_OFFSETS
         else:
             self._asked.append(ask)
         self._key, self._last = key, ask
         return ask
 
     def take(self, ask: _Ask) -> dict[int, float]:
-        if ask.value is None:
+        """The estimates of ``ask`` (UAV -> offset [m]), solving every system asked first if it is not solved."""
+        self.take_arrays(ask)
+        return ask.value
+
+    def take_arrays(self, ask: _Ask) -> tuple[Sequence[int], np.ndarray]:
+        """:meth:`take` as the UAVs ranged and their offsets, an array in that order (no dict made)."""
+        if ask.offsets is None:
             asked, self._asked = self._asked, []
             asked.sort(key=lambda a: id(a.layout))  # the same order every step while the layouts stay
             self._batch = offsets_together(asked, self._batch)
-        return ask.value
+        return ask.ids, ask.offsets
 
     def get(self, ranges: Ranges, positions: Mapping[int, np.ndarray], members: Sequence[int]) -> dict[int, float]:
         """:meth:`ask` and :meth:`take` at once."""

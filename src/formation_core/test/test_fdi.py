@@ -176,4 +176,5 @@ def test_updating_many_timers_at_once_gives_what_updating_them_one_by_one_gives(
         now = 0.05 * k
         expected = [one.update(key, over, now) for key, over in zip(keys, flags)]
         assert many.update_many(keys, flags, now) == expected
+        assert many.running == any(key in one._since for key in keys)  # a monitor skips the update when not
     assert one._since == many._since and one._last == many._last

@@ -156,6 +156,10 @@ def test_the_systems_of_many_monitors_solved_together_are_each_the_one_solved_al
         assert again is asks[-1]
         got = [pool.take(a) for a in asks]
         assert got == [fix_offsets(ranges, view, members) for view, members in zip(views, sets)]
+        # the same as the arrays a monitor reads: the UAVs ranged and their offsets, in that order
+        for a, value in zip(asks, got):
+            ranged, offsets = pool.take_arrays(a)
+            assert list(ranged) == list(value) and offsets.tolist() == list(value.values())
 
 
 def linearised(xy: np.ndarray, pairs: list, rng) -> tuple:

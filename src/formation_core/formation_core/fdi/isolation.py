@@ -60,6 +60,11 @@ class Persistence:
         since = self._since
         return [self.update(key, over, now_s) if over or key in since else 0.0 for key, over in zip(keys, overs)]
 
+    @property
+    def running(self) -> bool:
+        """Does any timer run (a key over, or within its bridge)?"""
+        return bool(self._since)
+
     def reset(self, keep: Optional[Callable[[Hashable], bool]] = None) -> None:
         """Forget every timer (after a topology change), but those whose key ``keep`` says to keep."""
         for key in [k for k in self._since if keep is None or not keep(k)]:

@@ -42,6 +42,9 @@ from formation_core.reference import FormationReference, step_index
 #: left out of a decision, and the decision says it was taken without them [s]
 STALE_AFTER_S = 0.5
 
+#: no ranging evidence: no UAV ranged (MonitorCore._ranging)
+_NO_EVIDENCE: tuple = ((), np.zeros(0), None)
+
 #: a suspect is carried over an isolation only when its residual is over this fraction of the sum of those
 #: of the suspects it receives from; a dragged UAV's residual is at most 0.366 of the failed one's when the failed
 #: one is isolated (every single stop of the paper grid, measured; docs/design.md section 3)
@@ -232,8 +235,8 @@ class MonitorCore:
         self.isolated: list[int] = []   #: isolated as failed, in order
         self.left: list[int] = []       #: removed after a graceful leave, in order
         self.removed: list[int] = []    #: both, in order (the history)
-        self.persistence = Persistence()
-        self._ranging_keys: dict[int, tuple] = {}  #: UAV -> its ranging timer's key, ("ranging", UAV), made once
+        self.persistence = Persistence()  #: the indices' timers, by their members
+        self._ranging_timers = Persistence()  #: the ranging evidence's, by UAV
         self.agreement = Agreement()
         self.dt_s = dt_s
         self.held: dict[int, np.ndarray] = {}  #: every UAV's last state seen in the broadcast (zero-order hold)
@@ -243,8 +246,9 @@ class MonitorCore:
         self.noise = NoiseEstimate(config.thresholds.floor_m / FLOOR_SIGMAS)
         self.refused: dict[int, tuple[float, str]] = {}  #: UAV -> (first time, why) of an isolation refused
         self._carry: dict[int, float] = {}  #: suspects carried over the last isolation -> since when over [s]
-        #: the ranging evidence of the last step (formation_core.ranging): UAV -> (fix offset [m], seconds over)
-        self.ranging: dict[int, tuple[float, float]] = {}
+        #: the ranging evidence of the last step (formation_core.ranging): the UAVs ranged, their fix offsets [m]
+        #: (an array) and how long each has been over (None: none is, the common case); :attr:`ranging` as a dict
+        self._ranging: tuple = _NO_EVIDENCE
         self._ranging_due: Optional[tuple] = None  #: the inputs of the last step's, until settle_ranging()
         #: conformance method: each judged UAV's obedience to its law (fdi/conformance.py) and this step's vectors
         self.conformance = (Conformance(reference, gains, vehicle, dt_s, substeps, config.window_s,
@@ -340,10 +344,19 @@ class MonitorCore:
         ranges of its own neighbourhood and decides only about the UAVs it judges, so two judges can reach it
         a step or two apart, and the later one hears of it from the first.  ``judged``: :meth:`_judged`, when
         known."""
+        ids, offsets, secs = self._ranging
+        if secs is None:  # no timer runs: none is due (T_buffer > 0)
+            return None
         judged = self._judged() if judged is None and self.local else judged
-        due = [(offset, u) for u, (offset, secs) in self.ranging.items()
-               if secs >= self.config.buffer_s - 1e-9 and u not in self.removed and (judged is None or u in judged)]
+        due = [(offset, u) for u, offset, s in zip(ids, offsets.tolist(), secs)
+               if s >= self.config.buffer_s - 1e-9 and u not in self.removed and (judged is None or u in judged)]
         return max(due)[1] if due else None
+
+    @property
+    def ranging(self) -> dict[int, tuple[float, float]]:
+        """The ranging evidence of the last step: UAV -> (fix offset [m], seconds over)."""
+        ids, offsets, secs = self._ranging
+        return dict(zip(ids, zip(offsets.tolist(), secs if secs is not None else [0.0] * len(ids))))
 
     def update_ranging(self, now_s: float, states: Mapping[int, np.ndarray], ranges: Optional[Ranges]) -> None:
         """This step's ranging evidence: each UAV's fix offset estimated from ``ranges`` against the broadcast
@@ -356,7 +369,7 @@ class MonitorCore:
         before, so the numbers do not change."""
         self.settle_ranging()
         if ranges is None or not len(ranges) or not self.config.enabled or self.uav in self.removed:
-            self.ranging = {}
+            self._ranging = _NO_EVIDENCE
             return
         # asked now, solved at the first take of any monitor sharing the pool: all of a step's at once
         # the UAVs of the graph in the broadcast, in id order (fdi.local: the broadcast is of those it sees)
@@ -378,14 +391,13 @@ class MonitorCore:
         if due is None:
             return
         now_s, ask = due
-        offsets = self.offsets.take(ask)
-        thr = self.config.ranging_threshold_m
-        keys = self._ranging_keys
-        for u in offsets:
-            if u not in keys:
-                keys[u] = ("ranging", u)
-        secs = self.persistence.update_many([keys[u] for u in offsets], [off >= thr for off in offsets.values()], now_s)
-        self.ranging = dict(zip(offsets, zip(offsets.values(), secs)))
+        ids, offsets = self.offsets.take_arrays(ask)
+        over = offsets >= self.config.ranging_threshold_m
+        timers = self._ranging_timers
+        if not timers.running and not over.any():  # the common case: nothing to time, every timer at 0
+            self._ranging = (ids, offsets, None)
+            return
+        self._ranging = (ids, offsets, timers.update_many(ids, over.tolist(), now_s))
 
     def silent(self, now_s: float, judged: Optional[set[int]] = None) -> list[int]:
         """The UAVs of the graph absent from the broadcast for ``fdi.silence_s`` or more (a deadline on
@@ -512,10 +524,10 @@ class MonitorCore:
         # is recomputed on the new graph, and an isolation, a leave, or one heard of in real time changes no
         # UAV's obedience; with the strict rule a failure before a leave was isolated at +9.1 s)
         conformance = self.config.method == "conformance"
-        self.persistence.reset(keep=lambda key: isinstance(key, tuple) and (
-            (len(key) == 2 and key[0] == "ranging" and key[1] not in self.removed)
-            or (conformance and len(key) == 1 and key[0] not in self.removed)))
-        self.ranging = {}
+        self.persistence.reset(keep=lambda key: conformance and isinstance(key, tuple) and len(key) == 1
+                               and key[0] not in self.removed)
+        self._ranging_timers.reset(keep=lambda u: u not in self.removed)
+        self._ranging = _NO_EVIDENCE
 
     def entries(self, now_s: float, states: Mapping[int, np.ndarray]) -> tuple[IndexEntry, ...]:
         """This monitor's indices at ``now_s`` on the topology in force."""
