@@ -52,6 +52,7 @@ fdi:
 ranging:                   # radio ranging between the UAVs within detect_range_m (the true distances)
   enabled: true
   sigma_m: 0.1             # noise of one range [m]
+  period_s: null           # a round of ranges every control step; or every this many seconds (0.05 s multiples)
 noise:
   position_sigma_m: 0.0    # standard deviation of the noise on every observed position [m]
   seed: 1

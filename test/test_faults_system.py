@@ -4,8 +4,10 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
+import yaml
 from test_fly_system import assert_same_as_the_in_process_run, node_logs_are_clean, start_fly
 
 from formation_core import scenario as S
@@ -14,6 +16,8 @@ from formation_core.wind import WindConfig
 
 # lockstep: its claims hold whatever the load (scripts/test runs it beside other tests)
 pytestmark = [pytest.mark.system, pytest.mark.slow, pytest.mark.lockstep]
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.timeout(300)
@@ -57,12 +61,20 @@ def test_the_conformance_method_in_wind_and_noise_equals_the_in_process_run(tmp_
 @pytest.mark.timeout(300)
 def test_a_sensor_bias_is_found_by_the_radio_ranges_and_the_lockstep_flight_equals_the_in_process_run(tmp_path):
     # the broadcast carries the biased fix and the ranges between the true positions; every monitor
-    # estimates the fixes' offsets from them (formation_core.ranging) and all isolate UAV 4 at one step
-    fly, run_dir = start_fly(tmp_path, "--fail", "4@2:sensor_bias", "--noise", "0.1", "--duration", "10")
+    # estimates the fixes' offsets from them (formation_core.ranging) and all isolate UAV 4 at one step.  A round
+    # of ranges every third step (ranging.period_s): the simulator measures those steps only, and every monitor
+    # holds the last round's evidence in between (every other lockstep test has a round at every step)
+    paper = yaml.safe_load((REPO / "scenarios" / "paper.yaml").read_text())
+    paper["ranging"]["period_s"] = 0.15
+    paper["fdi"]["thresholds_file"] = str(REPO / "scenarios" / "paper.thresholds.yaml")
+    path = tmp_path / "rounds.yaml"
+    path.write_text(yaml.safe_dump(paper))
+    fly, run_dir = start_fly(tmp_path, str(path), "--fail", "4@2:sensor_bias", "--noise", "0.1", "--duration", "10")
     assert fly.wait(timeout_s=240) == 0, fly.log_tail(40)
     node_logs_are_clean(run_dir)
-    sc = S.load("paper").with_overrides(failures=[S.Failure(4, 2.0, "sensor_bias")], noise_sigma_m=0.1,
-                                        duration_s=10.0)
+    sc = S.load(path).with_overrides(failures=[S.Failure(4, 2.0, "sensor_bias")], noise_sigma_m=0.1,
+                                     duration_s=10.0)
+    assert sc.ranging_every == 3
     got = assert_same_as_the_in_process_run(run_dir, sc, tmp_path / "batch")
     # no index convicted it ("by" is empty): the ranging evidence did
     assert [(d["uav"], d["by"]) for d in got["detections"]] == [(4, [])] and got["false_alarms"] == []

@@ -82,7 +82,8 @@ class MonitorNode(FormationNode):
         keep = 1 if self.p.mode == "lockstep" else max(1, int(round(REALTIME_KEEP_S / self.p.dt_s)))
         twins = process_pool(self.p.reference, self.p.gains, self.p.vehicle, self.p.dt_s, self.p.substeps, keep)
         self.core = MonitorCore(self.uav, m.graph, self.p.reference, fdi, self.p.vehicle, self.p.gains,
-                                self.p.dt_s, self.p.substeps, twins=twins, delay_steps=m.delay_steps)
+                                self.p.dt_s, self.p.substeps, twins=twins, delay_steps=m.delay_steps,
+                                ranging_every=m.ranging_every)
         self.core.leave_s = m.leave_s
         #: step -> the radio ranges of its broadcast and the steps of the commands flown before it
         self.broadcast_extras: dict[int, tuple[Optional[Ranges], Optional[dict[int, int]]]] = {}

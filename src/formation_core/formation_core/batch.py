@@ -40,7 +40,7 @@ from formation_core.health import Health
 from formation_core.leave import Leave
 from formation_core.links import RADIO_LOSS, LinkReceiver
 from formation_core.plausibility import Plausibility, screen_step
-from formation_core.ranging import Ranger
+from formation_core.ranging import NO_RANGES, Ranger, ranging_round
 from formation_core.reference import step_time
 from formation_core.scenario import Scenario
 from formation_core.wind import field as wind_field
@@ -93,7 +93,7 @@ def make_monitors(sc: Scenario) -> dict[int, MonitorCore]:
     ref = sc.reference()
     pool = TwinPool(ref, sc.gains, sc.vehicle, sc.dt_s, sc.substeps)  # its OffsetPool too
     monitors = {i: MonitorCore(i, sc.receive_from, ref, sc.fdi, sc.vehicle, sc.gains, sc.dt_s, sc.substeps, pool,
-                               delay_steps=sc.links.delay_steps) for i in sc.ids}
+                               delay_steps=sc.links.delay_steps, ranging_every=sc.ranging_every) for i in sc.ids}
     for lv in sc.leaves:
         monitors[lv.uav].leave_s = lv.time_s
     return monitors
@@ -117,6 +117,7 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
     monitors = make_monitors(sc)
     rng = np.random.default_rng(sc.seed) if sc.noise_sigma_m > 0 else None
     ranger = Ranger(ids, sc.fdi.detect_range_m, sc.ranging, sc.seed) if sc.ranging.enabled else None
+    ranging_every = sc.ranging_every
     n_steps = sc.n_steps
     times = np.array([step_time(k, sc.dt_s) for k in range(n_steps + 1)])
     states = np.zeros((n_steps + 1, len(ids), 5))
@@ -148,7 +149,9 @@ def run(sc: Scenario, progress: Optional[Callable[[float, float], None]] = None,
             if f.kind == RADIO_LOSS:
                 silent_from.setdefault(f.uav, k)
         obs = observe(world.states, rng, sc.noise_sigma_m, world.fix_offsets(t))
-        ranges = ranger.measure(world.states, tuple(silent_from)) if ranger is not None else None
+        ranges = None
+        if ranger is not None:  # a round of ranges, or none this step (ranging.period_s: the monitors hold the last)
+            ranges = ranger.measure(world.states, tuple(silent_from)) if ranging_round(k, ranging_every) else NO_RANGES
         broadcast = {u: obs[r] for r, u in enumerate(ids)}
         failing = bounds.failing(k, broadcast)  # none in a healthy flight (formation_core.plausibility)
         unneeded = set(ids).difference(*(agents[u].needed() for u in ids)) if failing else ()

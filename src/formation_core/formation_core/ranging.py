@@ -38,6 +38,9 @@ class RangingConfig:
 
     enabled: bool = True
     sigma_m: float = 0.1          #: noise of one measured range [m]
+    #: how often a round of ranges is measured [s], a whole number of control periods (:func:`round_steps`);
+    #: None: every control step.  Between two rounds every monitor holds the last one's evidence.
+    period_s: Optional[float] = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -45,6 +48,28 @@ class RangingConfig:
         if not (isinstance(self.sigma_m, (int, float)) and not isinstance(self.sigma_m, bool)
                 and math.isfinite(self.sigma_m) and 0 <= self.sigma_m <= 10):
             raise ValueError(f"ranging.sigma_m: got {self.sigma_m!r}; allowed: a noise in [0, 10] [m]")
+        if self.period_s is not None and not (isinstance(self.period_s, (int, float))
+                                              and not isinstance(self.period_s, bool)
+                                              and math.isfinite(self.period_s) and 0 < self.period_s <= 60):
+            raise ValueError(f"ranging.period_s: got {self.period_s!r}; allowed: a time in (0, 60] [s], a whole "
+                             "number of control periods, or null (every control step)")
+
+    def round_steps(self, dt_s: float, key: str = "ranging.period_s") -> int:
+        """Control steps from one round of ranges to the next: ``period_s / dt_s``, which must be a whole number
+        (1 without a ``period_s``); raises ValueError naming ``key`` otherwise."""
+        if self.period_s is None:
+            return 1
+        steps = round(self.period_s / dt_s)
+        if steps < 1 or abs(steps * dt_s - self.period_s) > 1e-9:
+            raise ValueError(f"{key}: got {self.period_s!r}; allowed: a whole number of control periods "
+                             f"(dt_s = {dt_s:g} s: {dt_s:g}, {2 * dt_s:g}, {3 * dt_s:g} s, ...)")
+        return int(steps)
+
+
+def ranging_round(k: int, every: int) -> bool:
+    """Is control step ``k`` one of a round of ranges, one every ``every`` steps from step 0?  The simulator
+    measures the ranges of those steps only, and a monitor takes its evidence from them (the rule both follow)."""
+    return k % every == 0
 
 
 @dataclass(frozen=True)

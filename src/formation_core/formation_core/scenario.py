@@ -118,6 +118,11 @@ class Scenario:
         return self.seed if self.wind.seed is None else self.wind.seed
 
     @property
+    def ranging_every(self) -> int:
+        """Control steps from one round of radio ranges to the next (``ranging.period_s``; 1: every step)."""
+        return self.ranging.round_steps(self.dt_s)
+
+    @property
     def n_steps(self) -> int:
         """The control steps of the flight (``duration_s / dt_s``, rounded)."""
         return int(round(self.duration_s / self.dt_s))
@@ -273,8 +278,9 @@ def parse_wind(raw: Any, key: str = "wind") -> WindConfig:
 
 
 def parse_ranging(raw: Any, key: str = "ranging") -> RangingConfig:
-    """The ``ranging`` key: ``{enabled, sigma_m}`` (both optional; on, with 0.1 m of noise, when left out)."""
-    r = mapping(raw or {}, key, ("enabled", "sigma_m"))
+    """The ``ranging`` key: ``{enabled, sigma_m, period_s}`` (all optional; on, with 0.1 m of noise, every control
+    step, when left out)."""
+    r = mapping(raw or {}, key, ("enabled", "sigma_m", "period_s"))
     try:
         return RangingConfig(**r)
     except ValueError as exc:
@@ -542,6 +548,10 @@ def _check_run(sc: Scenario) -> None:
                               "UAVs; at least two must stay in the formation")
     if sc.duration_s / sc.dt_s > 10_000_000:
         raise ConfigError("duration_s / control_period_s: more than 1e7 steps")
+    try:
+        sc.ranging.round_steps(sc.dt_s)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def _load_table(sc: Scenario, method: str) -> ThresholdTable:

@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -13,6 +14,7 @@ from formation_core import batch
 from formation_core import scenario as S
 from formation_core.dynamics import FAILURES, World
 from formation_core.errors import ConfigError
+from formation_core.fdi.monitor import MonitorCore
 from formation_core.linearisation import output_point
 from formation_core.ranging import (
     OffsetPool,
@@ -346,3 +348,52 @@ def test_without_ranges_a_sensor_bias_is_never_seen():
 def test_a_bad_ranging_section_names_the_key(raw, words):
     with pytest.raises(ConfigError, match=words.replace("[", r"\[").replace("]", r"\]")):
         S.parse_ranging(raw)
+
+
+@pytest.mark.parametrize("period, words", [
+    (0.07, "ranging.period_s: got 0.07; allowed: a whole number of control periods (dt_s = 0.05 s: 0.05, 0.1, 0.15"),
+    (0.02, "ranging.period_s: got 0.02; allowed: a whole number of control periods"),
+    (-0.1, "ranging.period_s: got -0.1; allowed: a time in (0, 60] [s]"),
+    ("fast", "ranging.period_s: got 'fast'; allowed: a time in (0, 60] [s]"),
+])
+def test_a_ranging_period_that_is_no_whole_number_of_control_periods_names_the_key(tmp_path, period, words):
+    raw = yaml.safe_load(SC.path.read_text())
+    raw["ranging"]["period_s"] = period
+    raw["fdi"]["thresholds_file"] = str(SC.path.parent / "paper.thresholds.yaml")
+    path = tmp_path / "rounds.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match=words.replace("[", r"\[").replace("]", r"\]").replace("(", r"\(")
+                       .replace(")", r"\)")):
+        S.load(path)
+
+
+def test_a_round_of_ranges_every_few_steps_is_measured_on_those_steps_and_its_evidence_holds_between(monkeypatch):
+    """``ranging.period_s`` of four control periods: the ranges are drawn at steps 0, 4, 8, ... only, every monitor
+    solves its ranging evidence on those steps only, and a sensor_bias is still isolated in time (its timer runs
+    from the first round over the threshold to the first round T_buffer later); one of one control period is the
+    run without a period, to the bit."""
+    sc = SC.with_overrides(noise_sigma_m=0.1, failures=[S.Failure(2, 2.0, "sensor_bias")], duration_s=9.0)
+    measured, solved = [], []
+    measure, settle = Ranger.measure, MonitorCore.settle_ranging
+
+    def spy_measure(self, states, silent=()):
+        measured.append(len(measured))
+        return measure(self, states, silent)
+
+    def spy_settle(self):
+        if self._ranging_due is not None:
+            solved.append(round(self._ranging_due[0] / sc.dt_s))
+        settle(self)
+
+    monkeypatch.setattr(Ranger, "measure", spy_measure)
+    monkeypatch.setattr(MonitorCore, "settle_ranging", spy_settle)
+    rounds = batch.run(dataclasses.replace(sc, ranging=RangingConfig(period_s=0.2)))
+    assert len(measured) == sc.n_steps // 4 + 1
+    assert solved and all(k % 4 == 0 for k in solved)
+    assert [(i.failed, i.cause) for i in rounds.isolations] == [(2, "ranging")]
+    assert sc.fdi.buffer_s <= rounds.isolations[0].time_s - 2.0 <= sc.fdi.buffer_s + 0.2 + 2 * sc.dt_s
+    monkeypatch.undo()
+    every = batch.run(sc)
+    same = batch.run(dataclasses.replace(sc, ranging=RangingConfig(period_s=sc.dt_s)))
+    assert [(i.failed, i.time_s) for i in same.isolations] == [(i.failed, i.time_s) for i in every.isolations]
+    assert same.fdi == every.fdi and np.array_equal(same.states, every.states)

@@ -164,7 +164,7 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
                  "gust_sigma_m_s": float(sc.wind.gust_sigma_m_s), "gust_tau_s": float(sc.wind.gust_tau_s),
                  "seed": int(sc.wind_seed)},
         "ranging": {"enabled": sc.ranging.enabled, "sigma_m": float(sc.ranging.sigma_m),
-                    "range_m": float(sc.fdi.detect_range_m)},
+                    "range_m": float(sc.fdi.detect_range_m), "period_s": float(sc.ranging_every * sc.dt_s)},
         "duration_s": float(sc.duration_s),
         "wait_for_recorder": True,  # /clock and /formation/markers are volatile: the bag must have them all
         # 51 node processes (25 UAVs) took more than 60 s to start on 2 shared cores (2026-12-15)
@@ -191,6 +191,7 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
                     "bridge_s": float(sc.fdi.bridge_s), "local": bool(sc.fdi.local)},
             # the agents' known latency: the conformance index recomputes their commands on the broadcast of then
             "links": {"delay_steps": int(sc.links.delay_steps)},
+            "ranging": {"period_s": float(sc.ranging_every * sc.dt_s)},
             "leave_s": float(leave[0]) if leave else -1.0}}
     return out
 
@@ -353,6 +354,18 @@ class MonitorParams:
     fdi: FdiConfig
     leave_s: Optional[float] = None  #: when its UAV leaves the formation (None: it stays)
     delay_steps: int = 0             #: the agents' neighbour information is this many steps old (links)
+    ranging_every: int = 1           #: control steps from one round of radio ranges to the next (ranging.period_s)
+
+
+def declare_ranging_every(node: Any, dt_s: float) -> int:
+    """``ranging.period_s``: how often a round of radio ranges is measured, as control steps from one to the next
+    (formation_core.ranging.RangingConfig.round_steps); raises :class:`ParameterError`."""
+    period = declare(node, "ranging.period_s", float(dt_s), "how often a round of radio ranges is measured [s]: "
+                     "a whole number of control periods", lo=1e-6, hi=60.0)
+    try:
+        return RangingConfig(period_s=period).round_steps(dt_s, "parameter 'ranging.period_s'")
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
 
 
 def declare_monitor(node: Any) -> MonitorParams:
@@ -406,7 +419,7 @@ def declare_monitor(node: Any) -> MonitorParams:
     delay = declare(node, "links.delay_steps", 0, "the agents' neighbour information is this many control steps "
                     "old (the conformance index recomputes their commands on it)", lo=0, hi=MAX_DELAY_STEPS)
     return MonitorParams(formation=p, uav=uav, graph=rows, fdi=fdi, leave_s=leave if leave >= 0 else None,
-                         delay_steps=delay)
+                         delay_steps=delay, ranging_every=declare_ranging_every(node, p.dt_s))
 
 
 @dataclass(frozen=True)
@@ -426,6 +439,7 @@ class SimParams:
     start_timeout_s: float
     markers_period_s: float
     pods: tuple[str, ...] = ()          #: the pod transport's pods (formation_ros.podlink); () per-UAV topics
+    ranging_every: int = 1              #: control steps from one round of radio ranges to the next
 
 
 def declare_wind(node: Any) -> WindConfig:
@@ -474,7 +488,8 @@ def declare_sim(node: Any) -> SimParams:
                                  lo=0.0, hi=3600.0),
         pods=parse_pods(declare(node, "pods", "", "the pod transport: the pods whose /pods/<pod>/answers "
                                 "answer the steps, separated by spaces (e.g. 'pod1 pod2'); "
-                                "empty: every /uavN/cmd_vel and /uavN/fdi/index")))
+                                "empty: every /uavN/cmd_vel and /uavN/fdi/index")),
+        ranging_every=declare_ranging_every(node, p.dt_s))
 
 
 def parse_pods(text: str) -> tuple[str, ...]:

@@ -43,7 +43,7 @@ from formation_core.dynamics import Failure, World, observe
 from formation_core.errors import BadMessage
 from formation_core.links import RADIO_LOSS, SENSOR_BIAS, separate_ground_truth
 from formation_core.lockstep import KEPT, Barrier, StepInbox
-from formation_core.ranging import NO_RANGES, Ranger
+from formation_core.ranging import NO_RANGES, Ranger, ranging_round
 from formation_core.reference import step_time
 from formation_core.wind import field as wind_field
 from formation_msgs.msg import (
@@ -95,6 +95,7 @@ class SimNode(FormationNode):
         self.rng = np.random.default_rng(s.seed) if self.sigma > 0 else None
         # radio ranging from the true positions, from the same seed as the in-process run (formation_core.ranging)
         self.ranger = Ranger(ids, s.range_m, s.ranging, s.seed) if s.ranging.enabled else None
+        self.ranging_every = s.ranging_every
         self.n_steps = int(round(self.duration / self.p.dt_s))
         self.markers_every = max(1, int(round(s.markers_period_s / self.p.dt_s)))
         self.painter = MarkerPainter()
@@ -325,7 +326,9 @@ class SimNode(FormationNode):
     def publish_states(self, t: float, obs) -> None:
         """The positioning broadcast of time ``t``: the observed states of the UAVs not silent, and the ranges."""
         rows = [r for r, u in enumerate(self.ids) if u not in self.silent]
-        ranges = self.ranger.measure(self.world.states, tuple(self.silent)) if self.ranger is not None else NO_RANGES
+        ranges = NO_RANGES  # none, or none at this step (ranging.period_s: the monitors hold the last round's)
+        if self.ranger is not None and ranging_round(self.k, self.ranging_every):
+            ranges = self.ranger.measure(self.world.states, tuple(self.silent))
         self.states_pub.publish(cv.states_msg([self.ids[r] for r in rows], obs[rows], t, self.states_msg, ranges,
                                               self.flown_stamps[rows]))
 

@@ -35,7 +35,7 @@ from formation_core.fdi.thresholds import ThresholdTable
 from formation_core.fdi.twin import FormationTwin, TwinPool, WindEstimate
 from formation_core.graph import ReceiveFrom, StabilityReport, copy_receive_from, remove_uav, stability
 from formation_core.linearisation import output_point, output_xy
-from formation_core.ranging import OffsetPool, Ranges, solver
+from formation_core.ranging import OffsetPool, Ranges, ranging_round, solver
 from formation_core.reference import FormationReference, step_index
 
 #: real time: a peer's shared entries older than this (behind the step before the one decided) are
@@ -211,11 +211,14 @@ class MonitorCore:
     twins : a :class:`TwinPool` to share with other monitors of the same process (optional)
     offsets : a :class:`formation_core.ranging.OffsetPool` to share likewise (optional; default: the one of
         ``twins``, whose monitors' ranging systems are then solved together)
+    ranging_every : control steps from one round of radio ranges to the next (``ranging.period_s``): between
+        two, the evidence of the last round holds, its timers with it
     """
 
     def __init__(self, uav: int, receive_from: ReceiveFrom, reference: FormationReference, config: FdiConfig,
                  vehicle: VehicleParams, gains: Gains, dt_s: float, substeps: int,
-                 twins: Optional[TwinPool] = None, offsets: Optional[OffsetPool] = None, delay_steps: int = 0):
+                 twins: Optional[TwinPool] = None, offsets: Optional[OffsetPool] = None, delay_steps: int = 0,
+                 ranging_every: int = 1):
         self.uav = uav
         solver()  # imported now, not at the first step (formation_core.ranging.solver)
         self.rows0 = copy_receive_from(receive_from)
@@ -249,6 +252,7 @@ class MonitorCore:
         #: the ranging evidence of the last step (formation_core.ranging): the UAVs ranged, their fix offsets [m]
         #: (an array) and how long each has been over (None: none is, the common case); :attr:`ranging` as a dict
         self._ranging: tuple = _NO_EVIDENCE
+        self.ranging_every = int(ranging_every)
         self._ranging_due: Optional[tuple] = None  #: the inputs of the last step's, until settle_ranging()
         #: conformance method: each judged UAV's obedience to its law (fdi/conformance.py) and this step's vectors
         self.conformance = (Conformance(reference, gains, vehicle, dt_s, substeps, config.window_s,
@@ -368,7 +372,12 @@ class MonitorCore:
         Whatever needs it settles it first (the next step, :meth:`decide`, :meth:`hear`), in the order it had
         before, so the numbers do not change."""
         self.settle_ranging()
-        if ranges is None or not len(ranges) or not self.config.enabled or self.uav in self.removed:
+        if ranges is None or not self.config.enabled or self.uav in self.removed:
+            self._ranging = _NO_EVIDENCE
+            return
+        if not ranging_round(step_index(now_s, self.dt_s), self.ranging_every):
+            return  # no round of ranges at this step (ranging.period_s): the last round's evidence holds
+        if not len(ranges):
             self._ranging = _NO_EVIDENCE
             return
         # asked now, solved at the first take of any monitor sharing the pool: all of a step's at once
