@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 import yaml
@@ -16,8 +15,6 @@ from formation_core.wind import WindConfig
 
 # lockstep: its claims hold whatever the load (scripts/test runs it beside other tests)
 pytestmark = [pytest.mark.system, pytest.mark.slow, pytest.mark.lockstep]
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.timeout(300)
@@ -64,9 +61,10 @@ def test_a_sensor_bias_is_found_by_the_radio_ranges_and_the_lockstep_flight_equa
     # estimates the fixes' offsets from them (formation_core.ranging) and all isolate UAV 4 at one step.  A round
     # of ranges every third step (ranging.period_s): the simulator measures those steps only, and every monitor
     # holds the last round's evidence in between (every other lockstep test has a round at every step)
-    paper = yaml.safe_load((REPO / "scenarios" / "paper.yaml").read_text())
+    shipped = S.load("paper").path
+    paper = yaml.safe_load(shipped.read_text())
     paper["ranging"]["period_s"] = 0.15
-    paper["fdi"]["thresholds_file"] = str(REPO / "scenarios" / "paper.thresholds.yaml")
+    paper["fdi"]["thresholds_file"] = str(shipped.parent / "paper.thresholds.yaml")
     path = tmp_path / "rounds.yaml"
     path.write_text(yaml.safe_dump(paper))
     fly, run_dir = start_fly(tmp_path, str(path), "--fail", "4@2:sensor_bias", "--noise", "0.1", "--duration", "10")

@@ -155,6 +155,7 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
         "mode": mode,
         "lockstep_timeout_s": float(lockstep_timeout_s),
     }
+    ranging_period_s = float(sc.ranging_every * sc.dt_s)  # the simulator's and every monitor's
     out = {parameter_section(SIM_NODE): {"ros__parameters": {
         **common,
         "initial_states": [float(x) for x in sc.initial_states().ravel()],
@@ -164,7 +165,7 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
                  "gust_sigma_m_s": float(sc.wind.gust_sigma_m_s), "gust_tau_s": float(sc.wind.gust_tau_s),
                  "seed": int(sc.wind_seed)},
         "ranging": {"enabled": sc.ranging.enabled, "sigma_m": float(sc.ranging.sigma_m),
-                    "range_m": float(sc.fdi.detect_range_m), "period_s": float(sc.ranging_every * sc.dt_s)},
+                    "range_m": float(sc.fdi.detect_range_m), "period_s": ranging_period_s},
         "duration_s": float(sc.duration_s),
         "wait_for_recorder": True,  # /clock and /formation/markers are volatile: the bag must have them all
         # 51 node processes (25 UAVs) took more than 60 s to start on 2 shared cores (2026-12-15)
@@ -191,7 +192,7 @@ def parameter_file(sc: Scenario, mode: str, thresholds_file: Path,
                     "bridge_s": float(sc.fdi.bridge_s), "local": bool(sc.fdi.local)},
             # the agents' known latency: the conformance index recomputes their commands on the broadcast of then
             "links": {"delay_steps": int(sc.links.delay_steps)},
-            "ranging": {"period_s": float(sc.ranging_every * sc.dt_s)},
+            "ranging": {"period_s": ranging_period_s},
             "leave_s": float(leave[0]) if leave else -1.0}}
     return out
 
